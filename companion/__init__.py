@@ -1,0 +1,1 @@
+"""UAV flight companion for RF signal-source search and localization."""
