@@ -1,0 +1,34 @@
+"""The companion's exception tree.
+
+Every error the companion raises on purpose derives from :class:`CompanionError`; the CLI is
+the one place that catches it, prints ``TypeName: message`` on one line and exits non-zero.
+
+::
+
+    CompanionError
+    ├── ConfigError            a mission/sweep file or a command-line value is invalid (exit 2)
+    └── LocalizationError      the localization core was called with inconsistent arrays
+"""
+
+from __future__ import annotations
+
+
+class CompanionError(Exception):
+    """Root of every error the companion raises deliberately."""
+
+    exit_code: int = 1
+
+
+class ConfigError(CompanionError):
+    """Invalid mission file or option; the message names the field and the fix."""
+
+    exit_code = 2
+
+    def __init__(self, field: str, problem: str) -> None:
+        super().__init__(f"{field}: {problem}")
+        self.field = field
+        self.problem = problem
+
+
+class LocalizationError(CompanionError):
+    """Arrays handed to the localization core do not fit together (a programming error)."""

@@ -1,0 +1,26 @@
+"""The localization core: LLS (eqs. 4-8), reference rules, the paper's strategies, metrics.
+
+It imports nothing from the rest of the companion, nor mavsdk or matplotlib, so it can be reused
+on its own.
+"""
+
+from companion.localization.lls import BatchFix, NoFix, SolverOptions, locate_set
+from companion.localization.reference import REFERENCES, Reference
+from companion.localization.strategies import STRATEGIES, History, Selection, Strategy, make_strategy
+from companion.localization.tracker import Tracker, TrackerStep
+
+__all__ = [
+    "REFERENCES",
+    "STRATEGIES",
+    "BatchFix",
+    "History",
+    "NoFix",
+    "Reference",
+    "Selection",
+    "SolverOptions",
+    "Strategy",
+    "Tracker",
+    "TrackerStep",
+    "locate_set",
+    "make_strategy",
+]
