@@ -1,0 +1,216 @@
+"""The mission file: its YAML schema, validation and one-line errors naming the field.
+
+One schema serves every command (``simulate``, ``fly``, ``analyze``). Unknown keys are errors,
+not silently ignored. Validation uses pydantic; its first error becomes a
+:class:`~companion.errors.ConfigError` such as ``radio.shadowing_sigma_db: must be >= 0``.
+
+Units are in the key names: metres (``_m``), degrees (``_deg``), hertz, dB, dBm, m/s. ENU is the
+local east-north-up frame whose origin is ``origin`` (WGS84 latitude/longitude, altitude AMSL).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from companion.channel import PathLossModel, free_space_path_loss_db, noise_floor_dbm
+from companion.errors import ConfigError
+from companion.localization import STRATEGIES, SolverOptions
+from companion.mission import StartCorner, SurveyArea
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+
+
+class _Section(BaseModel):
+    """A mission-file section: immutable, unknown keys rejected."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Origin(_Section):
+    """WGS84 position of the ENU origin (the survey area's south-west corner before rotation)."""
+
+    lat_deg: Annotated[float, Field(ge=-90, le=90)]
+    lon_deg: Annotated[float, Field(ge=-180, le=180)]
+    alt_m: float = 0.0
+
+
+class Survey(_Section):
+    """The survey rectangle and its parallel tracks (metres, compass degrees)."""
+
+    width_m: Positive = 300.0
+    height_m: Positive = 300.0
+    track_spacing_m: Positive = 30.0
+    waypoint_spacing_m: Positive = 30.0
+    heading_deg: Annotated[float, Field(ge=0, lt=360)] = 90.0
+    start_corner: StartCorner = "south-west"
+
+    def area(self) -> SurveyArea:
+        """The planner's view of this section."""
+        return SurveyArea(**self.model_dump())
+
+
+class Flight(_Section):
+    """Flight altitude above the origin/home (metres) and ground speed (m/s)."""
+
+    altitude_m: Annotated[float, Field(gt=0, le=500)] = 20.0
+    speed_m_s: Annotated[float, Field(gt=0, le=40)] = 10.0
+
+
+class PathLoss(_Section):
+    """Eq. (1) parameters; ``pl0_db`` omitted means free space at ``radio.frequency_hz``."""
+
+    pl0_db: float | None = None
+    d0_m: Positive = 1.0
+    exponent: Annotated[float, Field(gt=0, le=10)] = 2.0
+
+
+class Radio(_Section):
+    """The emitter, the channel and the receiver driver."""
+
+    frequency_hz: Positive = 2.4e9
+    bandwidth_hz: Positive = 20e6
+    tx_power_dbm: float = 20.0
+    path_loss: PathLoss = PathLoss()
+    shadowing_sigma_db: NonNegative = 2.0
+    noise_figure_db: NonNegative = 6.0
+    driver: str = "simulated"
+    options: dict[str, Any] = Field(default_factory=dict)
+    simulated_target_enu_m: tuple[float, float, float] = (150.0, 150.0, 0.0)
+
+    def channel(self) -> PathLossModel:
+        """The path-loss model of eq. (1) these settings describe."""
+        pl0 = self.path_loss.pl0_db
+        if pl0 is None:
+            pl0 = free_space_path_loss_db(self.path_loss.d0_m, self.frequency_hz)
+        return PathLossModel(
+            tx_power_dbm=self.tx_power_dbm,
+            pl0_db=pl0,
+            d0_m=self.path_loss.d0_m,
+            exponent=self.path_loss.exponent,
+            shadowing_sigma_db=self.shadowing_sigma_db,
+            noise_floor_dbm=noise_floor_dbm(self.bandwidth_hz, self.noise_figure_db),
+        )
+
+
+class Localization(_Section):
+    """Strategy, linearisation reference and the paper's scoring parameters."""
+
+    strategy: str = "CUM"
+    reference: Literal["SRL", "DRL"] = "DRL"
+    threshold_m: Positive = 20.0
+    reliability_beta_m: NonNegative = 1.0
+    target_up_m: float = 0.0
+    min_anchor_spread_m: Positive = 2.0
+    degenerate: Literal["no_fix", "min_norm"] = "no_fix"
+
+    @model_validator(mode="after")
+    def _known_strategy(self) -> Localization:
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"strategy: unknown {self.strategy!r}; one of {', '.join(STRATEGIES)}")
+        return self
+
+    def solver(self) -> SolverOptions:
+        """The LLS solver options these settings describe."""
+        return SolverOptions(min_anchor_spread_m=self.min_anchor_spread_m,
+                             degenerate=self.degenerate)
+
+
+class Simulation(_Section):
+    """Defaults of ``companion simulate`` (each can be overridden on the command line)."""
+
+    trials: Annotated[int, Field(ge=1, le=1_000_000)] = 1000
+    grid: Annotated[int, Field(ge=1, le=101)] = 11
+    targets: Literal["fixed", "grid", "both"] = "both"
+    seed: Annotated[int, Field(ge=0)] = 1
+
+
+class Mission(_Section):
+    """A whole mission file."""
+
+    name: str = "mission"
+    origin: Origin
+    survey: Survey = Survey()
+    flight: Flight = Flight()
+    radio: Radio = Radio()
+    localization: Localization = Localization()
+    simulation: Simulation = Simulation()
+
+
+def parse_mission(data: Any, source: str = "mission") -> Mission:
+    """Validate a parsed YAML document; raises ConfigError naming the first bad field."""
+    if not isinstance(data, dict):
+        raise ConfigError(source, "must be a mapping of sections (origin, survey, flight, ...)")
+    try:
+        return Mission.model_validate(data)
+    except ValidationError as e:
+        raise _config_error(e) from None
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission YAML file; every problem is a one-line ConfigError."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(str(p), f"cannot read the mission file ({e.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"{p}:{mark.line + 1}:{mark.column + 1}" if mark else str(p)
+        problem = getattr(e, "problem", None) or "not valid YAML"
+        raise ConfigError(where, f"invalid YAML ({problem})") from None
+    return parse_mission(data, str(p))
+
+
+def with_overrides(mission: Mission, overrides: dict[str, Any]) -> Mission:
+    """A copy with dotted-path overrides (``{"radio.shadowing_sigma_db": 4}``), re-validated."""
+    data = mission.model_dump()
+    for dotted, value in overrides.items():
+        node = data
+        *parents, leaf = dotted.split(".")
+        for key in parents:
+            node = node[key]
+        node[leaf] = value
+    return parse_mission(data)
+
+
+_MESSAGES = {
+    "greater_than": "must be > {gt:g}",
+    "greater_than_equal": "must be >= {ge:g}",
+    "less_than": "must be < {lt:g}",
+    "less_than_equal": "must be <= {le:g}",
+    "extra_forbidden": "unknown key (check the spelling; see missions/paper.yaml)",
+    "missing": "is required",
+    "float_parsing": "must be a number",
+    "float_type": "must be a number",
+    "int_parsing": "must be a whole number",
+    "int_type": "must be a whole number",
+    "int_from_float": "must be a whole number",
+    "literal_error": "must be one of {expected}",
+    "model_type": "must be a mapping",
+    "dict_type": "must be a mapping",
+    "tuple_type": "must be a list",
+    "string_type": "must be a string",
+}
+
+
+def _config_error(e: ValidationError) -> ConfigError:
+    """The first pydantic error as a ConfigError with the dotted field path."""
+    err = e.errors()[0]
+    loc = [str(x) for x in err["loc"]]
+    template = _MESSAGES.get(err["type"])
+    if err["type"] == "value_error":
+        # our own validators prefix their message with the offending key
+        key, _, problem = str(err["ctx"]["error"]).partition(": ")
+        return ConfigError(".".join([*loc, key]), problem)
+    problem = template.format(**err.get("ctx", {})) if template else err["msg"].lower()
+    got = err.get("input")
+    if err["type"] not in ("missing", "extra_forbidden") and not isinstance(got, dict | list):
+        problem += f", got {got!r}"
+    return ConfigError(".".join(loc) or "mission", problem)

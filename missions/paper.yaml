@@ -1,0 +1,47 @@
+# The scenario of Kwon & Guvenc, "RF Signal Source Search and Localization Using an Autonomous
+# UAV with Predefined Waypoints": a 300 x 300 m parallel-track survey with 30 m spacing
+# (121 waypoints), 2.4 GHz / 20 MHz, free-space path loss (alpha = 2) with log-normal shadowing.
+# The paper leaves the UAV altitude and the shadowing sigma open; the values below are the ones
+# that best reproduce its Table I (docs/reproduction.md shows how they were chosen).
+# Copy this file and edit it for your own mission; every key is documented in README.md.
+name: paper
+origin:                      # WGS84 position of the ENU origin (survey's south-west corner)
+  lat_deg: 35.7275
+  lon_deg: -78.6960
+  alt_m: 0.0
+survey:
+  width_m: 300               # along the tracks
+  height_m: 300              # across the tracks
+  track_spacing_m: 30
+  waypoint_spacing_m: 30
+  heading_deg: 90            # tracks run east
+  start_corner: south-west
+flight:
+  altitude_m: 20             # above the origin / home
+  speed_m_s: 10
+radio:
+  frequency_hz: 2.4e9
+  bandwidth_hz: 20.0e6
+  tx_power_dbm: 20
+  path_loss:
+    pl0_db: null             # null: free space at frequency_hz and d0_m (40.05 dB at 2.4 GHz, 1 m)
+    d0_m: 1
+    exponent: 2
+  shadowing_sigma_db: 2
+  noise_figure_db: 6
+  driver: simulated
+  options: {}
+  simulated_target_enu_m: [150, 150, 0]
+localization:
+  strategy: CUM
+  reference: DRL
+  threshold_m: 20            # theta
+  reliability_beta_m: 1      # beta
+  target_up_m: 0             # known target altitude (ENU up)
+  min_anchor_spread_m: 2     # anchor sets closer than this to a line give no fix
+  degenerate: no_fix         # or min_norm: the paper-literal pseudo-inverse
+simulation:
+  trials: 1000
+  grid: 11
+  targets: both
+  seed: 1
