@@ -16,19 +16,27 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 
 
-def rmse_m(squared_error_sum_m2: FloatArray, trials: int, estimates: npt.ArrayLike) -> FloatArray:
-    """RMSE over Monte Carlo trials, sqrt(sum e^2 / trials), NaN unless every trial has an
-    estimate (``estimates`` counts the trials that do)."""
-    value = np.sqrt(np.asarray(squared_error_sum_m2, dtype=float) / trials)
-    return np.where(np.asarray(estimates) >= trials, value, np.nan)
+def rmse_m(squared_error_sum_m2: npt.ArrayLike, estimates: npt.ArrayLike) -> FloatArray:
+    """RMSE over the Monte Carlo trials that have an estimate, sqrt(sum e^2 / count); NaN where
+    none has (``estimates`` counts them)."""
+    count = np.asarray(estimates, dtype=float)
+    value = np.sqrt(np.asarray(squared_error_sum_m2, dtype=float) / np.maximum(count, 1.0))
+    return np.where(count > 0, value, np.nan)
 
 
 def required_flight_distance_m(
-    rmse: FloatArray, distance_m: FloatArray, threshold_m: float
+    rmse: FloatArray,
+    distance_m: FloatArray,
+    threshold_m: float,
+    localized: npt.ArrayLike | None = None,
 ) -> float | None:
     """Flight distance after which the RMSE drops below ``threshold_m`` and never again rises to
-    or above it (theta; NaN counts as above). None when the last RMSE is not below theta."""
+    or above it (theta; NaN counts as above). ``localized`` (N,) can mark waypoints that do not
+    count as below theta whatever the RMSE (some trials had no estimate yet). None when the last
+    waypoint is not below theta."""
     below = np.asarray(rmse) < threshold_m  # NaN compares False
+    if localized is not None:
+        below &= np.asarray(localized, dtype=bool)
     if not below[-1]:
         return None
     above = np.flatnonzero(~below)

@@ -91,7 +91,11 @@ class Tracker:
             ranges = history.ranges_m[..., indices]
         else:
             ranges = gather(history.ranges_m, indices)
-        ref = reference_in_set(indices, ranges, self.reference)
+        # Three anchors make the horizontal system exactly determined: every reference gives the
+        # same solution, so DRL's per-element reference is only needed for larger sets (or for
+        # the min-norm fallback, which is taken about the reference).
+        exact = indices.shape[-1] == 3 and self.options.degenerate == "no_fix"
+        ref = reference_in_set(indices, ranges, "SRL" if exact else self.reference)
         return locate_set(anchors, ranges, ref, self.target_up_m, self.options)
 
     def _accumulate(self, history: History) -> None:

@@ -1,0 +1,167 @@
+"""Monte Carlo evaluation of the strategies over targets x trials: the paper's Section IV.
+
+Every trial flies the planned waypoints; at each waypoint a shadowed RSSI is drawn from the
+channel model (eq. 1), inverted to a distance, and every strategy x reference tracker takes the
+new anchor. Work is batched over (targets, trials) and split into chunks of targets that run in
+worker processes. Each target draws its noise from its own generator seeded with
+(seed, stream, target index), so results do not depend on chunking or the number of workers.
+
+A reading below the receiver's noise floor is missing (NaN distance): an anchor set that needs it
+has no fix (the estimate is held), and LLS-CUM leaves it out of its sums.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from companion.channel import PathLossModel
+from companion.localization import (
+    History,
+    Reference,
+    SolverOptions,
+    Tracker,
+    make_strategy,
+)
+from companion.localization.metrics import rmse_m
+from companion.mission import flight_distance_m
+
+FloatArray = npt.NDArray[np.float64]
+Key = tuple[str, Reference]
+
+TARGETS_PER_CHUNK = 8
+
+
+@dataclass(frozen=True, kw_only=True)
+class SimulationSpec:
+    """One Monte Carlo experiment: waypoints (N, 3) and targets (T, 3) in ENU metres."""
+
+    waypoints_enu_m: FloatArray
+    targets_enu_m: FloatArray
+    channel: PathLossModel
+    trials: int
+    strategies: tuple[str, ...]
+    references: tuple[Reference, ...]
+    solver: SolverOptions
+    seed: int
+    stream: int = 0
+
+    @property
+    def keys(self) -> list[Key]:
+        """Every (strategy, reference) pair evaluated."""
+        return [(s, r) for s in self.strategies for r in self.references]
+
+
+@dataclass(frozen=True)
+class StrategyCurves:
+    """Per-target curves over the flight (T, N): the RMSE over the trials that have an estimate
+    and the fraction of trials that have one; and the fraction of estimates without a fresh fix
+    (from the third waypoint on, over targets and trials)."""
+
+    rmse_m: FloatArray
+    coverage: FloatArray
+    no_fix_fraction: float
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """Curves of every (strategy, reference) of a :class:`SimulationSpec`."""
+
+    spec: SimulationSpec
+    distance_m: FloatArray
+    curves: dict[Key, StrategyCurves]
+    missing_readings: int = 0
+
+
+@dataclass
+class _ChunkSums:
+    """Sums a chunk of targets contributes: squared errors and estimate counts (t, N)."""
+
+    squared_error_m2: dict[Key, FloatArray] = field(default_factory=dict)
+    estimates: dict[Key, npt.NDArray[np.int64]] = field(default_factory=dict)
+    no_fix: dict[Key, int] = field(default_factory=dict)
+    missing_readings: int = 0
+
+
+def draw_ranges_m(spec: SimulationSpec, target_index: int) -> FloatArray:
+    """Measured distances (trials, N), metres, for one target: RSSI by eq. (1), inverted."""
+    rng = np.random.default_rng([spec.seed, spec.stream, target_index])
+    true_m = np.linalg.norm(spec.waypoints_enu_m - spec.targets_enu_m[target_index], axis=1)
+    rssi = spec.channel.sample_rssi_dbm(np.broadcast_to(true_m, (spec.trials, len(true_m))), rng)
+    return spec.channel.distance_m(rssi)
+
+
+def _simulate_chunk(spec: SimulationSpec, targets: list[int]) -> _ChunkSums:
+    """Run every tracker over ``targets`` x trials."""
+    ranges = np.stack([draw_ranges_m(spec, t) for t in targets])  # (t, trials, N)
+    truth = spec.targets_enu_m[targets][:, None, :]
+    n_wp = len(spec.waypoints_enu_m)
+    sums = _ChunkSums(missing_readings=int(np.isnan(ranges).sum()))
+    for key in spec.keys:
+        tracker = Tracker(make_strategy(key[0]), key[1], spec.solver, ranges.shape[:2],
+                          spec.targets_enu_m[targets][:, None, 2])
+        sq = np.zeros((len(targets), n_wp))
+        count = np.zeros((len(targets), n_wp), dtype=np.int64)
+        no_fix = 0
+        for n in range(1, n_wp + 1):
+            step = tracker.update(History(spec.waypoints_enu_m[:n], ranges[..., :n]))
+            err_sq = np.sum((step.estimate_enu_m - truth) ** 2, axis=-1)
+            has = ~np.isnan(err_sq)
+            sq[:, n - 1] = np.where(has, err_sq, 0.0).sum(axis=-1)
+            count[:, n - 1] = has.sum(axis=-1)
+            if n >= 3:
+                no_fix += int((~step.fix.ok).sum())
+        sums.squared_error_m2[key], sums.estimates[key], sums.no_fix[key] = sq, count, no_fix
+    return sums
+
+
+def simulate(
+    spec: SimulationSpec,
+    workers: int = 1,
+    on_chunk: Callable[[int, int], None] | None = None,
+) -> SimulationResult:
+    """Run the experiment on ``workers`` processes; ``on_chunk(done, total)`` reports progress."""
+    n_targets, n_wp = len(spec.targets_enu_m), len(spec.waypoints_enu_m)
+    chunks = [list(range(i, min(i + TARGETS_PER_CHUNK, n_targets)))
+              for i in range(0, n_targets, TARGETS_PER_CHUNK)]
+    squared = {k: np.zeros((n_targets, n_wp)) for k in spec.keys}
+    estimates = {k: np.zeros((n_targets, n_wp), dtype=np.int64) for k in spec.keys}
+    no_fix = dict.fromkeys(spec.keys, 0)
+    missing = 0
+
+    def merge(targets: list[int], part: _ChunkSums) -> None:
+        nonlocal missing
+        missing += part.missing_readings
+        for k in spec.keys:
+            squared[k][targets] = part.squared_error_m2[k]
+            estimates[k][targets] = part.estimates[k]
+            no_fix[k] += part.no_fix[k]
+
+    if workers <= 1 or len(chunks) == 1:
+        for i, targets in enumerate(chunks):
+            merge(targets, _simulate_chunk(spec, targets))
+            if on_chunk:
+                on_chunk(i + 1, len(chunks))
+    else:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(_simulate_chunk, spec, targets) for targets in chunks]
+            for i, (targets, future) in enumerate(zip(chunks, futures, strict=True)):
+                merge(targets, future.result())
+                if on_chunk:
+                    on_chunk(i + 1, len(chunks))
+    steps = n_targets * spec.trials * max(n_wp - 2, 0)
+    curves = {
+        k: StrategyCurves(
+            rmse_m=rmse_m(squared[k], estimates[k]),
+            coverage=estimates[k] / spec.trials,
+            no_fix_fraction=no_fix[k] / steps if steps else float("nan"),
+        )
+        for k in spec.keys
+    }
+    return SimulationResult(spec, flight_distance_m(spec.waypoints_enu_m), curves, missing)

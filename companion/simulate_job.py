@@ -1,0 +1,97 @@
+"""The ``companion simulate`` job: build the experiments a mission asks for, run them, write
+summary.csv, rmse_curves.csv and the figures. The CLI only parses arguments and calls
+:func:`run_simulate_job`."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from companion.config import Mission
+from companion.localization import REFERENCES, Reference
+from companion.mission import parallel_track_enu_m, target_grid_enu_m
+from companion.simulate import SimulationResult, SimulationSpec, simulate
+from companion.simulate_output import (
+    SummaryRow,
+    format_table,
+    summarize,
+    write_curves_csv,
+    write_figures,
+    write_summary_csv,
+)
+
+STREAMS = {"grid": 0, "fixed": 1}
+"""Noise stream per experiment, so the fixed target and grid target 0 draw different noise."""
+
+
+@dataclass(frozen=True)
+class SimulateJobResult:
+    """What a simulate job produced: the summary rows, the printed table and the files."""
+
+    rows: list[SummaryRow]
+    table: str
+    files: list[Path]
+    results: dict[str, SimulationResult]
+
+
+def experiments(mission: Mission, strategies: tuple[str, ...],
+                references: tuple[Reference, ...] = REFERENCES) -> dict[str, SimulationSpec]:
+    """The experiments of ``mission.simulation.targets``: "fixed", "grid" or both."""
+    area = mission.survey.area()
+    waypoints = parallel_track_enu_m(area, mission.flight.altitude_m)
+    sim = mission.simulation
+    targets = {
+        "fixed": np.array([mission.radio.simulated_target_enu_m], dtype=float),
+        "grid": target_grid_enu_m(area, sim.grid, mission.localization.target_up_m),
+    }
+    chosen = ("fixed", "grid") if sim.targets == "both" else (sim.targets,)
+    return {
+        label: SimulationSpec(
+            waypoints_enu_m=waypoints,
+            targets_enu_m=targets[label],
+            channel=mission.radio.channel(),
+            trials=sim.trials,
+            strategies=strategies,
+            references=references,
+            solver=mission.localization.solver(),
+            seed=sim.seed,
+            stream=STREAMS[label],
+        )
+        for label in chosen
+    }
+
+
+def run_simulate_job(
+    mission: Mission,
+    out_dir: Path,
+    strategies: tuple[str, ...],
+    references: tuple[Reference, ...] = REFERENCES,
+    workers: int = 1,
+    on_chunk: Callable[[int, int], None] | None = None,
+    figures: bool = True,
+) -> SimulateJobResult:
+    """Run the mission's experiments and write every output into ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    specs = experiments(mission, strategies, references)
+    total = sum(-(-len(s.targets_enu_m) // 8) for s in specs.values())
+    done = 0
+
+    def progress(_: int, __: int) -> None:
+        nonlocal done
+        done += 1
+        if on_chunk:
+            on_chunk(done, total)
+
+    results = {label: simulate(spec, workers, progress) for label, spec in specs.items()}
+    loc = mission.localization
+    rows = [row for label, result in results.items()
+            for row in summarize(result, label, loc.threshold_m, loc.reliability_beta_m)]
+    files = [out_dir / "summary.csv", out_dir / "rmse_curves.csv"]
+    write_summary_csv(files[0], rows)
+    write_curves_csv(files[1], results)
+    if figures:
+        files += write_figures(out_dir, results, loc.threshold_m)
+    return SimulateJobResult(rows, format_table(rows, loc.threshold_m), files, results)
