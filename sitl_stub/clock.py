@@ -1,0 +1,62 @@
+"""Simulated time: the vehicle's clock runs ``speedup`` times faster than the wall clock.
+
+Everything the vehicle does (physics, telemetry rates, failsafe timers, MAVLink timestamps) runs
+on simulated time; only link-level protocol timeouts (mission re-requests) use the wall clock,
+because they concern the real UDP link.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+MIN_SPEEDUP = 1.0
+MAX_SPEEDUP = 100.0
+
+
+class SimClock:
+    """Maps wall time to simulated time since boot.
+
+    Parameters
+    ----------
+    speedup:
+        Simulated seconds per wall second, 1 to 100.
+    wall_s:
+        Monotonic wall clock in seconds (injectable for tests).
+    unix_s:
+        Unix epoch clock in seconds, sampled once at boot to anchor ``time_unix_usec``.
+    """
+
+    def __init__(
+        self,
+        speedup: float,
+        wall_s: Callable[[], float] = time.monotonic,
+        unix_s: Callable[[], float] = time.time,
+    ) -> None:
+        if not MIN_SPEEDUP <= speedup <= MAX_SPEEDUP:
+            raise ValueError(f"speedup must be in [{MIN_SPEEDUP}, {MAX_SPEEDUP}], got {speedup}")
+        self.speedup = speedup
+        self._wall_s = wall_s
+        self._wall0_s = wall_s()
+        self._unix0_s = unix_s()
+
+    def reset(self) -> None:
+        """Restart simulated time at 0 (the vehicle boots now)."""
+        self._wall0_s = self._wall_s()
+
+    def t_sim_s(self) -> float:
+        """Simulated seconds since boot."""
+        return (self._wall_s() - self._wall0_s) * self.speedup
+
+    def wall_s_for(self, dt_sim_s: float) -> float:
+        """Wall seconds that ``dt_sim_s`` simulated seconds take."""
+        return dt_sim_s / self.speedup
+
+    @staticmethod
+    def time_boot_ms(t_sim_s: float) -> int:
+        """MAVLink ``time_boot_ms`` (uint32, wraps) for simulated time ``t_sim_s``."""
+        return int(t_sim_s * 1000.0) & 0xFFFFFFFF
+
+    def time_unix_usec(self, t_sim_s: float) -> int:
+        """MAVLink ``time_usec`` as Unix epoch microseconds at simulated time ``t_sim_s``."""
+        return int((self._unix0_s + t_sim_s) * 1e6)

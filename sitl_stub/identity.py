@@ -1,0 +1,315 @@
+"""Who the vehicle claims to be: PX4 or ArduPilot Copter modes, capabilities and parameters."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+
+class Behaviour(enum.Enum):
+    """What the simulated vehicle does in a flight mode, independent of the autopilot."""
+
+    HOLD = "hold"  # hover at the hold point (or sit on the ground)
+    GUIDED = "guided"  # fly to the guided target and hover there
+    TAKEOFF = "takeoff"  # climb vertically to the takeoff altitude, then the profile's hold mode
+    MISSION = "mission"  # fly the uploaded mission
+    RTL = "rtl"  # climb to the return altitude, fly home, land, disarm
+    LAND = "land"  # descend here, land, disarm
+
+
+@dataclass(frozen=True, kw_only=True)
+class FlightMode:
+    """One autopilot flight mode as it appears in HEARTBEAT.custom_mode."""
+
+    name: str
+    custom_mode: int
+    behaviour: Behaviour
+    armable: bool
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParamSpec:
+    """One parameter: name (16 chars max), default value, and MAV_PARAM_TYPE."""
+
+    name: str
+    default: float
+    param_type: int = mavlink.MAV_PARAM_TYPE_REAL32
+
+
+@dataclass(frozen=True, kw_only=True)
+class LimitParam:
+    """Where a flight limit comes from: ``param`` times ``to_si``, or the constant ``value`` when
+    the autopilot has no such parameter."""
+
+    param: str | None = None
+    to_si: float = 1.0
+    value: float = 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class StatusTexts:
+    """The STATUSTEXT wording of one autopilot (``{mode}`` and ``{voltage_v}`` are filled in)."""
+
+    armed: str
+    disarmed_by_command: str
+    disarmed_by_landing: str
+    disarmed_preflight: str
+    landed: str
+    mission_started: str | None
+    mission_finished: str
+    arm_no_fix: str
+    arm_no_home: str
+    arm_battery: str
+    arm_mode: str
+    mode_no_position: str
+    no_mission: str
+    takeoff_needs_guided: str
+    low_battery: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class AutopilotProfile:
+    """Everything that differs between the PX4 and the ArduPilot Copter personality."""
+
+    name: str
+    mav_autopilot: int
+    modes: tuple[FlightMode, ...]
+    boot_mode: str
+    hold_mode: str  # where TAKEOFF ends and a finished mission or a reposition leaves the vehicle
+    mission_mode: str
+    rtl_mode: str
+    land_mode: str
+    takeoff_mode: str
+    guided_mode: str  # the mode DO_REPOSITION switches to (when the flag allows)
+    home_at_seq0: bool  # ArduPilot keeps home as mission item 0
+    auto_needs_takeoff_item: bool  # ArduPilot refuses AUTO on the ground without NAV_TAKEOFF
+    takeoff_param7_amsl: bool  # PX4 NAV_TAKEOFF param7 is AMSL, ArduPilot's is relative
+    position_target_needs_guided: bool
+    reposition_needs_mode_flag: bool  # ArduPilot repositions outside GUIDED only on request
+    global_position_before_fix: bool  # ArduPilot sends lat = lon = 0 before its GPS is ready
+    request_with_float: bool  # ArduPilot requests upload items with MISSION_REQUEST
+    capabilities: int
+    flight_sw_version: int
+    params: tuple[ParamSpec, ...]
+    limits: dict[str, LimitParam]
+    texts: StatusTexts
+
+    def mode_named(self, name: str) -> FlightMode:
+        """The mode called ``name`` (KeyError if the profile has none)."""
+        for mode in self.modes:
+            if mode.name == name:
+                return mode
+        raise KeyError(name)
+
+    def mode_for_custom(self, custom_mode: int) -> FlightMode | None:
+        """The mode whose HEARTBEAT.custom_mode is ``custom_mode``, or None."""
+        for mode in self.modes:
+            if mode.custom_mode == custom_mode:
+                return mode
+        return None
+
+    def custom_mode_from_set_mode(self, main_mode: float, sub_mode: float) -> int:
+        """custom_mode requested by MAV_CMD_DO_SET_MODE param2/param3 (or SET_MODE)."""
+        if self.mav_autopilot == mavlink.MAV_AUTOPILOT_PX4:
+            return _px4_custom(int(main_mode), int(sub_mode))
+        return int(main_mode)
+
+
+def _px4_custom(main_mode: int, sub_mode: int = 0) -> int:
+    # PX4 packs main mode into bits 16..23 and the AUTO sub mode into bits 24..31.
+    return (main_mode << 16) | (sub_mode << 24)
+
+
+def _sw_version(major: int, minor: int, patch: int, release_type: int) -> int:
+    # AUTOPILOT_VERSION.flight_sw_version: major, minor, patch, FIRMWARE_VERSION_TYPE bytes.
+    return (major << 24) | (minor << 16) | (patch << 8) | release_type
+
+
+_COMMON_CAPS = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+
+_H = Behaviour.HOLD
+PX4 = AutopilotProfile(
+    name="px4",
+    mav_autopilot=mavlink.MAV_AUTOPILOT_PX4,
+    modes=(
+        FlightMode(name="MANUAL", custom_mode=_px4_custom(1), behaviour=_H, armable=True),
+        FlightMode(name="ALTCTL", custom_mode=_px4_custom(2), behaviour=_H, armable=True),
+        FlightMode(name="POSCTL", custom_mode=_px4_custom(3), behaviour=_H, armable=True),
+        FlightMode(name="STABILIZED", custom_mode=_px4_custom(7), behaviour=_H, armable=True),
+        FlightMode(name="AUTO.READY", custom_mode=_px4_custom(4, 1), behaviour=_H, armable=True),
+        FlightMode(
+            name="AUTO.TAKEOFF",
+            custom_mode=_px4_custom(4, 2),
+            behaviour=Behaviour.TAKEOFF,
+            armable=True,
+        ),
+        FlightMode(name="AUTO.LOITER", custom_mode=_px4_custom(4, 3), behaviour=_H, armable=True),
+        FlightMode(
+            name="AUTO.MISSION",
+            custom_mode=_px4_custom(4, 4),
+            behaviour=Behaviour.MISSION,
+            armable=True,
+        ),
+        FlightMode(
+            name="AUTO.RTL", custom_mode=_px4_custom(4, 5), behaviour=Behaviour.RTL, armable=False
+        ),
+        FlightMode(
+            name="AUTO.LAND", custom_mode=_px4_custom(4, 6), behaviour=Behaviour.LAND, armable=False
+        ),
+    ),
+    boot_mode="AUTO.LOITER",
+    hold_mode="AUTO.LOITER",
+    mission_mode="AUTO.MISSION",
+    rtl_mode="AUTO.RTL",
+    land_mode="AUTO.LAND",
+    takeoff_mode="AUTO.TAKEOFF",
+    guided_mode="AUTO.LOITER",
+    home_at_seq0=False,
+    auto_needs_takeoff_item=False,
+    takeoff_param7_amsl=True,
+    position_target_needs_guided=True,  # PX4 follows setpoints only in OFFBOARD: never here
+    reposition_needs_mode_flag=False,
+    global_position_before_fix=False,
+    request_with_float=False,
+    capabilities=_COMMON_CAPS | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+    flight_sw_version=_sw_version(1, 16, 0, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL),
+    params=(
+        ParamSpec(name="MPC_XY_CRUISE", default=5.0),
+        ParamSpec(name="MPC_XY_VEL_MAX", default=12.0),
+        ParamSpec(name="MPC_Z_VEL_MAX_UP", default=3.0),
+        ParamSpec(name="MPC_Z_VEL_MAX_DN", default=1.5),
+        ParamSpec(name="MPC_ACC_HOR", default=3.0),
+        ParamSpec(name="MPC_LAND_SPEED", default=0.7),
+        ParamSpec(name="MIS_TAKEOFF_ALT", default=2.5),
+        ParamSpec(name="RTL_RETURN_ALT", default=30.0),
+        ParamSpec(name="NAV_ACC_RAD", default=2.0),
+        ParamSpec(name="COM_DISARM_LAND", default=2.0),
+        ParamSpec(name="COM_DISARM_PRFLT", default=10.0),
+        ParamSpec(name="MAV_SYS_ID", default=1, param_type=mavlink.MAV_PARAM_TYPE_INT32),
+    ),
+    limits={
+        "cruise_speed_m_s": LimitParam(param="MPC_XY_CRUISE"),
+        "max_speed_m_s": LimitParam(param="MPC_XY_VEL_MAX"),
+        "climb_speed_m_s": LimitParam(param="MPC_Z_VEL_MAX_UP"),
+        "descent_speed_m_s": LimitParam(param="MPC_Z_VEL_MAX_DN"),
+        "accel_m_s2": LimitParam(param="MPC_ACC_HOR"),
+        "land_speed_m_s": LimitParam(param="MPC_LAND_SPEED"),
+        "takeoff_alt_m": LimitParam(param="MIS_TAKEOFF_ALT"),
+        "rtl_alt_m": LimitParam(param="RTL_RETURN_ALT"),
+        "acceptance_radius_m": LimitParam(param="NAV_ACC_RAD"),
+        "disarm_after_land_s": LimitParam(param="COM_DISARM_LAND"),
+        "disarm_preflight_s": LimitParam(param="COM_DISARM_PRFLT"),
+    },
+    texts=StatusTexts(
+        armed="Armed by external command",
+        disarmed_by_command="Disarmed by external command",
+        disarmed_by_landing="Disarmed by landing",
+        disarmed_preflight="Disarmed by auto preflight disarming",
+        landed="Landing detected",
+        mission_started="Executing Mission",
+        mission_finished="Mission finished, loitering",
+        arm_no_fix="Arming denied: GPS fix not ready",
+        arm_no_home="Arming denied: home position not set",
+        arm_battery="Arming denied: battery low",
+        arm_mode="Arming denied: not possible in {mode}",
+        mode_no_position="Switching to {mode} is currently not available",
+        no_mission="Mission rejected: no mission",
+        takeoff_needs_guided="Takeoff denied: not possible in {mode}",
+        low_battery="Low battery level! Returning to launch",
+    ),
+)
+
+
+def _copter(name: str, number: int, behaviour: Behaviour, armable: bool) -> FlightMode:
+    return FlightMode(name=name, custom_mode=number, behaviour=behaviour, armable=armable)
+
+
+ARDUPILOT = AutopilotProfile(
+    name="ardupilot",
+    mav_autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+    modes=(
+        _copter("STABILIZE", mavlink.COPTER_MODE_STABILIZE, _H, True),
+        _copter("ALT_HOLD", mavlink.COPTER_MODE_ALT_HOLD, _H, True),
+        _copter("AUTO", mavlink.COPTER_MODE_AUTO, Behaviour.MISSION, False),
+        _copter("GUIDED", mavlink.COPTER_MODE_GUIDED, Behaviour.GUIDED, True),
+        _copter("LOITER", mavlink.COPTER_MODE_LOITER, _H, True),
+        _copter("RTL", mavlink.COPTER_MODE_RTL, Behaviour.RTL, False),
+        _copter("LAND", mavlink.COPTER_MODE_LAND, Behaviour.LAND, False),
+        _copter("POSHOLD", mavlink.COPTER_MODE_POSHOLD, _H, True),
+        _copter("BRAKE", mavlink.COPTER_MODE_BRAKE, _H, False),
+        _copter("SMART_RTL", mavlink.COPTER_MODE_SMART_RTL, Behaviour.RTL, False),
+    ),
+    boot_mode="STABILIZE",
+    hold_mode="GUIDED",
+    mission_mode="AUTO",
+    rtl_mode="RTL",
+    land_mode="LAND",
+    takeoff_mode="GUIDED",
+    guided_mode="GUIDED",
+    home_at_seq0=True,
+    auto_needs_takeoff_item=True,
+    takeoff_param7_amsl=False,
+    position_target_needs_guided=True,
+    reposition_needs_mode_flag=True,
+    global_position_before_fix=True,
+    request_with_float=True,
+    capabilities=_COMMON_CAPS
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,
+    flight_sw_version=_sw_version(4, 7, 0, mavlink.FIRMWARE_VERSION_TYPE_DEV),
+    params=(
+        ParamSpec(name="WPNAV_SPEED", default=1000.0),
+        ParamSpec(name="WPNAV_SPEED_UP", default=250.0),
+        ParamSpec(name="WPNAV_SPEED_DN", default=150.0),
+        ParamSpec(name="WPNAV_ACCEL", default=250.0),
+        ParamSpec(name="WPNAV_RADIUS", default=200.0),
+        ParamSpec(name="LAND_SPEED", default=50.0),
+        ParamSpec(name="PILOT_TKOFF_ALT", default=250.0),
+        ParamSpec(name="RTL_ALT", default=1500.0),
+        ParamSpec(name="DISARM_DELAY", default=10.0),
+        ParamSpec(name="SYSID_THISMAV", default=1.0),
+        ParamSpec(name="ANGLE_MAX", default=3000.0),
+    ),
+    limits={
+        "cruise_speed_m_s": LimitParam(param="WPNAV_SPEED", to_si=0.01),
+        "max_speed_m_s": LimitParam(param="WPNAV_SPEED", to_si=0.02),
+        "climb_speed_m_s": LimitParam(param="WPNAV_SPEED_UP", to_si=0.01),
+        "descent_speed_m_s": LimitParam(param="WPNAV_SPEED_DN", to_si=0.01),
+        "accel_m_s2": LimitParam(param="WPNAV_ACCEL", to_si=0.01),
+        "land_speed_m_s": LimitParam(param="LAND_SPEED", to_si=0.01),
+        "takeoff_alt_m": LimitParam(param="PILOT_TKOFF_ALT", to_si=0.01),
+        "rtl_alt_m": LimitParam(param="RTL_ALT", to_si=0.01),
+        "acceptance_radius_m": LimitParam(param="WPNAV_RADIUS", to_si=0.01),
+        "disarm_after_land_s": LimitParam(value=1.0),
+        "disarm_preflight_s": LimitParam(param="DISARM_DELAY"),
+    },
+    texts=StatusTexts(
+        armed="Arming motors",
+        disarmed_by_command="Disarming motors",
+        disarmed_by_landing="Disarming motors",
+        disarmed_preflight="Disarming motors",
+        landed="Land complete",
+        mission_started=None,
+        mission_finished="Mission complete",
+        arm_no_fix="PreArm: Need 3D Fix",
+        arm_no_home="PreArm: Need Home",
+        arm_battery="PreArm: Battery below minimum",
+        arm_mode="Arm: {mode} mode not armable",
+        mode_no_position="Mode change to {mode} failed: requires position",
+        no_mission="Mode change to AUTO failed: no mission",
+        takeoff_needs_guided="Takeoff: not possible in {mode}, needs GUIDED",
+        low_battery="Battery 1 is low {voltage_v:.2f}V",
+    ),
+)
+
+PROFILES: dict[str, AutopilotProfile] = {p.name: p for p in (PX4, ARDUPILOT)}

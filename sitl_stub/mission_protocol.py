@@ -1,0 +1,404 @@
+"""The vehicle side of the MAVLink mission protocol (https://mavlink.io/en/services/mission.html).
+
+Upload (MISSION_COUNT -> MISSION_REQUEST_INT/MISSION_REQUEST -> MISSION_ITEM_INT/MISSION_ITEM ->
+MISSION_ACK) with item timeouts and re-requests on the wall clock, download (MISSION_REQUEST_LIST
+-> MISSION_COUNT -> requests answered in the item type they ask for), clear, and set current.
+Errors are answered with the spec's MISSION_ACK codes. Only plan type MISSION is stored; a fence
+or rally upload is refused with MAV_MISSION_UNSUPPORTED and downloads as empty.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+logger = logging.getLogger(__name__)
+
+ITEM_TIMEOUT_S = 0.25  # wall seconds before an item is re-requested
+ITEM_RETRIES = 5  # re-requests of one item before the upload is cancelled
+DEFAULT_MAX_ITEMS = 1000
+
+GLOBAL_FRAMES = frozenset(
+    {
+        mavlink.MAV_FRAME_GLOBAL,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        mavlink.MAV_FRAME_GLOBAL_INT,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    }
+)
+AMSL_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT})
+# Commands that fly to a position: they need a global frame.
+POSITION_COMMANDS = frozenset(
+    {
+        mavlink.MAV_CMD_NAV_WAYPOINT,
+        mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+        mavlink.MAV_CMD_NAV_LOITER_TIME,
+        mavlink.MAV_CMD_NAV_LAND,
+        mavlink.MAV_CMD_NAV_TAKEOFF,
+    }
+)
+# Commands accepted and executed; the camera/gimbal/yaw ones MAVSDK may add are accepted as
+# no-ops so that any MissionPlan uploads.
+OTHER_COMMANDS = frozenset(
+    {
+        mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        mavlink.MAV_CMD_DO_CHANGE_SPEED,
+        mavlink.MAV_CMD_CONDITION_YAW,
+        mavlink.MAV_CMD_DO_MOUNT_CONTROL,
+        mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
+        mavlink.MAV_CMD_IMAGE_START_CAPTURE,
+        mavlink.MAV_CMD_IMAGE_STOP_CAPTURE,
+        mavlink.MAV_CMD_VIDEO_START_CAPTURE,
+        mavlink.MAV_CMD_VIDEO_STOP_CAPTURE,
+        mavlink.MAV_CMD_DO_SET_CAM_TRIGG_DIST,
+        mavlink.MAV_CMD_SET_CAMERA_MODE,
+        mavlink.MAV_CMD_SET_CAMERA_ZOOM,
+        mavlink.MAV_CMD_SET_CAMERA_FOCUS,
+    }
+)
+NAV_COMMANDS = POSITION_COMMANDS | {mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH}
+
+
+@dataclass(frozen=True, kw_only=True)
+class MissionItem:
+    """One stored mission item, as in MISSION_ITEM_INT: ``x``/``y`` are latitude/longitude in
+    degrees * 1e7 for global frames (else param5/param6 as integers), ``z`` is altitude in metres
+    (AMSL or relative to home, per ``frame``) or param7."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION
+
+    @property
+    def lat_deg(self) -> float:
+        """Latitude in degrees (global frames)."""
+        return self.x / 1e7
+
+    @property
+    def lon_deg(self) -> float:
+        """Longitude in degrees (global frames)."""
+        return self.y / 1e7
+
+    @property
+    def alt_is_amsl(self) -> bool:
+        """True if ``z`` is AMSL, False if relative to home."""
+        return self.frame in AMSL_FRAMES
+
+    @classmethod
+    def from_message(cls, msg: mavlink.MAVLink_message) -> MissionItem:
+        """From MISSION_ITEM_INT, or MISSION_ITEM (float degrees, converted to degE7)."""
+        if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_ITEM and msg.frame in GLOBAL_FRAMES:
+            x, y = round(msg.x * 1e7), round(msg.y * 1e7)
+        else:
+            x, y = round(msg.x), round(msg.y)
+        return cls(
+            seq=msg.seq,
+            frame=msg.frame,
+            command=msg.command,
+            current=msg.current,
+            autocontinue=msg.autocontinue,
+            param1=msg.param1,
+            param2=msg.param2,
+            param3=msg.param3,
+            param4=msg.param4,
+            x=x,
+            y=y,
+            z=msg.z,
+            mission_type=msg.mission_type,
+        )
+
+    def to_message(
+        self, mav: mavlink.MAVLink, target: tuple[int, int], as_float: bool
+    ) -> mavlink.MAVLink_message:
+        """As MISSION_ITEM (``as_float``) or MISSION_ITEM_INT addressed to ``target``."""
+        common = (self.frame, self.command, self.current, self.autocontinue)
+        params = (self.param1, self.param2, self.param3, self.param4)
+        if as_float:
+            scale = 1e-7 if self.frame in GLOBAL_FRAMES else 1.0
+            return mav.mission_item_encode(
+                *target,
+                self.seq,
+                *common,
+                *params,
+                self.x * scale,
+                self.y * scale,
+                self.z,
+                self.mission_type,
+            )
+        return mav.mission_item_int_encode(
+            *target, self.seq, *common, *params, self.x, self.y, self.z, self.mission_type
+        )
+
+
+def check_item(item: MissionItem) -> int:
+    """MAV_MISSION_RESULT for one item: ACCEPTED, or why the vehicle cannot store it."""
+    if item.command in POSITION_COMMANDS:
+        if item.frame not in GLOBAL_FRAMES:
+            return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+        takeoff_or_land_here = item.command in (
+            mavlink.MAV_CMD_NAV_TAKEOFF,
+            mavlink.MAV_CMD_NAV_LAND,
+        ) and (item.x, item.y) == (0, 0)
+        if not takeoff_or_land_here:
+            if not -90e7 <= item.x <= 90e7:
+                return mavlink.MAV_MISSION_INVALID_PARAM5_X
+            if not -180e7 <= item.y <= 180e7:
+                return mavlink.MAV_MISSION_INVALID_PARAM6_Y
+        return mavlink.MAV_MISSION_ACCEPTED
+    if item.command in OTHER_COMMANDS:
+        if item.frame not in GLOBAL_FRAMES | {mavlink.MAV_FRAME_MISSION}:
+            return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+        return mavlink.MAV_MISSION_ACCEPTED
+    return mavlink.MAV_MISSION_UNSUPPORTED
+
+
+@dataclass
+class _Upload:
+    """An upload in progress (mutable, owned by the server)."""
+
+    partner: tuple[int, int]
+    count: int
+    items: list[MissionItem]
+    deadline_wall_s: float
+    retries: int = 0
+
+
+class MissionServer:
+    """Stores the mission and serves the mission protocol for one vehicle.
+
+    Parameters
+    ----------
+    mav:
+        pymavlink encoder of the vehicle's link.
+    send:
+        Sends one encoded message.
+    request_with_float:
+        Request upload items with MISSION_REQUEST (ArduPilot) instead of MISSION_REQUEST_INT.
+    home_item:
+        For ArduPilot: returns the home item that is mission item 0 (None for PX4).
+    on_changed:
+        Called after a completed upload or a clear, with the new items.
+    on_set_current:
+        Called with a requested current seq; returns False if the vehicle refuses it.
+    max_items:
+        Largest MISSION_COUNT accepted (more: MAV_MISSION_NO_SPACE).
+    wall_s:
+        Monotonic wall clock in seconds, for the item timeouts.
+    """
+
+    def __init__(
+        self,
+        *,
+        mav: mavlink.MAVLink,
+        send: Callable[[mavlink.MAVLink_message], None],
+        request_with_float: bool,
+        home_item: Callable[[], MissionItem] | None,
+        on_changed: Callable[[tuple[MissionItem, ...]], None],
+        on_set_current: Callable[[int], bool],
+        max_items: int = DEFAULT_MAX_ITEMS,
+        wall_s: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._mav = mav
+        self._send = send
+        self._request_with_float = request_with_float
+        self._home_item = home_item
+        self._on_changed = on_changed
+        self._on_set_current = on_set_current
+        self._max_items = max_items
+        self._wall_s = wall_s
+        self._upload: _Upload | None = None
+        self._last_upload_count: int | None = None
+        self.items: tuple[MissionItem, ...] = ()
+        self.mission_id = 0  # bumped on every change, sent as the opaque mission id
+        self.retransmissions = 0  # item re-requests sent (for tests and logs)
+        self._handlers: dict[int, Callable[[mavlink.MAVLink_message], None]] = {
+            mavlink.MAVLINK_MSG_ID_MISSION_COUNT: self._on_count,
+            mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT: self._on_item,
+            mavlink.MAVLINK_MSG_ID_MISSION_ITEM: self._on_item,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_request_list,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_request,
+            mavlink.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_request,
+            mavlink.MAVLINK_MSG_ID_MISSION_ACK: self._on_ack,
+            mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_clear_all,
+            mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT: self._on_set_current_msg,
+        }
+
+    @property
+    def message_ids(self) -> frozenset[int]:
+        """MAVLink message ids this server handles."""
+        return frozenset(self._handlers)
+
+    @property
+    def uploading(self) -> bool:
+        """True while an upload is in progress."""
+        return self._upload is not None
+
+    def handle(self, msg: mavlink.MAVLink_message) -> None:
+        """Process one mission-protocol message addressed to the vehicle."""
+        self._handlers[msg.get_msgId()](msg)
+
+    def poll(self) -> None:
+        """Re-request the awaited item after a timeout; cancel after too many retries."""
+        upload = self._upload
+        if upload is None or self._wall_s() < upload.deadline_wall_s:
+            return
+        if upload.retries >= ITEM_RETRIES:
+            logger.warning("mission upload timed out at item %d", len(upload.items))
+            self._ack(upload.partner, mavlink.MAV_MISSION_OPERATION_CANCELLED)
+            self._upload = None
+            return
+        upload.retries += 1
+        self.retransmissions += 1
+        self._request(upload)
+
+    def stored_items(self) -> tuple[MissionItem, ...]:
+        """Items as a client downloads them (ArduPilot: a fresh home at seq 0)."""
+        if self._home_item is None:
+            return self.items
+        home = self._home_item()
+        return (home, *self.items[1:])
+
+    # -- upload -------------------------------------------------------------------------------
+
+    def _on_count(self, msg: mavlink.MAVLink_message) -> None:
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
+            self._ack(partner, mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type)
+            return
+        if msg.count > self._max_items:
+            self._ack(partner, mavlink.MAV_MISSION_NO_SPACE)
+            return
+        if msg.count == 0:
+            self._upload = None
+            self._store(())
+            self._ack(partner, mavlink.MAV_MISSION_ACCEPTED)
+            return
+        # A new MISSION_COUNT (also mid-transfer) starts the upload over.
+        self._upload = _Upload(partner=partner, count=msg.count, items=[], deadline_wall_s=0.0)
+        self._request(self._upload)
+
+    def _on_item(self, msg: mavlink.MAVLink_message) -> None:
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        upload = self._upload
+        if upload is None:
+            if self._last_upload_count is not None and msg.seq == self._last_upload_count - 1:
+                # Our final ACK was lost and the client resent the last item: ACK again.
+                self._ack(partner, mavlink.MAV_MISSION_ACCEPTED)
+            else:
+                logger.debug("mission item %d outside an upload ignored", msg.seq)
+            return
+        expected = len(upload.items)
+        if msg.seq < expected:
+            logger.debug("duplicate mission item %d ignored", msg.seq)
+            return
+        if msg.seq > expected:
+            logger.warning("mission item %d out of sequence (expected %d)", msg.seq, expected)
+            self._fail(mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            return
+        item = MissionItem.from_message(msg)
+        result = check_item(item)
+        if result != mavlink.MAV_MISSION_ACCEPTED:
+            logger.warning(
+                "mission item %d refused (frame %d, command %d): result %d",
+                item.seq,
+                item.frame,
+                item.command,
+                result,
+            )
+            self._fail(result)
+            return
+        upload.items.append(replace(item, mission_type=mavlink.MAV_MISSION_TYPE_MISSION))
+        upload.retries = 0
+        if len(upload.items) < upload.count:
+            self._request(upload)
+            return
+        self._upload = None
+        self._last_upload_count = upload.count
+        self._store(tuple(upload.items))
+        self._ack(upload.partner, mavlink.MAV_MISSION_ACCEPTED)
+        logger.info("mission of %d items uploaded", upload.count)
+
+    def _request(self, upload: _Upload) -> None:
+        seq = len(upload.items)
+        if self._request_with_float:
+            msg = self._mav.mission_request_encode(*upload.partner, seq, 0)
+        else:
+            msg = self._mav.mission_request_int_encode(*upload.partner, seq, 0)
+        self._send(msg)
+        upload.deadline_wall_s = self._wall_s() + ITEM_TIMEOUT_S
+
+    def _fail(self, result: int) -> None:
+        assert self._upload is not None
+        self._ack(self._upload.partner, result)
+        self._upload = None
+
+    def _store(self, items: tuple[MissionItem, ...]) -> None:
+        if self._home_item is not None and items:
+            items = (self._home_item(), *items[1:])
+        self.items = tuple(replace(item, current=0) for item in items)
+        self.mission_id = (self.mission_id + 1) & 0xFFFFFFFF
+        self._on_changed(self.items)
+
+    # -- download -----------------------------------------------------------------------------
+
+    def _on_request_list(self, msg: mavlink.MAVLink_message) -> None:
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
+            self._send(self._mav.mission_count_encode(*partner, 0, msg.mission_type))
+            return
+        count = len(self.stored_items())
+        self._send(self._mav.mission_count_encode(*partner, count, msg.mission_type))
+
+    def _on_request(self, msg: mavlink.MAVLink_message) -> None:
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        items = self.stored_items()
+        if msg.mission_type != mavlink.MAV_MISSION_TYPE_MISSION or not 0 <= msg.seq < len(items):
+            self._ack(partner, mavlink.MAV_MISSION_INVALID_SEQUENCE, msg.mission_type)
+            return
+        as_float = msg.get_msgId() == mavlink.MAVLINK_MSG_ID_MISSION_REQUEST
+        self._send(items[msg.seq].to_message(self._mav, partner, as_float))
+
+    def _on_ack(self, msg: mavlink.MAVLink_message) -> None:
+        # The end of a download, or a client cancelling its upload.
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self._upload is not None and self._upload.partner == partner:
+            logger.info("mission upload cancelled by the client (result %d)", msg.type)
+            self._upload = None
+
+    # -- clear and set current ----------------------------------------------------------------
+
+    def _on_clear_all(self, msg: mavlink.MAVLink_message) -> None:
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.mission_type not in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_ALL):
+            self._ack(partner, mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type)
+            return
+        self._upload = None
+        self._last_upload_count = None
+        self._store(())
+        self._ack(partner, mavlink.MAV_MISSION_ACCEPTED, msg.mission_type)
+
+    def _on_set_current_msg(self, msg: mavlink.MAVLink_message) -> None:
+        if not self._on_set_current(msg.seq):
+            logger.warning("MISSION_SET_CURRENT %d refused", msg.seq)
+
+    def _ack(
+        self,
+        partner: tuple[int, int],
+        result: int,
+        mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION,
+    ) -> None:
+        self._send(self._mav.mission_ack_encode(*partner, result, mission_type))
