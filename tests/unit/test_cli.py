@@ -1,0 +1,72 @@
+"""The real `companion` console script in a subprocess: outputs, one-line errors, exit codes."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def companion(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "companion.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_simulate_writes_summary_curves_and_figures(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    r = companion("simulate", "missions/paper.yaml", "--trials", "8", "--grid", "3",
+                  "--out", str(out), "--workers", "1")
+    assert r.returncode == 0, r.stderr
+    assert "CUM" in r.stdout and "flight dist" in r.stdout
+    with (out / "summary.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r["targets"] for r in rows} == {"fixed", "grid"}
+    assert len(rows) == 2 * 8 * 2
+    assert set(rows[0]) >= {"strategy", "reference", "long_term_rmse_m", "long_term_var_m2",
+                            "flight_distance_m", "reliability", "no_fix_fraction"}
+    with (out / "rmse_curves.csv").open() as f:
+        curves = list(csv.DictReader(f))
+    assert len(curves) == 2 * 8 * 2 * 121
+    for name in ("fig4_fixed_target_srl_vs_drl.png", "fig5_grid_rmse.png",
+                 "fig6_long_term_rmse_cdf.png"):
+        assert (out / name).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    ("mission_text", "expected"),
+    [
+        ("origin: {lat_deg: 1, lon_deg: 2}\nradio: {shadowing_sigma_db: -2}\n",
+         "ConfigError: radio.shadowing_sigma_db: must be >= 0"),
+        ("origin: {lat_deg: 1, lon_deg: 2}\nflight: {altitud_m: 10}\n",
+         "ConfigError: flight.altitud_m: unknown key"),
+        ("origin: {lat_deg: 1, lon_deg: 2\n", "invalid YAML"),
+    ],
+)
+def test_bad_mission_is_one_line_exit_2(tmp_path: Path, mission_text: str, expected: str) -> None:
+    p = tmp_path / "bad.yaml"
+    p.write_text(mission_text)
+    r = companion("simulate", str(p), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2
+    assert expected in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--sigma", "-1"], "radio.shadowing_sigma_db: must be >= 0"),
+        (["--strategies", "CUM,NOPE"], "--strategies: unknown NOPE"),
+        (["--trials", "0"], "simulation.trials: must be >= 1"),
+    ],
+)
+def test_bad_option_is_one_line_exit_2(tmp_path: Path, args: list[str], expected: str) -> None:
+    r = companion("simulate", "missions/paper.yaml", "--out", str(tmp_path / "o"), *args)
+    assert r.returncode == 2
+    assert expected in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

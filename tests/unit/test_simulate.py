@@ -1,0 +1,62 @@
+"""The Monte Carlo batch: seeded reproducibility, independence from chunking and workers, and
+agreement with a live-style one-trial-at-a-time replay of the same draws."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.config import parse_mission
+from companion.localization import History, SolverOptions, Tracker, make_strategy
+from companion.simulate import draw_ranges_m, simulate
+from companion.simulate_job import experiments
+
+MISSION = parse_mission({
+    "origin": {"lat_deg": 35.7, "lon_deg": -78.7},
+    "radio": {"shadowing_sigma_db": 1.0},
+    "simulation": {"trials": 12, "grid": 3, "targets": "grid", "seed": 4},
+})
+STRATEGIES = ("CON", "CUM", "CHLM", "CLS")
+
+
+def _run(workers: int = 1, seed: int = 4):
+    spec = experiments(MISSION, STRATEGIES)["grid"]
+    spec = type(spec)(**{**spec.__dict__, "seed": seed})
+    return simulate(spec, workers)
+
+
+def test_fixed_seed_reproduces_exactly() -> None:
+    a, b = _run(), _run()
+    for key in a.curves:
+        np.testing.assert_array_equal(a.curves[key].rmse_m, b.curves[key].rmse_m)
+
+
+def test_other_seed_differs() -> None:
+    a, c = _run(seed=4), _run(seed=5)
+    assert not np.array_equal(a.curves[("CUM", "DRL")].rmse_m, c.curves[("CUM", "DRL")].rmse_m)
+
+
+def test_two_workers_give_identical_results() -> None:
+    a, b = _run(workers=1), _run(workers=2)
+    for key in a.curves:
+        np.testing.assert_array_equal(a.curves[key].rmse_m, b.curves[key].rmse_m)
+
+
+@pytest.mark.parametrize("name", STRATEGIES)
+def test_batch_equals_trial_by_trial_replay(name: str) -> None:
+    spec = experiments(MISSION, (name,), ("DRL",))["grid"]
+    result = simulate(spec)
+    target = 4
+    ranges = draw_ranges_m(spec, target)
+    truth = spec.targets_enu_m[target]
+    sq = np.zeros(len(spec.waypoints_enu_m))
+    for trial in range(spec.trials):
+        tracker = Tracker(make_strategy(name), "DRL", SolverOptions(), (), truth[2])
+        for n in range(1, len(spec.waypoints_enu_m) + 1):
+            step = tracker.update(History(spec.waypoints_enu_m[:n], ranges[trial, :n]))
+            if not np.isnan(step.estimate_enu_m).any():
+                sq[n - 1] += np.sum((step.estimate_enu_m - truth) ** 2)
+    expected = np.sqrt(sq / spec.trials)
+    got = result.curves[(name, "DRL")].rmse_m[target]
+    covered = result.curves[(name, "DRL")].coverage[target] == 1.0
+    np.testing.assert_allclose(got[covered], expected[covered], rtol=1e-9)
