@@ -13,7 +13,7 @@ from typing import Any
 
 from companion.config import load_mission, with_overrides
 from companion.errors import CompanionError, ConfigError
-from companion.localization import REFERENCES, STRATEGIES, Reference
+from companion.localization import REFERENCES, STRATEGIES
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +49,8 @@ def _simulate(args: argparse.Namespace) -> int:
     }
     mission = with_overrides(load_mission(args.mission), overrides)
     strategies = _names(args.strategies, list(STRATEGIES), "--strategies")
-    references: tuple[Reference, ...] = tuple(  # type: ignore[assignment]
-        _names(args.references, REFERENCES, "--references"))
+    chosen = _names(args.references, REFERENCES, "--references")
+    references = tuple(r for r in REFERENCES if r in chosen)
     if args.workers < 1:
         raise ConfigError("--workers", "must be >= 1")
     with tqdm(total=1, desc="simulate", unit="chunk", disable=None, leave=False) as bar:

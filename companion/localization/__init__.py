@@ -6,7 +6,13 @@ on its own.
 
 from companion.localization.lls import BatchFix, NoFix, SolverOptions, locate_set
 from companion.localization.reference import REFERENCES, Reference
-from companion.localization.strategies import STRATEGIES, History, Selection, Strategy, make_strategy
+from companion.localization.strategies import (
+    STRATEGIES,
+    History,
+    Selection,
+    Strategy,
+    make_strategy,
+)
 from companion.localization.tracker import Tracker, TrackerStep
 
 __all__ = [

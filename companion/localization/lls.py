@@ -297,7 +297,7 @@ def _solve(system: _LinearSystem, options: SolverOptions) -> tuple[Columns, IntA
         mat = _stack_rows([[_sym(system.m, d, e) for e in range(dims)] for d in range(dims)])
         eig, vec = np.linalg.eigh(mat)
         eig_max = eig[..., -1]
-        spread_all = np.linalg.eigvalsh(_stack_rows(centred))
+        spread_all = np.asarray(np.linalg.eigvalsh(_stack_rows(centred)), dtype=np.float64)
         spread_eig, spread_max = spread_all[..., 0], spread_all[..., -1]
         safe = np.where((eig[..., 0] > 0)[..., None, None], mat, np.eye(dims))
         sol = np.linalg.solve(safe, np.stack(np.broadcast_arrays(*half_w), -1)[..., None])[..., 0]

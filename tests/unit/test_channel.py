@@ -37,5 +37,6 @@ def test_shadowing_statistics_and_seed() -> None:
 def test_readings_below_noise_floor_are_missing() -> None:
     model = PathLossModel(tx_power_dbm=0, pl0_db=40.05, noise_floor_dbm=-95.0)
     rssi = model.sample_rssi_dbm(np.array([10.0, 1e6]), np.random.default_rng(0))
-    assert np.isfinite(rssi[0]) and np.isnan(rssi[1])
+    assert np.isfinite(rssi[0])
+    assert np.isnan(rssi[1])
     assert np.isnan(model.distance_m(rssi)[1])

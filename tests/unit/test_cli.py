@@ -22,7 +22,8 @@ def test_simulate_writes_summary_curves_and_figures(tmp_path: Path) -> None:
     r = companion("simulate", "missions/paper.yaml", "--trials", "8", "--grid", "3",
                   "--out", str(out), "--workers", "1")
     assert r.returncode == 0, r.stderr
-    assert "CUM" in r.stdout and "flight dist" in r.stdout
+    assert "CUM" in r.stdout
+    assert "flight dist" in r.stdout
     with (out / "summary.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert {r["targets"] for r in rows} == {"fixed", "grid"}

@@ -15,7 +15,8 @@ ORIGIN = {"lat_deg": 35.7, "lon_deg": -78.7}
 
 def test_paper_mission_loads() -> None:
     m = load_mission(REPO / "missions" / "paper.yaml")
-    assert m.survey.width_m == 300 and m.localization.threshold_m == 20
+    assert m.survey.width_m == 300
+    assert m.localization.threshold_m == 20
     assert m.radio.channel().pl0_db == pytest.approx(40.05, abs=0.01)
 
 
@@ -65,5 +66,5 @@ def test_missing_file(tmp_path: Path) -> None:
 def test_overrides_are_validated() -> None:
     m = parse_mission({"origin": ORIGIN})
     assert with_overrides(m, {"radio.shadowing_sigma_db": 4}).radio.shadowing_sigma_db == 4
-    with pytest.raises(ConfigError, match="flight.altitude_m: must be > 0"):
+    with pytest.raises(ConfigError, match=r"flight\.altitude_m: must be > 0"):
         with_overrides(m, {"flight.altitude_m": -3})

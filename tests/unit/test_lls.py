@@ -91,7 +91,8 @@ def test_horizontal_range_is_clipped_when_range_below_height() -> None:
     anchors = np.array([[0.0, 0, 50], [100, 0, 50], [0, 100, 50]])
     fix, _ = locate_set(anchors, np.array([10.0, 120.0, 120.0]), np.array(0), 0.0,
                         SolverOptions())
-    assert fix.ok and np.isfinite(fix.position_enu_m).all()
+    assert fix.ok
+    assert np.isfinite(fix.position_enu_m).all()
 
 
 def test_3d_solve_when_altitudes_spread() -> None:

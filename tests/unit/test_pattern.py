@@ -56,8 +56,10 @@ def test_uneven_spacing_is_evened_out_not_exceeded() -> None:
     wp = parallel_track_enu_m(area, 10.0)
     xs = np.unique(wp[:, 0].round(9))
     ys = np.unique(wp[:, 1].round(9))
-    assert len(xs) == 4 and np.diff(xs).max() <= 40  # 0, 33.3, 66.7, 100
-    assert len(ys) == 4 and ys[-1] == 45
+    assert len(xs) == 4
+    assert np.diff(xs).max() <= 40
+    assert len(ys) == 4
+    assert ys[-1] == 45
 
 
 def test_target_grid() -> None:

@@ -157,7 +157,8 @@ def test_estimate_is_held_through_a_no_fix(lawnmower: np.ndarray) -> None:
     ranges = np.linalg.norm(lawnmower - OFF_LINE_TARGET, axis=1)
     steps = _fly("CON", "SRL", lawnmower, ranges)
     held = [s for s in steps[12:] if not s.fix.ok]
-    assert held and all(s.held for s in held)
+    assert held
+    assert all(s.held for s in held)
     for s in held:
         np.testing.assert_allclose(s.estimate_enu_m, OFF_LINE_TARGET, atol=1e-6)
 

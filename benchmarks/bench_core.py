@@ -1,0 +1,114 @@
+"""Speed and memory of the localization core, printed as figures (not a timed test).
+
+    python benchmarks/bench_core.py [--trials 1000] [--workers 2]
+
+1. The full paper run: 11 x 11 targets x trials x 121 waypoints x every strategy x SRL and DRL,
+   through `companion.simulate` (goal: under 60 s on 2 cores, peak memory under 2 GB).
+2. The batched solver against a straightforward per-estimate `np.linalg.lstsq` loop on the same
+   anchor sets, both measured in this run (goal: >= 50x).
+3. LLS-CUM's update cost at N = 100 and N = 10,000 anchors (goal: ratio <= 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+
+import numpy as np
+
+from companion.config import load_mission, with_overrides
+from companion.localization import (
+    REFERENCES,
+    STRATEGIES,
+    History,
+    SolverOptions,
+    Tracker,
+    make_strategy,
+)
+from companion.simulate import draw_ranges_m, simulate
+from companion.simulate_job import experiments
+
+
+def full_run(trials: int, workers: int) -> None:
+    mission = with_overrides(load_mission("missions/paper.yaml"),
+                             {"simulation.trials": trials, "simulation.targets": "grid"})
+    spec = experiments(mission, tuple(STRATEGIES), REFERENCES)["grid"]
+    t0 = time.perf_counter()
+    simulate(spec, workers)
+    elapsed = time.perf_counter() - t0
+    estimates = len(spec.targets_enu_m) * trials * len(spec.waypoints_enu_m) * len(spec.keys)
+    peak_mb = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                  resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
+    print(f"full paper run: {len(spec.targets_enu_m)} targets x {trials} trials x "
+          f"{len(spec.waypoints_enu_m)} waypoints x {len(spec.keys)} strategy-references")
+    print(f"  {elapsed:.1f} s wall with {workers} workers, {estimates / elapsed:,.0f} estimates/s, "
+          f"peak memory of one process {peak_mb:,.0f} MB")
+    return estimates / elapsed
+
+
+def batched_vs_loop(trials: int) -> None:
+    """Per-estimate cost of the tracker batch against explicit A, b and np.linalg.lstsq."""
+    mission = with_overrides(load_mission("missions/paper.yaml"),
+                             {"simulation.trials": trials, "simulation.targets": "grid"})
+    spec = experiments(mission, ("CHLM",), ("DRL",))["grid"]
+    wp = spec.waypoints_enu_m
+    ranges = np.stack([draw_ranges_m(spec, t) for t in range(8)])  # 8 targets x trials
+    t0 = time.perf_counter()
+    tracker = Tracker(make_strategy("CHLM"), "DRL", SolverOptions(), ranges.shape[:2], 0.0)
+    selections = []
+    for n in range(1, len(wp) + 1):
+        step = tracker.update(History(wp[:n], ranges[..., :n]))
+        selections.append(step.selection)
+    batched = (time.perf_counter() - t0) / (ranges.shape[0] * ranges.shape[1] * len(wp))
+    # the straightforward way: one estimate at a time, A and b of eqs. (6)-(7), lstsq
+    flat = ranges.reshape(-1, len(wp))
+    sample = [(i, n) for i in range(0, len(flat), max(1, len(flat) // 40)) for n in range(3, 121)]
+    t0 = time.perf_counter()
+    for i, n in sample:
+        sel = selections[n - 1]
+        idx = np.arange(n) if sel is None or sel.indices is None else sel.indices
+        d = flat[i, idx]
+        p = wp[idx, :2]
+        h2 = d**2 - wp[idx, 2] ** 2
+        r = int(np.argmin(d))
+        rows = np.arange(len(idx)) != r
+        a = 2 * (p[rows] - p[r])
+        b = h2[r] - h2[rows] + (p[rows] ** 2).sum(1) - (p[r] ** 2).sum()
+        np.linalg.lstsq(a, b, rcond=None)
+    loop = (time.perf_counter() - t0) / len(sample)
+    print(f"batched solver: {1e6 * batched:.2f} us/estimate; per-estimate lstsq loop: "
+          f"{1e6 * loop:.1f} us/estimate; speed-up {loop / batched:.0f}x (goal >= 50x)")
+
+
+def cum_update_cost() -> None:
+    """Seconds per LLS-CUM update around N = 100 and N = 10,000 (a live flight, batch ())."""
+    rng = np.random.default_rng(0)
+    n_total = 10_100
+    track = [*np.cumsum(rng.normal(0, 5, (n_total, 3)), axis=0), 0, 0, 30]
+    ranges = np.linalg.norm(track - [50, 80, 0], axis=1) * rng.uniform(0.9, 1.1, n_total)
+    tracker = Tracker(make_strategy("CUM"), "DRL", SolverOptions(), (), 0.0)
+    cost = {}
+    for n in range(1, n_total + 1):
+        t0 = time.perf_counter()
+        tracker.update(History(track[:n], ranges[:n]))
+        dt = time.perf_counter() - t0
+        for mark in (100, 10_000):
+            if mark <= n < mark + 100:
+                cost[mark] = cost.get(mark, 0.0) + dt / 100
+    print(f"CUM update: {1e6 * cost[100]:.0f} us at N = 100, {1e6 * cost[10_000]:.0f} us at "
+          f"N = 10,000, ratio {cost[10_000] / cost[100]:.2f} (goal <= 2)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--trials", type=int, default=1000)
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    cum_update_cost()
+    batched_vs_loop(min(args.trials, 200))
+    full_run(args.trials, args.workers)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,48 @@
+"""Fixtures for flying sitl_stub with the real MAVSDK library over loopback UDP.
+
+Every test gets its own free UDP port, so tests cannot collide.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator, Callable
+
+import pytest
+from sitl_helpers import HOME, free_udp_port
+
+from sitl_stub import SitlStub, StubConfig, VehicleConfig
+
+
+@pytest.fixture
+def port() -> int:
+    """A free UDP port for this test's MAVSDK (or pymavlink) client to listen on."""
+    return free_udp_port()
+
+
+@pytest.fixture
+async def start_stub() -> AsyncIterator[Callable[..., object]]:
+    """Start in-process stubs: ``await start_stub(port, profile=PX4, speedup=50, ...)``.
+
+    Keyword arguments other than ``speedup`` and ``faults`` go to VehicleConfig. All stubs are
+    stopped when the test ends.
+    """
+    stubs: list[SitlStub] = []
+
+    async def start(port: int, *, speedup: float = 50.0, faults=None, **vehicle) -> SitlStub:
+        vehicle.setdefault("home", HOME)
+        config = StubConfig(
+            vehicle=VehicleConfig(**vehicle),
+            connect=f"udpout:127.0.0.1:{port}",
+            speedup=speedup,
+            **({"faults": faults} if faults is not None else {}),
+        )
+        stub = SitlStub(config)
+        await stub.start()
+        stubs.append(stub)
+        return stub
+
+    try:
+        yield start
+    finally:
+        for stub in stubs:
+            await stub.stop()

@@ -1,0 +1,149 @@
+"""Helpers for flying sitl_stub with the real MAVSDK library over loopback UDP.
+
+The 121-waypoint lawnmower generator here is a stand-in until the companion's planner exists.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+from collections.abc import AsyncIterator, Iterator
+from contextlib import asynccontextmanager, contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.mission import MissionItem, MissionPlan
+
+from sitl_stub import GeoPoint
+from sitl_stub.kinematics import LocalFrame
+
+HOME = GeoPoint(lat_deg=35.7275, lon_deg=-78.6960, alt_amsl_m=0.0)
+REPO_ROOT = Path(__file__).resolve().parents[2]
+CONFORMANCE_SCRIPT = REPO_ROOT.parent / "shared" / "conformance" / "mavsdk_mission_flight.py"
+CONNECT_TIMEOUT_S = 10.0
+HEALTH_TIMEOUT_S = 20.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Waypoint:
+    """A survey waypoint: WGS84 degrees, altitude in metres relative to home."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_rel_m: float
+
+
+def lawnmower(
+    home: GeoPoint = HOME,
+    *,
+    width_m: float = 300.0,
+    height_m: float = 300.0,
+    track_spacing_m: float = 30.0,
+    waypoint_spacing_m: float = 30.0,
+    alt_rel_m: float = 20.0,
+) -> list[Waypoint]:
+    """Boustrophedon survey centred on ``home``: north-south tracks stepping east.
+
+    300 x 300 m with 30 m spacing gives 11 tracks of 11 waypoints (121 in all).
+    """
+    frame = LocalFrame(home)
+    n_tracks = round(width_m / track_spacing_m) + 1
+    n_points = round(height_m / waypoint_spacing_m) + 1
+    points = []
+    for track in range(n_tracks):
+        east_m = -width_m / 2 + track * track_spacing_m
+        rows = range(n_points) if track % 2 == 0 else reversed(range(n_points))
+        for row in rows:
+            north_m = -height_m / 2 + row * waypoint_spacing_m
+            geo = frame.to_geo(east_m, north_m, 0.0)
+            points.append(Waypoint(lat_deg=geo.lat_deg, lon_deg=geo.lon_deg, alt_rel_m=alt_rel_m))
+    return points
+
+
+def mission_plan(
+    waypoints: list[Waypoint], *, speed_m_s: float = 10.0, acceptance_radius_m: float = 2.0
+) -> MissionPlan:
+    """A MAVSDK MissionPlan flying through every waypoint."""
+    items = [
+        MissionItem(
+            latitude_deg=wp.lat_deg,
+            longitude_deg=wp.lon_deg,
+            relative_altitude_m=wp.alt_rel_m,
+            speed_m_s=speed_m_s,
+            is_fly_through=True,
+            gimbal_pitch_deg=math.nan,
+            gimbal_yaw_deg=math.nan,
+            camera_action=MissionItem.CameraAction.NONE,
+            loiter_time_s=math.nan,
+            camera_photo_interval_s=math.nan,
+            acceptance_radius_m=acceptance_radius_m,
+            yaw_deg=math.nan,
+            camera_photo_distance_m=math.nan,
+            vehicle_action=MissionItem.VehicleAction.NONE,
+        )
+        for wp in waypoints
+    ]
+    return MissionPlan(items)
+
+
+def distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
+    """Flat-earth horizontal distance in metres (fine over a few km)."""
+    frame = LocalFrame(GeoPoint(lat_deg=lat1_deg, lon_deg=lon1_deg, alt_amsl_m=0.0))
+    east_m, north_m, _ = frame.to_enu(lat2_deg, lon2_deg, 0.0)
+    return math.hypot(east_m, north_m)
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nothing is bound to right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@asynccontextmanager
+async def mavsdk_autopilot(port: int) -> AsyncIterator[object]:
+    """Connect MAVSDK as a ground station listening on ``port``; yield the autopilot System."""
+    config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    async with Mavsdk(config) as mavsdk:
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await mavsdk.first_autopilot(timeout_s=CONNECT_TIMEOUT_S)
+        assert system is not None, f"no autopilot on udp port {port}"
+        yield system
+
+
+async def wait_healthy(telemetry: object) -> None:
+    """Wait until MAVSDK reports global position, home and armable."""
+    async with asyncio.timeout(HEALTH_TIMEOUT_S):
+        async for health in telemetry.subscribe_health():
+            if health.is_global_position_ok and health.is_home_position_ok and health.is_armable:
+                return
+
+
+@contextmanager
+def stub_process(log_path: Path, *args: str) -> Iterator[subprocess.Popen[bytes]]:
+    """Run ``python -m sitl_stub ARGS`` (output to ``log_path``); stop it with SIGINT."""
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    with log_path.open("wb") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sitl_stub", *args],
+            cwd=REPO_ROOT,
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
+        try:
+            yield proc
+        finally:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(timeout=10)
