@@ -28,6 +28,7 @@ from companion.localization import (
     Tracker,
     make_strategy,
 )
+from companion.localization.tracker import reference_matters
 from companion.localization.metrics import rmse_m
 from companion.mission import flight_distance_m
 
@@ -103,19 +104,28 @@ def _simulate_chunk(spec: SimulationSpec, targets: list[int]) -> _ChunkSums:
     n_wp = len(spec.waypoints_enu_m)
     sums = _ChunkSums(missing_readings=int(np.isnan(ranges).sum()))
     for key in spec.keys:
-        tracker = Tracker(make_strategy(key[0]), key[1], spec.solver, ranges.shape[:2],
+        strategy = make_strategy(key[0])
+        shared = (key[0], "SRL" if key[1] == "DRL" else "DRL")
+        if shared in sums.no_fix and not reference_matters(strategy, spec.solver):
+            # SRL and DRL are the same estimator here (three-anchor sets): reuse the result
+            sums.squared_error_m2[key] = sums.squared_error_m2[shared]
+            sums.estimates[key] = sums.estimates[shared]
+            sums.no_fix[key] = sums.no_fix[shared]
+            continue
+        tracker = Tracker(strategy, key[1], spec.solver, ranges.shape[:2],
                           spec.targets_enu_m[targets][:, None, 2])
         sq = np.zeros((len(targets), n_wp))
         count = np.zeros((len(targets), n_wp), dtype=np.int64)
         no_fix = 0
         for n in range(1, n_wp + 1):
             step = tracker.update(History(spec.waypoints_enu_m[:n], ranges[..., :n]))
-            err_sq = np.sum((step.estimate_enu_m - truth) ** 2, axis=-1)
+            offset = step.estimate_enu_m - truth
+            err_sq = offset[..., 0] ** 2 + offset[..., 1] ** 2 + offset[..., 2] ** 2
             has = ~np.isnan(err_sq)
             sq[:, n - 1] = np.where(has, err_sq, 0.0).sum(axis=-1)
             count[:, n - 1] = has.sum(axis=-1)
             if n >= 3:
-                no_fix += int((~step.fix.ok).sum())
+                no_fix += int(np.count_nonzero(step.fix.no_fix))
         sums.squared_error_m2[key], sums.estimates[key], sums.no_fix[key] = sq, count, no_fix
     return sums
 

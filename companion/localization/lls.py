@@ -102,12 +102,14 @@ def locate_set(
     reference: IntArray,
     target_up_m: npt.ArrayLike,
     options: SolverOptions,
-) -> tuple[BatchFix, FloatArray]:
+    with_residual: bool = True,
+) -> tuple[BatchFix, FloatArray | None]:
     """LLS on a small anchor set per batch element (eqs. 4-8) and its relative residual (eq. 10).
 
     ``anchors_enu_m`` is (S, 3) shared by the batch or (..., S, 3); ``ranges_m`` (..., S) holds
     NaN for a missing reading, which voids the set's fix; ``reference`` (...) indexes the set.
-    The residual is +inf where there is no fix, so that a set with a fix wins any comparison.
+    The residual (None unless ``with_residual``) is +inf where there is no fix, so that a set
+    with a fix wins any comparison.
     """
     batch = ranges_m.shape[:-1]
     z_t = np.broadcast_to(np.asarray(target_up_m, dtype=float), batch)
@@ -124,7 +126,7 @@ def locate_set(
     h_sq = horizontal_range_sq_m2(rho, cols[2], z_t)
     system = _LinearSystem.of_rows(cols[:2], h_sq, ref_enu[:2], pick(ref, h_sq))
     delta, no_fix, spread = _solve(system, options)
-    residual = system.relative_residual(delta, ref_enu[:2])
+    residual = system.relative_residual(delta, ref_enu[:2]) if with_residual else None
     position = [r + d for r, d in zip(ref_enu[:2], delta, strict=True)]
     position.append(z_t)
     if needs_3d(anchors_enu_m[..., 2], options):
@@ -133,11 +135,14 @@ def locate_set(
         use_3d = (no_fix3 == NoFix.FIX)
         position = [np.where(use_3d, r + d, p) for r, d, p in zip(ref_enu, delta3, position,
                                                                  strict=True)]
-        residual = np.where(use_3d, system3.relative_residual(delta3, ref_enu), residual)
+        if residual is not None:
+            residual = np.where(use_3d, system3.relative_residual(delta3, ref_enu), residual)
         no_fix = np.where(use_3d, NoFix.FIX, no_fix)
         spread = np.where(use_3d, spread3, spread)
     no_fix = np.where(missing, NoFix.MISSING_READING, no_fix).astype(np.int64)
     fix = _batch_fix(position, np.broadcast_to(no_fix, batch), np.broadcast_to(spread, batch))
+    if residual is None:
+        return fix, None
     return fix, np.where(fix.ok & np.isfinite(residual), residual, np.inf)
 
 

@@ -82,6 +82,8 @@ class Strategy(ABC):
     name: ClassVar[str]
     cumulative: ClassVar[bool] = False
     """True when the strategy selects every anchor so far (solved from running sums)."""
+    set_size: ClassVar[int | None] = 3
+    """Anchors in every set, or None when it varies."""
 
     def start(self, batch_shape: tuple[int, ...], options: SolverOptions) -> None:  # noqa: B027
         """Reset any state before a new flight (``batch_shape`` of the ranges, without n)."""
@@ -170,6 +172,7 @@ class Cum(Strategy):
 
     name = "CUM"
     cumulative = True
+    set_size = None
 
     def select(self, history: History, solve: SetSolver) -> Selection | None:
         return Selection(None) if history.n >= 3 else None
@@ -212,6 +215,7 @@ class Chlm(Strategy):
     """LLS-CHLM: 3 to 5 vertices of the convex hull of the flown (horizontal) trajectory."""
 
     name = "CHLM"
+    set_size = None
     max_vertices: ClassVar[int] = 5
 
     def start(self, batch_shape: tuple[int, ...], options: SolverOptions) -> None:

@@ -71,7 +71,7 @@ class Tracker:
             raise ValueError(f"update expects anchor {self._n}, got a history of {history.n}")
         self._n = history.n
         self._accumulate(history)
-        selection = self.strategy.select(history, lambda idx: self._solve_set(history, idx))
+        selection = self.strategy.select(history, lambda idx: self._solve_set(history, idx, True))
         if selection is None:
             fix = _no_fix(self.batch_shape, NoFix.TOO_FEW_ANCHORS)
         elif selection.fix is not None:
@@ -79,24 +79,25 @@ class Tracker:
         elif selection.indices is None:
             fix = self._solve_cumulative(history)
         else:
-            fix, _ = self._solve_set(history, selection.indices)
+            fix, _ = self._solve_set(history, selection.indices, False)
         held = ~fix.ok
         self._estimate = np.where(held[..., None], self._estimate, fix.position_enu_m)
         return TrackerStep(fix, self._estimate.copy(), held, selection)
 
-    def _solve_set(self, history: History, indices: IntArray) -> tuple[BatchFix, FloatArray]:
-        """Eq. (8) on the anchors ``indices`` (S,) or (..., S) and their residual (eq. 10)."""
+    def _solve_set(
+        self, history: History, indices: IntArray, with_residual: bool
+    ) -> tuple[BatchFix, FloatArray]:
+        """Eq. (8) on the anchors ``indices`` (S,) or (..., S), and their residual (eq. 10)."""
         anchors = history.positions_enu_m[indices]
         if indices.ndim == 1:
             ranges = history.ranges_m[..., indices]
         else:
             ranges = gather(history.ranges_m, indices)
-        # Three anchors make the horizontal system exactly determined: every reference gives the
-        # same solution, so DRL's per-element reference is only needed for larger sets (or for
-        # the min-norm fallback, which is taken about the reference).
-        exact = indices.shape[-1] == 3 and self.options.degenerate == "no_fix"
-        ref = reference_in_set(indices, ranges, "SRL" if exact else self.reference)
-        return locate_set(anchors, ranges, ref, self.target_up_m, self.options)
+        rule = self.reference if reference_matters(self.strategy, self.options) else "SRL"
+        ref = reference_in_set(indices, ranges, rule)
+        fix, residual = locate_set(anchors, ranges, ref, self.target_up_m, self.options,
+                                   with_residual)
+        return fix, np.full(fix.no_fix.shape, np.inf) if residual is None else residual
 
     def _accumulate(self, history: History) -> None:
         """Running sums and running reference of every anchor so far (only LLS-CUM needs them)."""
@@ -119,6 +120,15 @@ class Tracker:
         ref_enu = history.positions_enu_m[np.where(has_ref, self._ref_index, 0)]
         ref_range = np.where(has_ref, self._ref_range, 0.0)
         return self._sums.locate(ref_enu, ref_range, self.options)
+
+
+def reference_matters(strategy: Strategy, options: SolverOptions) -> bool:
+    """Whether SRL and DRL can give different estimates for ``strategy``.
+
+    Three anchors make the horizontal system exactly determined: every reference gives the same
+    solution. Only larger sets, and the min-norm fallback (taken about the reference), differ.
+    """
+    return strategy.set_size != 3 or options.degenerate != "no_fix"
 
 
 def _no_fix(batch_shape: tuple[int, ...], reason: NoFix) -> BatchFix:
