@@ -172,6 +172,7 @@ class Vehicle:
             self._handlers[msg_id] = self.mission.handle
         for msg_id in self.params.message_ids:
             self._handlers[msg_id] = self.params.handle
+        self._ignored_ids: set[int] = set()
         self._commands: dict[int, Callable[[Command], int]] = {
             mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
             mavlink.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
@@ -248,6 +249,9 @@ class Vehicle:
         handler = self._handlers.get(msg.get_msgId())
         if handler is not None:
             handler(msg)
+        elif msg.get_msgId() not in self._ignored_ids:
+            self._ignored_ids.add(msg.get_msgId())
+            logger.debug("sys %d ignores %s", self.config.system_id, msg.get_type())
 
     def _on_command_long(self, msg: mavlink.MAVLink_message) -> None:
         params = (
@@ -281,8 +285,7 @@ class Vehicle:
     def _run_command(self, cmd: Command) -> None:
         handler = self._commands.get(cmd.command)
         result = mavlink.MAV_RESULT_UNSUPPORTED if handler is None else handler(cmd)
-        if handler is None:
-            logger.debug("command %d unsupported", cmd.command)
+        logger.debug("sys %d command %d -> result %d", self.config.system_id, cmd.command, result)
         self._send(self._mav.command_ack_encode(cmd.command, result, 0, 0, *cmd.source))
         # Messages requested by command follow their ACK.
         if result == mavlink.MAV_RESULT_ACCEPTED and cmd.command in _REQUESTS:

@@ -29,9 +29,12 @@ async def test_mavsdk_sees_px4_autopilot(start_stub, port):
     assert stub.vehicle.home is not None
 
 
-async def fly_and_track(system, waypoints, timeout_s: float):
-    """Start the uploaded mission; return (positions, progress events with position index)."""
-    mission, telemetry = MissionAsync(system), TelemetryAsync(system)
+async def fly_and_track(system, mission, telemetry, waypoints, timeout_s: float):
+    """Start the uploaded mission; return (positions, progress events with position index).
+
+    ``mission`` must be the MissionAsync that uploaded: a second MissionAsync on the same system
+    gets no progress from MAVSDK.
+    """
     positions = []
     reached = []  # (progress.current, index of the newest position when it arrived)
 
@@ -40,10 +43,8 @@ async def fly_and_track(system, waypoints, timeout_s: float):
             positions.append((pos.latitude_deg, pos.longitude_deg, pos.relative_altitude_m))
 
     async def track_progress():
-        print("TRACK START", flush=True)
         last = 0
         async for progress in mission.subscribe_mission_progress():
-            print("PROG", progress.current, progress.total, len(positions), flush=True)
             if progress.current > last:
                 reached.append((progress.current, len(positions) - 1))
                 last = progress.current
@@ -53,9 +54,7 @@ async def fly_and_track(system, waypoints, timeout_s: float):
     async with asyncio.timeout(timeout_s), asyncio.TaskGroup() as tg:
         pos_task = tg.create_task(track_positions())
         progress_task = tg.create_task(track_progress())
-        print("ARMING", flush=True)
         await ActionAsync(system).arm()
-        print("ARMED", flush=True)
         await mission.start_mission()
         await progress_task
         pos_task.cancel()
@@ -79,8 +78,8 @@ async def test_121_waypoint_survey_uploads_downloads_and_flies(start_stub, port)
     assert len(waypoints) == 121
     plan = mission_plan(waypoints, acceptance_radius_m=ACCEPTANCE_RADIUS_M)
     async with mavsdk_autopilot(port) as system:
-        mission = MissionAsync(system)
-        await wait_healthy(TelemetryAsync(system))
+        mission, telemetry = MissionAsync(system), TelemetryAsync(system)
+        await wait_healthy(telemetry)
         await mission.set_return_to_launch_after_mission(False)
         async with asyncio.timeout(30):
             await mission.upload_mission(plan)
@@ -95,7 +94,9 @@ async def test_121_waypoint_survey_uploads_downloads_and_flies(start_stub, port)
             assert got.is_fly_through == sent.is_fly_through
 
         t0 = time.monotonic()
-        positions, reached = await fly_and_track(system, waypoints, MISSION_WALL_LIMIT_S)
+        positions, reached = await fly_and_track(
+            system, mission, telemetry, waypoints, MISSION_WALL_LIMIT_S
+        )
         wall_s = time.monotonic() - t0
         assert await mission.is_mission_finished()
     assert wall_s < MISSION_WALL_LIMIT_S
