@@ -28,8 +28,8 @@ from companion.localization import (
     Tracker,
     make_strategy,
 )
-from companion.localization.tracker import reference_matters
 from companion.localization.metrics import rmse_m
+from companion.localization.tracker import reference_matters
 from companion.mission import flight_distance_m
 
 FloatArray = npt.NDArray[np.float64]
