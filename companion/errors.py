@@ -7,7 +7,7 @@ the one place that catches it, prints ``TypeName: message`` on one line and exit
 
     CompanionError
     ├── ConfigError            a mission/sweep file or a command-line value is invalid (exit 2)
-    └── LocalizationError      the localization core was called with inconsistent arrays
+    └── FieldLogError          a field log cannot be written or read
 """
 
 from __future__ import annotations
@@ -30,5 +30,5 @@ class ConfigError(CompanionError):
         self.problem = problem
 
 
-class LocalizationError(CompanionError):
-    """Arrays handed to the localization core do not fit together (a programming error)."""
+class FieldLogError(CompanionError):
+    """A field log cannot be read (missing, no header, unknown schema) or is closed."""

@@ -1,0 +1,186 @@
+"""Field logs: JSON Lines, one typed record per line, written crash-safe and read tolerantly.
+
+Schema (version 1; docs/fieldlog.md describes every field). Each line is a JSON object with a
+``kind``:
+
+- ``header`` (first line): ``schema_version``, ``tool_version``, ``started_utc``, ``mission``
+  (the validated mission file as a mapping), ``origin`` (lat_deg, lon_deg, alt_m).
+- ``measurement``: one RSSI reading paired with the vehicle position of that moment.
+- ``estimate``: one strategy x reference estimate after a measurement.
+- ``event``: something that happened (connected, uploaded, armed, threshold_reached, ...).
+
+The writer flushes and fsyncs every record, so a process killed at any moment leaves a log that
+is valid up to its last complete line; it never swallows an ``OSError``. The reader skips and
+counts damaged lines (not JSON, no kind, a truncated last line) instead of failing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from companion.errors import FieldLogError
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True, kw_only=True)
+class Measurement:
+    """An RSSI reading at a waypoint arrival. Position in WGS84 and mission ENU metres;
+    ``t_mono_s`` from the companion's monotonic clock, ``t_utc`` ISO 8601."""
+
+    waypoint_index: int
+    t_mono_s: float
+    t_utc: str
+    lat_deg: float
+    lon_deg: float
+    alt_rel_m: float
+    east_m: float
+    north_m: float
+    up_m: float
+    rssi_dbm: float
+    range_m: float
+    samples: int
+    flight_distance_m: float
+    true_range_m: float | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class Estimate:
+    """One strategy x reference estimate after measurement ``measurement_index`` (0-based in
+    the log). ``ok`` False means no fix (``no_fix`` names why) and no position."""
+
+    measurement_index: int
+    strategy: str
+    reference: str
+    primary: bool
+    ok: bool
+    held: bool
+    no_fix: str | None
+    east_m: float | None
+    north_m: float | None
+    up_m: float | None
+    lat_deg: float | None
+    lon_deg: float | None
+    predicted_error_m: float | None = None
+    true_error_m: float | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class Event:
+    """Something that happened during the flight; ``detail`` holds its data."""
+
+    name: str
+    t_mono_s: float
+    t_utc: str
+    detail: dict[str, Any] = field(default_factory=dict)
+
+
+_KINDS: dict[str, type] = {"measurement": Measurement, "estimate": Estimate, "event": Event}
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe value: NaN and inf become null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    return value
+
+
+class FieldLogWriter:
+    """Appends records to a new field log; use as a context manager.
+
+    Every record is one line, flushed and fsynced before :meth:`write` returns.
+    """
+
+    def __init__(self, path: str | Path, header: dict[str, Any]) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[str] | None = self.path.open("x", encoding="utf-8")
+        self._write_line({"kind": "header", "schema_version": SCHEMA_VERSION, **header})
+
+    def write(self, record: Measurement | Estimate | Event) -> None:
+        """Append one record durably."""
+        kind = next(k for k, cls in _KINDS.items() if isinstance(record, cls))
+        self._write_line({"kind": kind, **asdict(record)})
+
+    def _write_line(self, data: dict[str, Any]) -> None:
+        if self._file is None:
+            raise FieldLogError(f"{self.path}: the log is closed")
+        self._file.write(json.dumps(_clean(data), separators=(",", ":")) + "\n")
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        """Close the file (idempotent)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self) -> FieldLogWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class FieldLog:
+    """A field log as read: its header, records by kind, and how many lines were damaged."""
+
+    path: Path
+    header: dict[str, Any]
+    measurements: list[Measurement]
+    estimates: list[Estimate]
+    events: list[Event]
+    damaged_lines: int
+    damaged_line_numbers: tuple[int, ...]
+
+
+def read_field_log(path: str | Path) -> FieldLog:
+    """Read a field log, skipping and counting damaged lines.
+
+    Raises FieldLogError when the file cannot be read, has no header, or has a schema version
+    this reader does not know.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8", errors="replace")
+    except OSError as e:
+        raise FieldLogError(f"{p}: cannot read the field log ({e.strerror})") from None
+    header: dict[str, Any] | None = None
+    records: dict[str, list[Any]] = {k: [] for k in _KINDS}
+    damaged: list[int] = []
+    lines = text.split("\n")
+    complete = lines[:-1] if not text.endswith("\n") else lines
+    if not text.endswith("\n") and lines[-1].strip():
+        damaged.append(len(lines))  # truncated last line: the writer was killed mid-line
+    for number, line in enumerate(complete, start=1):
+        if not line.strip():
+            continue
+        try:
+            data = json.loads(line)
+            kind = data.pop("kind")
+            if kind == "header" and header is None:
+                header = data
+            else:
+                records[kind].append(_KINDS[kind](**data))
+        except (ValueError, KeyError, TypeError, AttributeError):
+            damaged.append(number)
+    if header is None:
+        raise FieldLogError(f"{p}: not a field log (no header line)")
+    version = header.get("schema_version")
+    if version != SCHEMA_VERSION:
+        raise FieldLogError(f"{p}: schema_version {version!r} is not supported "
+                            f"(this companion reads version {SCHEMA_VERSION})")
+    return FieldLog(p, header, records["measurement"], records["estimate"], records["event"],
+                    len(damaged), tuple(sorted(damaged)))
