@@ -285,7 +285,9 @@ class Vehicle:
     def _run_command(self, cmd: Command) -> None:
         handler = self._commands.get(cmd.command)
         result = mavlink.MAV_RESULT_UNSUPPORTED if handler is None else handler(cmd)
-        logger.debug("sys %d command %d -> result %d", self.config.system_id, cmd.command, result)
+        logger.debug(
+            "sys %d command %d %s -> result %d", self.config.system_id, cmd.command, cmd.params, result
+        )
         self._send(self._mav.command_ack_encode(cmd.command, result, 0, 0, *cmd.source))
         # Messages requested by command follow their ACK.
         if result == mavlink.MAV_RESULT_ACCEPTED and cmd.command in _REQUESTS:

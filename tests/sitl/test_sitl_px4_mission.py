@@ -15,6 +15,10 @@ from sitl_stub import PX4
 
 pytestmark = pytest.mark.sitl
 
+# MAVSDK delivers position and progress callbacks on different threads, so their relative order
+# is not exact: look for the closest approach among the positions around each progress event.
+WINDOW = 10
+
 MISSION_WALL_LIMIT_S = 60.0
 ACCEPTANCE_RADIUS_M = 2.0
 
@@ -66,10 +70,10 @@ def assert_passed_every_waypoint(waypoints, positions, reached, radius_m):
     assert currents == list(range(1, len(waypoints) + 1)), "progress must run 1..N"
     for current, newest in reached:
         wp = waypoints[current - 1]
-        window = positions[max(0, newest - 3) : newest + 1]
-        closest_m = min(distance_m(wp.lat_deg, wp.lon_deg, lat, lon) for lat, lon, _ in window)
+        window = positions[max(0, newest - WINDOW) : newest + WINDOW + 1]
+        closest_m = min(distance_m(wp.lat_deg, wp.lon_deg, la, lo) for la, lo, _ in window)
         assert closest_m <= radius_m + 0.5, f"item {current - 1}: closest {closest_m:.1f} m"
-        assert abs(window[-1][2] - wp.alt_rel_m) < 1.5
+        assert min(abs(alt - wp.alt_rel_m) for *_, alt in window) < 1.0
 
 
 async def test_121_waypoint_survey_uploads_downloads_and_flies(start_stub, port):

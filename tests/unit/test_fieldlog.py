@@ -87,7 +87,8 @@ import sys, itertools
 from companion.fieldlog import FieldLogWriter, Event
 with FieldLogWriter(sys.argv[1], {"tool_version": "test"}) as log:
     for i in itertools.count():
-        log.write(Event(name="tick", t_mono_s=float(i), t_utc="x", detail={"i": i, "pad": "x" * 500}))
+        detail = {"i": i, "pad": "x" * 500}
+        log.write(Event(name="tick", t_mono_s=float(i), t_utc="x", detail=detail))
         if i == 20:
             print("ready", flush=True)
 """
