@@ -8,9 +8,18 @@ from __future__ import annotations
 from collections.abc import AsyncIterator, Callable
 
 import pytest
+from mavsdk import LogLevel, log_subscribe
 from sitl_helpers import HOME, free_udp_port
 
 from sitl_stub import SitlStub, StubConfig, VehicleConfig
+
+
+def _quiet_mavsdk(level: LogLevel, _msg: str, _file: str, _line: int) -> bool:
+    """Keep MAVSDK's warnings and errors, drop its debug chatter (True = handled)."""
+    return level < LogLevel.WARN
+
+
+log_subscribe(_quiet_mavsdk)
 
 
 @pytest.fixture
