@@ -286,7 +286,11 @@ class Vehicle:
         handler = self._commands.get(cmd.command)
         result = mavlink.MAV_RESULT_UNSUPPORTED if handler is None else handler(cmd)
         logger.debug(
-            "sys %d command %d %s -> result %d", self.config.system_id, cmd.command, cmd.params, result
+            "sys %d command %d %s -> result %d",
+            self.config.system_id,
+            cmd.command,
+            cmd.params,
+            result,
         )
         self._send(self._mav.command_ack_encode(cmd.command, result, 0, 0, *cmd.source))
         # Messages requested by command follow their ACK.

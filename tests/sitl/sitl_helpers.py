@@ -12,13 +12,15 @@ import signal
 import socket
 import subprocess
 import sys
-from collections.abc import AsyncIterator, Iterator
+import time
+from collections.abc import AsyncIterator, Callable, Iterator
 from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.mission import MissionItem, MissionPlan
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_stub import GeoPoint
 from sitl_stub.kinematics import LocalFrame
@@ -147,3 +149,64 @@ def stub_process(log_path: Path, *args: str) -> Iterator[subprocess.Popen[bytes]
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait(timeout=10)
+
+
+class MavClient:
+    """A minimal blocking MAVLink 2 ground station on a UDP port (pymavlink, not MAVSDK).
+
+    It listens on 127.0.0.1:``port`` (the stub sends there with ``udpout``) and replies to
+    whoever last sent to it.
+    """
+
+    def __init__(self, port: int, system_id: int = 255, component_id: int = 190) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self._peer: tuple[str, int] | None = None
+        self._pending: list[mavlink.MAVLink_message] = []
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        assert self._peer is not None, "no vehicle heard yet"
+        self.sock.sendto(msg.pack(self.mav), self._peer)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def recv(
+        self,
+        msg_type: type[mavlink.MAVLink_message],
+        timeout_s: float = 5.0,
+        condition: Callable[[mavlink.MAVLink_message], bool] = lambda _m: True,
+    ) -> mavlink.MAVLink_message:
+        """The next message of ``msg_type`` satisfying ``condition`` (TimeoutError if none)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            while self._pending:
+                msg = self._pending.pop(0)
+                if isinstance(msg, msg_type) and condition(msg):
+                    return msg
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError(f"no {msg_type.__name__} within {timeout_s} s")
+            self.sock.settimeout(remaining)
+            try:
+                data, self._peer = self.sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            self._pending.extend(self.mav.parse_buffer(data) or [])
+
+    def wait_vehicle(self, timeout_s: float = 10.0) -> mavlink.MAVLink_message:
+        """The first HEARTBEAT from the vehicle."""
+        return self.recv(mavlink.MAVLink_heartbeat_message, timeout_s)
+
+
+@contextmanager
+def mav_client(port: int) -> Iterator[MavClient]:
+    """A MavClient that is closed afterwards."""
+    client = MavClient(port)
+    try:
+        yield client
+    finally:
+        client.close()

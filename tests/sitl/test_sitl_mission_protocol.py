@@ -1,0 +1,203 @@
+"""The mission protocol spoken by a pymavlink ground station (not MAVSDK) to the CLI stub."""
+
+from __future__ import annotations
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from sitl_helpers import HOME, MavClient, lawnmower, mav_client, stub_process
+
+pytestmark = pytest.mark.sitl
+
+M = mavlink
+ITEM_INT = M.MAVLink_mission_item_int_message
+ACK = M.MAVLink_mission_ack_message
+REQUEST_INT = M.MAVLink_mission_request_int_message
+REQUEST = M.MAVLink_mission_request_message
+
+
+def waypoint(seq: int, lat_deg: float, lon_deg: float, alt_rel_m: float = 20.0, **overrides):
+    """A MISSION_ITEM_INT NAV_WAYPOINT for system 1 (keyword overrides: frame, command)."""
+    fields = dict(frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT, command=M.MAV_CMD_NAV_WAYPOINT)
+    fields.update(overrides)
+    return M.MAVLink_mission_item_int_message(
+        1,
+        1,
+        seq,
+        fields["frame"],
+        fields["command"],
+        0,
+        1,
+        0.0,
+        2.0,
+        0.0,
+        0.0,
+        round(lat_deg * 1e7),
+        round(lon_deg * 1e7),
+        alt_rel_m,
+        M.MAV_MISSION_TYPE_MISSION,
+    )
+
+
+def items_for(n: int) -> list:
+    return [waypoint(i, wp.lat_deg, wp.lon_deg) for i, wp in enumerate(lawnmower()[:n])]
+
+
+def upload(client: MavClient, items: list, request_type=REQUEST_INT) -> int:
+    """Answer the vehicle's requests until its MISSION_ACK; return the ACK type."""
+    client.send(M.MAVLink_mission_count_message(1, 1, len(items), 0))
+    while True:
+        msg = client.recv((request_type, ACK))
+        if isinstance(msg, ACK):
+            return msg.type
+        client.send(items[msg.seq])
+
+
+def download(client: MavClient, as_float: bool = False) -> list:
+    client.send(M.MAVLink_mission_request_list_message(1, 1, 0))
+    count = client.recv(M.MAVLink_mission_count_message).count
+    items = []
+    for seq in range(count):
+        if as_float:
+            client.send(M.MAVLink_mission_request_message(1, 1, seq, 0))
+            items.append(
+                client.recv(M.MAVLink_mission_item_message, condition=lambda m, s=seq: m.seq == s)
+            )
+        else:
+            client.send(M.MAVLink_mission_request_int_message(1, 1, seq, 0))
+            items.append(client.recv(ITEM_INT, condition=lambda m, s=seq: m.seq == s))
+    client.send(M.MAVLink_mission_ack_message(1, 1, M.MAV_MISSION_ACCEPTED, 0))
+    return items
+
+
+def key(item) -> tuple:
+    return (item.seq, item.frame, item.command, item.param2, item.x, item.y, item.z)
+
+
+@pytest.fixture
+def px4(port, tmp_path):
+    """A PX4 stub process sending to ``port``, and a pymavlink client listening there."""
+    with (
+        mav_client(port) as client,
+        stub_process(
+            tmp_path / "stub.log",
+            "--autopilot",
+            "px4",
+            "--connect",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            "10",
+        ),
+    ):
+        client.wait_vehicle()
+        yield client
+
+
+def test_upload_and_download_round_trip(px4):
+    items = items_for(20)
+    assert upload(px4, items) == M.MAV_MISSION_ACCEPTED
+    assert [key(i) for i in download(px4)] == [key(i) for i in items]
+
+
+def test_download_as_float_items(px4):
+    items = items_for(3)
+    assert upload(px4, items) == M.MAV_MISSION_ACCEPTED
+    got = download(px4, as_float=True)
+    # MISSION_ITEM carries float32 degrees: about 0.2 m of resolution at this latitude.
+    assert [g.x for g in got] == pytest.approx([i.x / 1e7 for i in items], abs=5e-6)
+
+
+def test_out_of_sequence_item_is_refused(px4):
+    items = items_for(3)
+    px4.send(M.MAVLink_mission_count_message(1, 1, 3, 0))
+    assert px4.recv(REQUEST_INT).seq == 0
+    px4.send(items[2])
+    assert px4.recv(ACK).type == M.MAV_MISSION_INVALID_SEQUENCE
+
+
+def test_unsupported_frame_is_refused(px4):
+    items = items_for(3)
+    items[1] = waypoint(1, HOME.lat_deg, HOME.lon_deg, frame=M.MAV_FRAME_LOCAL_NED)
+    assert upload(px4, items) == M.MAV_MISSION_UNSUPPORTED_FRAME
+
+
+def test_unsupported_command_is_refused(px4):
+    items = items_for(2)
+    items[1] = waypoint(1, HOME.lat_deg, HOME.lon_deg, command=M.MAV_CMD_DO_FLIGHTTERMINATION)
+    assert upload(px4, items) == M.MAV_MISSION_UNSUPPORTED
+
+
+def test_too_many_items_is_refused(px4):
+    px4.send(M.MAVLink_mission_count_message(1, 1, 5000, 0))
+    assert px4.recv(ACK).type == M.MAV_MISSION_NO_SPACE
+
+
+def test_unanswered_request_is_repeated(px4):
+    items = items_for(2)
+    px4.send(M.MAVLink_mission_count_message(1, 1, 2, 0))
+    assert px4.recv(REQUEST_INT).seq == 0
+    assert px4.recv(REQUEST_INT, timeout_s=2.0).seq == 0  # re-requested after the item timeout
+    px4.send(items[0])
+    px4.send(items[0])  # a duplicate is ignored
+    assert px4.recv(REQUEST_INT, condition=lambda m: m.seq == 1).seq == 1
+    px4.send(items[1])
+    assert px4.recv(ACK).type == M.MAV_MISSION_ACCEPTED
+    px4.send(items[1])  # "our ACK was lost": the vehicle ACKs the last item again
+    assert px4.recv(ACK).type == M.MAV_MISSION_ACCEPTED
+
+
+def test_clear_all_empties_the_mission(px4):
+    assert upload(px4, items_for(4)) == M.MAV_MISSION_ACCEPTED
+    px4.send(M.MAVLink_mission_clear_all_message(1, 1, 0))
+    assert px4.recv(ACK).type == M.MAV_MISSION_ACCEPTED
+    assert download(px4) == []
+
+
+def test_set_current_reports_mission_current(px4):
+    assert upload(px4, items_for(5)) == M.MAV_MISSION_ACCEPTED
+    px4.send(M.MAVLink_mission_set_current_message(1, 1, 3))
+    current = px4.recv(M.MAVLink_mission_current_message, condition=lambda m: m.seq == 3)
+    assert current.total == 5
+
+
+def test_ardupilot_requests_with_mission_request_and_keeps_home_at_seq0(port, tmp_path):
+    with (
+        mav_client(port) as client,
+        stub_process(
+            tmp_path / "stub.log",
+            "--autopilot",
+            "ardupilot",
+            "--connect",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            "10",
+        ),
+    ):
+        client.wait_vehicle()
+        floats = [
+            M.MAVLink_mission_item_message(
+                1,
+                1,
+                i.seq,
+                i.frame,
+                i.command,
+                0,
+                1,
+                0.0,
+                2.0,
+                0.0,
+                0.0,
+                i.x / 1e7,
+                i.y / 1e7,
+                i.z,
+                0,
+            )
+            for i in items_for(4)
+        ]
+        assert upload(client, floats, request_type=REQUEST) == M.MAV_MISSION_ACCEPTED
+        got = download(client)
+        assert got[0].frame == M.MAV_FRAME_GLOBAL  # home replaced item 0
+        assert (got[0].x, got[0].y) == (round(HOME.lat_deg * 1e7), round(HOME.lon_deg * 1e7))
+        for g, i in zip(got[1:], items_for(4)[1:], strict=True):
+            assert (g.seq, g.frame, g.command, g.z) == (i.seq, i.frame, i.command, i.z)
+            assert abs(g.x - i.x) <= 50
+            assert abs(g.y - i.y) <= 50
