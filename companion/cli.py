@@ -7,6 +7,7 @@ import argparse
 import logging
 import os
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -65,6 +66,44 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fly(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from companion.flight.runner import FlightOptions, fly
+    from companion.flight.stub_process import StubProcess
+    from companion.flight.summary import format_flight_summary
+
+    mission = load_mission(args.mission)
+    loc = mission.localization
+    strategy = _names(args.strategy or loc.strategy, list(STRATEGIES), "--strategy")
+    reference = _names(args.reference or loc.reference, REFERENCES, "--reference")
+    if len(strategy) != 1 or len(reference) != 1:
+        raise ConfigError("--strategy", "name one primary strategy and one reference")
+    if args.radio:
+        mission = with_overrides(mission, {"radio.driver": args.radio})
+    log_path = Path(args.log) if args.log else Path("out") / "flights" / (
+        f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
+
+    async def run() -> int:
+        url = args.connect
+        if args.sitl_stub:
+            stub = StubProcess(mission.origin.lat_deg, mission.origin.lon_deg,
+                               mission.origin.alt_m, speedup=args.speedup)
+            url = stub.url
+            with stub:
+                summary = await fly(mission, _options(url), print)
+        else:
+            summary = await fly(mission, _options(url), print)
+        print(format_flight_summary(summary))
+        return 0
+
+    def _options(url: str) -> FlightOptions:
+        return FlightOptions(url=url, log_path=log_path, strategy=strategy[0],
+                             reference="SRL" if reference[0] == "SRL" else "DRL")
+
+    return asyncio.run(run())
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="companion", description=__doc__)
@@ -89,6 +128,21 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", default="out/simulate", help="output directory")
     sim.add_argument("--no-figures", action="store_true", help="write the CSV files only")
     sim.set_defaults(func=_simulate)
+
+    fly = sub.add_parser("fly", help="fly the survey, measure RSSI at each waypoint and "
+                                     "localize live")
+    fly.add_argument("mission", help="mission YAML file, e.g. missions/paper.yaml")
+    fly.add_argument("--connect", default="udpin://0.0.0.0:14540",
+                     help="MAVSDK connection URL (default suits PX4 SITL)")
+    fly.add_argument("--sitl-stub", action="store_true",
+                     help="start sitl_stub at the mission origin and fly it")
+    fly.add_argument("--speedup", type=float, default=20.0,
+                     help="simulated time factor of --sitl-stub (1 to 100)")
+    fly.add_argument("--strategy", help="primary strategy (default: the mission's)")
+    fly.add_argument("--reference", help="SRL or DRL (default: the mission's)")
+    fly.add_argument("--radio", help="radio driver (default: the mission's)")
+    fly.add_argument("--log", help="field log path (default out/flights/NAME-TIME.jsonl)")
+    fly.set_defaults(func=_fly)
     return parser
 
 

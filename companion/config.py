@@ -55,10 +55,13 @@ class Survey(_Section):
 
 
 class Flight(_Section):
-    """Flight altitude above the origin/home (metres) and ground speed (m/s)."""
+    """Flight altitude above home (metres), ground speed (m/s), waypoint acceptance radius and
+    the geofence: the farthest any waypoint may be from home (metres)."""
 
     altitude_m: Annotated[float, Field(gt=0, le=500)] = 20.0
     speed_m_s: Annotated[float, Field(gt=0, le=40)] = 10.0
+    acceptance_radius_m: Annotated[float, Field(gt=0, le=50)] = 2.0
+    max_distance_from_home_m: Positive = 1000.0
 
 
 class PathLoss(_Section):
@@ -80,6 +83,8 @@ class Radio(_Section):
     noise_figure_db: NonNegative = 6.0
     driver: str = "simulated"
     options: dict[str, Any] = Field(default_factory=dict)
+    samples_per_reading: Annotated[int, Field(ge=1, le=10_000)] = 1
+    dwell_s: Annotated[float, Field(ge=0, le=60)] = 0.0
     simulated_target_enu_m: tuple[float, float, float] = (150.0, 150.0, 0.0)
 
     def channel(self) -> PathLossModel:

@@ -7,7 +7,8 @@ the one place that catches it, prints ``TypeName: message`` on one line and exit
 
     CompanionError
     ├── ConfigError            a mission/sweep file or a command-line value is invalid (exit 2)
-    └── FieldLogError          a field log cannot be written or read
+    ├── FieldLogError          a field log cannot be written or read
+    └── VehicleError           the vehicle cannot be reached or refused a step (MAVSDK's reason)
 """
 
 from __future__ import annotations
@@ -32,3 +33,9 @@ class ConfigError(CompanionError):
 
 class FieldLogError(CompanionError):
     """A field log cannot be read (missing, no header, unknown schema) or is closed."""
+
+
+class VehicleError(CompanionError):
+    """The vehicle link or a vehicle command failed; the message carries the vehicle's reason."""
+
+    exit_code = 3

@@ -17,8 +17,10 @@ survey:
   heading_deg: 90            # tracks run east
   start_corner: south-west
 flight:
-  altitude_m: 20             # above the origin / home
+  altitude_m: 20             # above home
   speed_m_s: 10
+  acceptance_radius_m: 2     # a waypoint counts as reached this close
+  max_distance_from_home_m: 1000  # geofence: no waypoint farther than this from home
 radio:
   frequency_hz: 2.4e9
   bandwidth_hz: 20.0e6
@@ -29,8 +31,10 @@ radio:
     exponent: 2
   shadowing_sigma_db: 2
   noise_figure_db: 6
-  driver: simulated
-  options: {}
+  driver: simulated          # or a plug-in from the companion.radio_drivers entry points
+  options: {}                # driver options (simulated: sample_noise_db)
+  samples_per_reading: 1     # readings averaged at each waypoint
+  dwell_s: 0                 # seconds spent reading at each waypoint
   simulated_target_enu_m: [150, 150, 0]
 localization:
   strategy: CUM

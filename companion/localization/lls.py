@@ -304,7 +304,8 @@ def _solve(system: _LinearSystem, options: SolverOptions) -> tuple[Columns, IntA
         eig_max = eig[..., -1]
         spread_all = np.asarray(np.linalg.eigvalsh(_stack_rows(centred)), dtype=np.float64)
         spread_eig, spread_max = spread_all[..., 0], spread_all[..., -1]
-        safe = np.where((eig[..., 0] > 0)[..., None, None], mat, np.eye(dims))
+        solvable = eig[..., 0] > 1e-9 * np.maximum(eig_max, 1e-300)
+        safe = np.where(solvable[..., None, None], mat, np.eye(dims))
         sol = np.linalg.solve(safe, np.stack(np.broadcast_arrays(*half_w), -1)[..., None])[..., 0]
         delta = [sol[..., d] for d in range(dims)]
     spread_m = np.sqrt(np.maximum(spread_eig, 0.0) * inv_n)

@@ -1,0 +1,1 @@
+"""The live flight: the MAVSDK vehicle adapter, the live localizer and the flight loop."""

@@ -1,0 +1,67 @@
+"""Live localization: every registered strategy x reference over a growing measurement history.
+
+The same trackers as ``companion simulate`` (batch shape ``()``), fed one anchor per waypoint
+arrival. A waypoint without a usable reading never enters the history.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from companion.localization import (
+    History,
+    NoFix,
+    Reference,
+    SolverOptions,
+    Tracker,
+    TrackerStep,
+    make_strategy,
+)
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LiveEstimate:
+    """One strategy x reference after the newest anchor; ``step`` is the tracker's result."""
+
+    strategy: str
+    reference: Reference
+    primary: bool
+    step: TrackerStep
+
+    @property
+    def no_fix_reason(self) -> str | None:
+        """The NoFix name when the newest set had no fix."""
+        return None if bool(self.step.fix.ok) else NoFix(int(self.step.fix.no_fix)).name
+
+
+class LiveLocalizer:
+    """Holds the history (ENU anchors, ranges) and one tracker per strategy x reference."""
+
+    def __init__(self, strategies: tuple[str, ...], references: tuple[Reference, ...],
+                 primary: tuple[str, Reference], solver: SolverOptions,
+                 target_up_m: float) -> None:
+        self.primary = primary
+        self._trackers = {(s, r): Tracker(make_strategy(s), r, solver, (), target_up_m)
+                          for s in strategies for r in references}
+        self._positions = np.zeros((64, 3))
+        self._ranges = np.zeros(64)
+        self.n = 0
+
+    def add(self, position_enu_m: tuple[float, float, float],
+            range_m: float) -> list[LiveEstimate]:
+        """Take in one anchor and return every tracker's estimate (primary first)."""
+        if self.n == len(self._ranges):
+            self._positions = np.concatenate([self._positions, np.zeros_like(self._positions)])
+            self._ranges = np.concatenate([self._ranges, np.zeros_like(self._ranges)])
+        self._positions[self.n] = position_enu_m
+        self._ranges[self.n] = range_m
+        self.n += 1
+        history = History(self._positions[: self.n], self._ranges[: self.n])
+        out = [LiveEstimate(s, r, (s, r) == self.primary, t.update(history))
+               for (s, r), t in self._trackers.items()]
+        return sorted(out, key=lambda e: not e.primary)

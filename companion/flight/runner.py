@@ -1,0 +1,299 @@
+"""The live loop: telemetry -> waypoint arrival -> RSSI -> every strategy -> field log.
+
+One ``asyncio.TaskGroup`` owns the position reader, the mission-progress reader and the
+measurement consumer. An arrival is a survey waypoint the mission progress has passed; its
+measurement is taken at the recorded position closest to that waypoint (so an arrival noticed
+late, after a telemetry gap or a progress jump, is still placed where the vehicle was). A radio
+that raises, times out or returns NaN or a saturated value gives a logged event and no
+measurement; the flight goes on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion import __version__
+from companion.config import Mission
+from companion.errors import ConfigError, VehicleError
+from companion.fieldlog import Estimate, Event, FieldLogWriter, Measurement
+from companion.flight.localizer import LiveEstimate, LiveLocalizer
+from companion.flight.vehicle import Home, MavsdkVehicle, Position, Waypoint
+from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
+from companion.localization import REFERENCES, STRATEGIES, Reference
+from companion.mission import flight_distance_m, parallel_track_enu_m
+from companion.radio import RadioDriver, make_driver
+from companion.radio.driver import RadioContext
+from companion.radio.simulated import SimulatedRadio
+
+log = logging.getLogger(__name__)
+
+LINK_TIMEOUT_S = 3.0
+RADIO_TIMEOUT_S = 5.0
+POSITION_BUFFER = 400
+
+
+@dataclass(frozen=True, kw_only=True)
+class FlightOptions:
+    """How to fly: vehicle URL, field log path, primary strategy and the timeouts (seconds)."""
+
+    url: str
+    log_path: Path
+    strategy: str
+    reference: Reference
+    mission_timeout_s: float = 1800.0
+
+
+@dataclass
+class FlightSummary:
+    """What a flight produced."""
+
+    log_path: Path
+    measurements: int = 0
+    waypoints: int = 0
+    threshold_measurement: int | None = None
+    final: list[LiveEstimate] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+
+
+def utc_now() -> str:
+    """ISO 8601 UTC time with milliseconds."""
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+def plan_waypoints(mission: Mission, home: Home) -> tuple[np.ndarray, list[Waypoint]]:
+    """The survey in ENU (N, 3) and WGS84, checked against the geofence before any upload."""
+    enu = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
+    origin = _origin(mission)
+    geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(len(enu))]), origin)
+    home_enu = wgs84_to_enu(home.lat_deg, home.lon_deg, origin.alt_m, origin)
+    farthest = float(np.max(np.hypot(*(enu[:, :2] - home_enu[:2]).T)))
+    limit = mission.flight.max_distance_from_home_m
+    if farthest > limit:
+        raise ConfigError("flight.max_distance_from_home_m",
+                          f"the survey reaches {farthest:.0f} m from home, beyond the "
+                          f"{limit:g} m geofence; move the survey or raise the limit")
+    waypoints = [Waypoint(lat_deg=float(g[0]), lon_deg=float(g[1]),
+                          alt_rel_m=mission.flight.altitude_m) for g in geo]
+    return enu, waypoints
+
+
+def _origin(mission: Mission) -> GeoOrigin:
+    o = mission.origin
+    return GeoOrigin(lat_deg=o.lat_deg, lon_deg=o.lon_deg, alt_m=o.alt_m)
+
+
+class _Flight:
+    """State of one flight; :meth:`run` is the TaskGroup."""
+
+    def __init__(self, mission: Mission, options: FlightOptions, vehicle: MavsdkVehicle,
+                 radio: RadioDriver, writer: FieldLogWriter, console: Callable[[str], None],
+                 enu: np.ndarray, home: Home) -> None:
+        self.mission, self.options, self.vehicle = mission, options, vehicle
+        self.radio, self.writer, self.console = radio, writer, console
+        self.enu, self.home = enu, home
+        self.origin = _origin(mission)
+        self.distance_m = flight_distance_m(enu)
+        loc = mission.localization
+        self.localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES,
+                                       (options.strategy, options.reference), loc.solver(),
+                                       loc.target_up_m)
+        self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
+                      if isinstance(radio, SimulatedRadio) else None)
+        self.positions: collections.deque[Position] = collections.deque(maxlen=POSITION_BUFFER)
+        self.arrivals: asyncio.Queue[int] = asyncio.Queue()
+        self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
+
+    def event(self, name: str, **detail: Any) -> None:
+        """Log an event to the field log and the summary."""
+        self.writer.write(Event(name=name, t_mono_s=time.monotonic(), t_utc=utc_now(),
+                                detail=detail))
+        self.summary.events.append(name)
+        log.info("event %s %s", name, detail)
+
+    def to_enu(self, p: Position) -> tuple[float, float, float]:
+        """A position report in the mission's ENU frame (up from the height above home)."""
+        e, n, _ = wgs84_to_enu(p.lat_deg, p.lon_deg, self.origin.alt_m, self.origin)
+        return float(e), float(n), p.alt_rel_m + self.home.alt_amsl_m - self.origin.alt_m
+
+    async def read_positions(self) -> None:
+        """Keep the recent position track; log link loss and recovery."""
+        stream = self.vehicle.positions()
+        lost = False
+        while True:
+            try:
+                async with asyncio.timeout(None if lost else LINK_TIMEOUT_S):
+                    p = await anext(stream)
+            except TimeoutError:
+                lost = True
+                self.event("link_lost", silent_s=LINK_TIMEOUT_S)
+                continue
+            if lost:
+                lost = False
+                self.event("link_regained")
+            self.positions.append(p)
+
+    async def read_progress(self) -> None:
+        """Turn mission progress into one arrival per survey waypoint passed."""
+        announced = 0
+        async for state in self.vehicle.mission_states():
+            if state.reached - announced > 1:
+                self.event("progress_jump", from_reached=announced, to_reached=state.reached)
+            while announced < min(state.reached, len(self.enu)):
+                await self.arrivals.put(announced)
+                announced += 1
+            if announced >= len(self.enu):
+                return
+
+    def closest_position(self, index: int) -> Position:
+        """The buffered position nearest to waypoint ``index`` (horizontal distance)."""
+        target = self.enu[index, :2]
+        return min(self.positions,
+                   key=lambda p: math.dist(self.to_enu(p)[:2], target))
+
+    async def measure(self) -> None:
+        """Consume arrivals until the last waypoint: read, localize, log, print."""
+        while True:
+            index = await self.arrivals.get()
+            await self.measure_at(index)
+            if index == len(self.enu) - 1:
+                return
+
+    async def measure_at(self, index: int) -> None:
+        """One waypoint's measurement and every strategy's estimate."""
+        if not self.positions:
+            self.event("no_position", waypoint_index=index)
+            return
+        pos = self.closest_position(index)
+        enu = self.to_enu(pos)
+        radio = self.mission.radio
+        try:
+            async with asyncio.timeout(RADIO_TIMEOUT_S + radio.dwell_s):
+                reading = await self.radio.read(enu, radio.samples_per_reading, radio.dwell_s)
+        except TimeoutError:
+            self.event("radio_timeout", waypoint_index=index)
+            return
+        except Exception as e:  # a third-party driver failing must not end the flight
+            self.event("radio_error", waypoint_index=index, error=f"{type(e).__name__}: {e}")
+            return
+        if not reading.usable:
+            self.event("no_reading", waypoint_index=index, rssi_dbm=reading.rssi_dbm,
+                       saturated=reading.saturated)
+            return
+        range_m = float(radio.channel().distance_m(reading.rssi_dbm))
+        true_range = (None if self.truth is None else float(np.linalg.norm(np.asarray(enu) -
+                                                                           self.truth)))
+        measurement_index = self.summary.measurements
+        self.writer.write(Measurement(
+            waypoint_index=index, t_mono_s=pos.t_mono_s, t_utc=utc_now(), lat_deg=pos.lat_deg,
+            lon_deg=pos.lon_deg, alt_rel_m=pos.alt_rel_m, east_m=enu[0], north_m=enu[1],
+            up_m=enu[2], rssi_dbm=reading.rssi_dbm, range_m=range_m, samples=reading.samples,
+            flight_distance_m=float(self.distance_m[index]), true_range_m=true_range))
+        self.summary.measurements += 1
+        estimates = self.localizer.add(enu, range_m)
+        for est in estimates:
+            self.writer.write(self._estimate_record(measurement_index, est))
+        self.summary.final = estimates
+        self._report(index, measurement_index, reading.rssi_dbm, estimates[0])
+
+    def _estimate_record(self, measurement_index: int, est: LiveEstimate) -> Estimate:
+        position = est.step.estimate_enu_m
+        has = bool(np.isfinite(position).all())
+        geo = enu_to_wgs84(position, self.origin) if has else None
+        true_error = (float(np.linalg.norm(position - self.truth))
+                      if has and self.truth is not None else None)
+        return Estimate(
+            measurement_index=measurement_index, strategy=est.strategy, reference=est.reference,
+            primary=est.primary, ok=bool(est.step.fix.ok), held=bool(est.step.held) and has,
+            no_fix=est.no_fix_reason, east_m=float(position[0]) if has else None,
+            north_m=float(position[1]) if has else None,
+            up_m=float(position[2]) if has else None,
+            lat_deg=float(geo[0]) if geo is not None else None,
+            lon_deg=float(geo[1]) if geo is not None else None,
+            true_error_m=true_error)
+
+    def _report(self, index: int, measurement_index: int, rssi_dbm: float,
+                primary: LiveEstimate) -> None:
+        position = primary.step.estimate_enu_m
+        error = (float(np.linalg.norm(position - self.truth))
+                 if self.truth is not None and np.isfinite(position).all() else None)
+        threshold = self.mission.localization.threshold_m
+        if (error is not None and error < threshold
+                and self.summary.threshold_measurement is None):
+            self.summary.threshold_measurement = measurement_index
+            self.event("threshold_reached", waypoint_index=index,
+                       measurement_index=measurement_index, error_m=error, threshold_m=threshold,
+                       source="truth", flight_distance_m=float(self.distance_m[index]))
+        est = ("no fix yet" if not np.isfinite(position).all()
+               else f"({position[0]:7.1f}, {position[1]:7.1f})")
+        err = "" if error is None else f" err {error:6.1f} m"
+        self.console(f"wp {index + 1:4d}/{len(self.enu)} {self.distance_m[index]:7.0f} m  "
+                     f"RSSI {rssi_dbm:6.1f} dBm  {primary.strategy}/{primary.reference} "
+                     f"{est}{err}")
+
+    async def run(self) -> None:
+        async with asyncio.TaskGroup() as tg:
+            readers = [tg.create_task(self.read_positions()), tg.create_task(self.read_progress())]
+            async with asyncio.timeout(self.options.mission_timeout_s):
+                await self.measure()
+            for task in readers:
+                task.cancel()
+
+
+async def fly(mission: Mission, options: FlightOptions,
+              console: Callable[[str], None] = print) -> FlightSummary:
+    """Plan, upload, fly the mission and localize live; writes the field log."""
+    radio_cfg = mission.radio
+    context = RadioContext(channel=radio_cfg.channel(),
+                           target_enu_m=radio_cfg.simulated_target_enu_m,
+                           seed=mission.simulation.seed)
+    radio = make_driver(radio_cfg.driver, dict(radio_cfg.options), context)
+    try:
+        async with MavsdkVehicle(options.url) as vehicle:
+            home = await vehicle.wait_ready()
+            enu, waypoints = plan_waypoints(mission, home)
+            header = {"tool_version": __version__, "started_utc": utc_now(),
+                      "mission": mission.model_dump(mode="json"),
+                      "origin": mission.origin.model_dump(),
+                      "home": {"lat_deg": home.lat_deg, "lon_deg": home.lon_deg,
+                               "alt_m": home.alt_amsl_m},
+                      "autopilot": vehicle.autopilot.value,
+                      "primary": {"strategy": options.strategy,
+                                  "reference": options.reference}}
+            with FieldLogWriter(options.log_path, header) as writer:
+                flight = _Flight(mission, options, vehicle, radio, writer, console, enu, home)
+                flight.event("connected", url=options.url, autopilot=vehicle.autopilot.value)
+                try:
+                    await vehicle.upload(waypoints, home, mission.flight.speed_m_s,
+                                         mission.flight.acceptance_radius_m)
+                    flight.event("uploaded", waypoints=len(waypoints))
+                    await vehicle.arm_and_start()
+                    flight.event("mission_started")
+                    await flight.run()
+                    flight.event("survey_complete", measurements=flight.summary.measurements)
+                    await vehicle.return_to_launch()
+                    flight.event("return_to_launch")
+                except VehicleError as e:
+                    flight.event("error", error=str(e))
+                    raise
+                except TimeoutError:
+                    flight.event("error", error="mission timed out")
+                    raise VehicleError(f"the survey did not finish within "
+                                       f"{options.mission_timeout_s:g} s") from None
+                except asyncio.CancelledError:
+                    flight.event("stopped", reason="interrupted; the vehicle keeps its own "
+                                                   "failsafe behaviour")
+                    raise
+                return flight.summary
+    finally:
+        await radio.close()

@@ -1,0 +1,52 @@
+"""Run ``sitl_stub`` as a child process for ``companion fly --sitl-stub``.
+
+The stub sends to a free UDP port on 127.0.0.1 where MAVSDK listens (``udpin``). It is a
+separate process, not an import: the companion and the vehicle meet only over MAVLink.
+"""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+from types import TracebackType
+
+STOP_TIMEOUT_S = 5.0
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nothing is bound to right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+class StubProcess:
+    """``with StubProcess(lat, lon, alt) as stub:`` runs a PX4-flavoured stub; ``stub.url``."""
+
+    def __init__(self, lat_deg: float, lon_deg: float, alt_m: float, *, speedup: float = 20.0,
+                 autopilot: str = "px4", extra_args: tuple[str, ...] = ()) -> None:
+        self.port = free_udp_port()
+        self.url = f"udpin://127.0.0.1:{self.port}"
+        self._args = [sys.executable, "-m", "sitl_stub", "--autopilot", autopilot,
+                      "--connect", f"udpout:127.0.0.1:{self.port}",
+                      "--home", f"{lat_deg},{lon_deg},{alt_m}", "--speedup", f"{speedup:g}",
+                      "--log-level", "WARNING", *extra_args]
+        self._proc: subprocess.Popen[bytes] | None = None
+
+    def __enter__(self) -> StubProcess:
+        self._proc = subprocess.Popen(self._args, stdin=subprocess.DEVNULL)
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        proc = self._proc
+        if proc is None or proc.poll() is not None:
+            return
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

@@ -1,0 +1,24 @@
+"""The end-of-flight console table."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.flight.runner import FlightSummary
+
+
+def format_flight_summary(summary: FlightSummary) -> str:
+    """Final estimate of every strategy x reference, primary first, and the threshold event."""
+    lines = [f"field log: {summary.log_path}",
+             f"measurements: {summary.measurements} of {summary.waypoints} waypoints",
+             ("threshold reached at measurement "
+              f"{summary.threshold_measurement + 1}" if summary.threshold_measurement is not None
+              else "threshold not reached"),
+             f"{'strategy':8} {'ref':4} {'east m':>8} {'north m':>8} {'state':>10}"]
+    for est in summary.final:
+        p = est.step.estimate_enu_m
+        where = (f"{p[0]:8.1f} {p[1]:8.1f}" if np.isfinite(p).all() else f"{'-':>8} {'-':>8}")
+        state = "fix" if est.step.fix.ok else ("held" if np.isfinite(p).all() else "no fix")
+        mark = "*" if est.primary else " "
+        lines.append(f"{est.strategy:8} {est.reference:4} {where} {state:>10} {mark}")
+    return "\n".join(lines)

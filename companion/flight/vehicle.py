@@ -1,0 +1,281 @@
+"""The vehicle adapter: the only module that imports mavsdk.
+
+Connects as a ground station (a component id 1 client was seen never to find the vehicle
+armable), uploads the survey the way each autopilot needs it, verifies it by downloading it
+back, and exposes telemetry as async iterators of our own value types. Every MAVSDK error is
+translated here into a :class:`~companion.errors.VehicleError` carrying the vehicle's reason.
+
+PX4: ``MissionAsync`` with one item per waypoint. ArduPilot: ``MissionRawAsync`` with home at
+seq 0 and a NAV_TAKEOFF at seq 1 (``MissionAsync`` would put the first waypoint at seq 0, which
+ArduPilot overwrites with home), and the flow GUIDED, arm, takeoff, then AUTO.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import enum
+import logging
+import math
+import time
+from collections.abc import AsyncIterator, Sequence
+from contextlib import AsyncExitStack
+from dataclasses import dataclass
+from types import TracebackType
+
+from mavsdk import LogLevel, log_subscribe
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from companion.errors import VehicleError
+
+log = logging.getLogger(__name__)
+
+CONNECT_TIMEOUT_S = 30.0
+READY_TIMEOUT_S = 60.0
+COMMAND_TIMEOUT_S = 30.0
+UPLOAD_TIMEOUT_S = 120.0
+START_ATTEMPTS = 4
+START_BACKOFF_S = 1.0
+MISSION_MODE_WAIT_S = 5.0
+
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_TAKEOFF = 22
+
+
+class Autopilot(enum.Enum):
+    """The autopilot family, as MAVSDK reports it."""
+
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+    OTHER = "other"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Waypoint:
+    """A planned waypoint: WGS84 degrees, altitude in metres above home."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_rel_m: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Position:
+    """A position report: WGS84 degrees, altitude AMSL and above home (metres), and the
+    companion's monotonic time of arrival (seconds)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    alt_rel_m: float
+    t_mono_s: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class Home:
+    """The vehicle's home: WGS84 degrees and altitude AMSL (metres)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class MissionState:
+    """Survey progress: ``reached`` waypoints of ``total`` are behind the vehicle."""
+
+    reached: int
+    total: int
+
+
+_MAVSDK_LEVELS = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.DEBUG,
+                  LogLevel.WARN: logging.WARNING, LogLevel.ERR: logging.ERROR}
+_mavsdk_log = logging.getLogger("mavsdk")
+
+
+def _route_mavsdk_log(level: LogLevel, message: str, file: str, line: int) -> bool:
+    """Send MAVSDK's own log to Python logging; vehicle status texts at INFO."""
+    if "MAVLink:" in message:
+        _mavsdk_log.info("vehicle %s", message.split("MAVLink:", 1)[1].strip())
+    else:
+        _mavsdk_log.log(_MAVSDK_LEVELS.get(level, logging.DEBUG), "%s (%s:%d)", message, file,
+                        line)
+    return True  # handled: MAVSDK prints nothing itself
+
+
+class MavsdkVehicle:
+    """One autopilot over MAVSDK; an async context manager (``async with``)."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.autopilot = Autopilot.OTHER
+        self._stack = AsyncExitStack()
+        self._system: object | None = None
+        self._raw_offset = 0
+
+    async def __aenter__(self) -> MavsdkVehicle:
+        log_subscribe(_route_mavsdk_log)
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        mavsdk = await self._stack.enter_async_context(Mavsdk(config))
+        try:
+            await mavsdk.add_any_connection(self.url)
+            system = await mavsdk.first_autopilot(timeout_s=CONNECT_TIMEOUT_S)
+        except MavsdkError as e:
+            await self._stack.aclose()
+            raise VehicleError(f"cannot connect to {self.url}: {e}") from e
+        if system is None:
+            await self._stack.aclose()
+            raise VehicleError(f"no autopilot answered on {self.url} within "
+                               f"{CONNECT_TIMEOUT_S:g} s (check the URL and that it is running)")
+        self._system = system
+        kind = str(getattr(await system.autopilot_type(), "name", "")).upper()
+        self.autopilot = {"PX4": Autopilot.PX4, "ARDUPILOT": Autopilot.ARDUPILOT}.get(
+            kind, Autopilot.OTHER)
+        self.telemetry = TelemetryAsync(system)
+        self.action = ActionAsync(system)
+        self.mission = MissionAsync(system)
+        self.mission_raw = MissionRawAsync(system)
+        log.info("connected to %s autopilot on %s", self.autopilot.value, self.url)
+        return self
+
+    async def __aexit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                        tb: TracebackType | None) -> None:
+        await self._stack.aclose()
+
+    async def _call(self, what: str, coro: object, timeout_s: float = COMMAND_TIMEOUT_S) -> object:
+        """Await a MAVSDK call with a timeout, translating its errors."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                return await coro  # type: ignore[misc]
+        except MavsdkError as e:
+            raise VehicleError(f"{what} failed: {e}") from e
+        except TimeoutError as e:
+            raise VehicleError(f"{what} timed out after {timeout_s:g} s") from e
+
+    async def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> Home:
+        """Wait for global position, home and armable; return home (never plan from lat = 0)."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for health in self.telemetry.subscribe_health():
+                    if (health.is_global_position_ok and health.is_home_position_ok
+                            and health.is_armable):
+                        break
+                home = await self.telemetry.home()
+        except TimeoutError as e:
+            raise VehicleError(f"vehicle not ready (GPS fix, home, armable) within "
+                               f"{timeout_s:g} s") from e
+        if home.latitude_deg == 0 and home.longitude_deg == 0:
+            raise VehicleError("vehicle reports home at lat = lon = 0: no real GPS fix yet")
+        return Home(lat_deg=home.latitude_deg, lon_deg=home.longitude_deg,
+                    alt_amsl_m=home.absolute_altitude_m)
+
+    async def upload(self, waypoints: Sequence[Waypoint], home: Home, speed_m_s: float,
+                     acceptance_radius_m: float) -> None:
+        """Upload the survey and check it by downloading it back."""
+        if self.autopilot is Autopilot.ARDUPILOT:
+            items = _raw_items(waypoints, home, acceptance_radius_m)
+            self._raw_offset = 2
+            await self._call("mission upload", self.mission_raw.upload_mission(items),
+                             UPLOAD_TIMEOUT_S)
+            back = await self._call("mission download", self.mission_raw.download_mission(),
+                                    UPLOAD_TIMEOUT_S)
+            got = [(i.x, i.y) for i in back if i.command == MAV_CMD_NAV_WAYPOINT][1:]  # type: ignore[attr-defined]
+        else:
+            await self._call("set RTL after mission",
+                             self.mission.set_return_to_launch_after_mission(False))
+            plan = MissionPlan([_mission_item(w, speed_m_s, acceptance_radius_m)
+                                for w in waypoints])
+            await self._call("mission upload", self.mission.upload_mission(plan), UPLOAD_TIMEOUT_S)
+            back = await self._call("mission download", self.mission.download_mission(),
+                                    UPLOAD_TIMEOUT_S)
+            got = [(round(i.latitude_deg * 1e7), round(i.longitude_deg * 1e7))
+                   for i in back.mission_items]  # type: ignore[attr-defined]
+        want = [(round(w.lat_deg * 1e7), round(w.lon_deg * 1e7)) for w in waypoints]
+        if got != want:
+            raise VehicleError(f"mission verification failed: uploaded {len(want)} waypoints, "
+                               f"the vehicle holds {len(got)} that differ")
+
+    async def arm_and_start(self) -> None:
+        """Arm, take off where the autopilot needs it, and start the mission, retrying the start
+        while the vehicle refuses Mission mode (PX4 checks a new mission first)."""
+        await self._call("arm", self.action.arm())
+        if self.autopilot is Autopilot.ARDUPILOT:
+            await self._call("takeoff", self.action.takeoff())
+        start = self.mission_raw.start_mission if self.autopilot is Autopilot.ARDUPILOT else (
+            self.mission.start_mission)
+        for attempt in range(1, START_ATTEMPTS + 1):
+            await self._call("mission start", start())
+            if await self._in_mission_mode(MISSION_MODE_WAIT_S):
+                return
+            log.warning("vehicle did not enter mission mode (attempt %d)", attempt)
+            await asyncio.sleep(START_BACKOFF_S * attempt)
+            if not await self._call("armed state", self.telemetry.armed()):
+                await self._call("arm", self.action.arm())
+        raise VehicleError(f"vehicle refused mission mode after {START_ATTEMPTS} attempts")
+
+    async def _in_mission_mode(self, timeout_s: float) -> bool:
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for mode in self.telemetry.subscribe_flight_mode():
+                    if mode.name == "MISSION":
+                        return True
+        except TimeoutError:
+            return False
+        return False
+
+    async def return_to_launch(self) -> None:
+        """Command RTL."""
+        await self._call("return to launch", self.action.return_to_launch())
+
+    async def positions(self) -> AsyncIterator[Position]:
+        """Position reports as they arrive."""
+        async for p in self.telemetry.subscribe_position():
+            yield Position(lat_deg=p.latitude_deg, lon_deg=p.longitude_deg,
+                           alt_amsl_m=p.absolute_altitude_m, alt_rel_m=p.relative_altitude_m,
+                           t_mono_s=time.monotonic())
+
+    async def mission_states(self) -> AsyncIterator[MissionState]:
+        """Survey progress, counted in survey waypoints (home and takeoff items excluded)."""
+        if self.autopilot is Autopilot.ARDUPILOT:
+            stream = self.mission_raw.subscribe_mission_progress()
+        else:
+            stream = self.mission.subscribe_mission_progress()
+        async for p in stream:
+            total = p.total - self._raw_offset
+            yield MissionState(reached=max(0, min(p.current - self._raw_offset, total)),
+                               total=total)
+
+    async def flight_modes(self) -> AsyncIterator[str]:
+        """Flight mode names (MAVSDK's FlightMode)."""
+        async for mode in self.telemetry.subscribe_flight_mode():
+            yield str(mode.name)
+
+
+def _mission_item(w: Waypoint, speed_m_s: float, acceptance_radius_m: float) -> MissionItem:
+    return MissionItem(
+        latitude_deg=w.lat_deg, longitude_deg=w.lon_deg, relative_altitude_m=w.alt_rel_m,
+        speed_m_s=speed_m_s, is_fly_through=True, gimbal_pitch_deg=math.nan,
+        gimbal_yaw_deg=math.nan, camera_action=MissionItem.CameraAction.NONE,
+        loiter_time_s=math.nan, camera_photo_interval_s=math.nan,
+        acceptance_radius_m=acceptance_radius_m, yaw_deg=math.nan,
+        camera_photo_distance_m=math.nan, vehicle_action=MissionItem.VehicleAction.NONE)
+
+
+def _raw_items(waypoints: Sequence[Waypoint], home: Home,
+               acceptance_radius_m: float) -> list[RawItem]:
+    """Home (seq 0, AMSL), NAV_TAKEOFF (seq 1) to the first altitude, then the waypoints."""
+    items = [RawItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 1, 1, 0.0, 0.0, 0.0, 0.0,
+                     round(home.lat_deg * 1e7), round(home.lon_deg * 1e7), home.alt_amsl_m, 0),
+             RawItem(1, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_TAKEOFF, 0, 1, 0.0, 0.0, 0.0,
+                     math.nan, 0, 0, waypoints[0].alt_rel_m, 0)]
+    for w in waypoints:
+        items.append(RawItem(len(items), MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT, 0,
+                             1, 0.0, acceptance_radius_m, 0.0, math.nan,
+                             round(w.lat_deg * 1e7), round(w.lon_deg * 1e7), w.alt_rel_m, 0))
+    return items
