@@ -156,10 +156,10 @@ class _Flight:
                 return
 
     def closest_position(self, index: int) -> Position:
-        """The buffered position nearest to waypoint ``index`` (horizontal distance)."""
-        target = self.enu[index, :2]
-        return min(self.positions,
-                   key=lambda p: math.dist(self.to_enu(p)[:2], target))
+        """The buffered position nearest (in 3D) to waypoint ``index``: on a survey that starts
+        above home, the climb passes under the first waypoint and must not count as there."""
+        target = tuple(self.enu[index])
+        return min(self.positions, key=lambda p: math.dist(self.to_enu(p), target))
 
     async def measure(self) -> None:
         """Consume arrivals until the last waypoint: read, localize, log, print."""

@@ -95,7 +95,7 @@ class MissionState:
 
 
 _MAVSDK_LEVELS = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.DEBUG,
-                  LogLevel.WARN: logging.WARNING, LogLevel.ERR: logging.ERROR}
+                  LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
 _mavsdk_log = logging.getLogger("mavsdk")
 
 

@@ -18,7 +18,8 @@ update O(1) even with DRL's moving reference.
 Flat trajectories. When every anchor flies at one altitude the z column of A is zero and the 3D
 system is rank deficient. The default solves (east, north) with the target altitude known, from
 horizontal ranges h_k^2 = rho_k^2 - (z_t - z_k)^2 clipped at 0, and uses the 3D system only
-where the anchors' 3D spread is at least ``min_anchor_spread_m``.
+where the anchors' 3D spread is at least ``min_anchor_spread_m`` and at least a tenth of their
+widest spread (``MAX_SPREAD_RATIO_3D``).
 
 Degenerate geometry. The spread of a set is sqrt(lambda_min / S) of M = sum (p_k - p_r)(p_k -
 p_r)^T = A^T A / 4, roughly the RMS distance of the anchors from a line. Below
@@ -44,6 +45,10 @@ Columns = list[FloatArray]
 """A vector per batch element stored as one array per coordinate (east, north[, up])."""
 
 Degenerate = Literal["no_fix", "min_norm"]
+
+MAX_SPREAD_RATIO_3D = 10.0
+"""The 3D system is used only where the anchors spread at least a tenth as much vertically (in
+their thinnest direction) as horizontally (in their widest)."""
 
 
 class NoFix(IntEnum):
@@ -132,7 +137,7 @@ def locate_set(
     if needs_3d(anchors_enu_m[..., 2], options):
         system3 = _LinearSystem.of_rows(cols, rho**2, ref_enu, pick(ref, rho**2))
         delta3, no_fix3, spread3 = _solve(system3, _strict(options))
-        use_3d = (no_fix3 == NoFix.FIX)
+        use_3d = (no_fix3 == NoFix.FIX) & _well_conditioned_3d(system3)
         position = [np.where(use_3d, r + d, p) for r, d, p in zip(ref_enu, delta3, position,
                                                                  strict=True)]
         if residual is not None:
@@ -179,9 +184,9 @@ class RunningSums:
         position = [r + d for r, d in zip(ref[:2], delta, strict=True)]
         position.append(self._z_t)
         if needs_3d(np.array(self._up_m), options):
-            delta3, no_fix3, spread3 = _solve(self._full.about(ref, ref_range_m**2),
-                                              _strict(options))
-            use_3d = no_fix3 == NoFix.FIX
+            system3 = self._full.about(ref, ref_range_m**2)
+            delta3, no_fix3, spread3 = _solve(system3, _strict(options))
+            use_3d = (no_fix3 == NoFix.FIX) & _well_conditioned_3d(system3)
             position = [np.where(use_3d, r + d, p) for r, d, p in zip(ref, delta3, position,
                                                                      strict=True)]
             no_fix = np.where(use_3d, NoFix.FIX, no_fix)
@@ -363,6 +368,18 @@ def pick(index: IntArray, choices: FloatArray) -> FloatArray:
 def _sym(m: list[Columns], d: int, e: int) -> FloatArray:
     """Entry (d, e) of a symmetric matrix stored as its upper triangle."""
     return m[d][e] if d <= e else m[e][d]
+
+
+def _well_conditioned_3d(system: _LinearSystem) -> npt.NDArray[np.bool_]:
+    """Whether the anchors' 3D scatter spreads at least 1/MAX_SPREAD_RATIO_3D as much in its
+    thinnest direction as in its widest: a single low anchor (say, one taken during the climb)
+    makes z observable on paper but amplifies range noise into metres of error, and then the
+    horizontal solve with the known target altitude is the better estimate."""
+    n = np.maximum(system.n, 1.0)
+    centred = [[_sym(system.m, d, e) - system.offset_sum[d] * system.offset_sum[e] / n
+                for e in range(3)] for d in range(3)]
+    eig = np.linalg.eigvalsh(_stack_rows(centred))
+    return np.asarray(eig[..., 0] * MAX_SPREAD_RATIO_3D**2 >= eig[..., -1])
 
 
 def _strict(options: SolverOptions) -> SolverOptions:

@@ -124,3 +124,14 @@ def test_batch_equals_one_by_one() -> None:
             one, one_res = locate_set(anchors, ranges[i, j], refs[i, j], 0.0, SolverOptions())
             np.testing.assert_allclose(fix.position_enu_m[i, j], one.position_enu_m, atol=1e-9)
             assert res[i, j] == pytest.approx(float(one_res), rel=1e-12)
+
+
+def test_one_low_anchor_does_not_switch_to_a_weak_3d_solve() -> None:
+    # an anchor taken during the climb makes z observable on paper only; the horizontal solve
+    # with the known target altitude must stay in charge
+    anchors = np.array([[0.0, 0, 1.3], [300, 0, 20], [300, 30, 20], [0, 30, 20], [150, 60, 20]])
+    target = np.array([120.0, 80.0, 0.0])
+    ranges = np.linalg.norm(anchors - target, axis=1) * np.array([1.02, 0.99, 1.01, 0.98, 1.0])
+    fix, _ = locate_set(anchors, ranges, np.array(0), 0.0, SolverOptions())
+    flat = lls_oracle(anchors, ranges, 0, 0.0)
+    np.testing.assert_allclose(fix.position_enu_m, flat, atol=1e-9)

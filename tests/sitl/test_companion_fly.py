@@ -1,0 +1,148 @@
+"""`companion fly` end to end: the real MAVSDK library flying sitl_stub (a child process) over
+loopback UDP, with the simulated radio, writing a real field log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.config import Mission, load_mission, with_overrides
+from companion.errors import ConfigError
+from companion.fieldlog import read_field_log
+from companion.flight.localizer import LiveLocalizer
+from companion.flight.runner import FlightOptions, fly
+from companion.flight.stub_process import StubProcess
+from companion.localization import REFERENCES, STRATEGIES, History, Tracker, make_strategy
+from companion.simulate import draw_ranges_m
+from companion.simulate_job import experiments
+
+pytestmark = pytest.mark.sitl
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def paper_mission(**overrides: object) -> Mission:
+    base = load_mission(REPO / "missions" / "paper.yaml")
+    return with_overrides(
+        base, {"radio.shadowing_sigma_db": 2.0, "simulation.seed": 7, **overrides}
+    )
+
+
+def stub_for(mission: Mission, **kwargs: object) -> StubProcess:
+    o = mission.origin
+    return StubProcess(o.lat_deg, o.lon_deg, o.alt_m, **kwargs)  # type: ignore[arg-type]
+
+
+def predicted_threshold_waypoint(mission: Mission) -> int | None:
+    """The waypoint where `companion simulate`'s trial 0 (same seed and noise stream) first
+    brings CUM/DRL below theta at the fixed target."""
+    spec = experiments(mission, ("CUM",), ("DRL",))["fixed"]
+    ranges = draw_ranges_m(spec, 0)[0]
+    truth = spec.targets_enu_m[0]
+    tracker = Tracker(make_strategy("CUM"), "DRL", mission.localization.solver(), (), truth[2])
+    for n in range(1, len(ranges) + 1):
+        step = tracker.update(History(spec.waypoints_enu_m[:n], ranges[:n]))
+        if np.linalg.norm(step.estimate_enu_m - truth) < mission.localization.threshold_m:
+            return n - 1
+    return None
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_fly_the_paper_survey(tmp_path: Path, autopilot: str) -> None:
+    mission = paper_mission()
+    lines: list[str] = []
+    log_path = tmp_path / "flight.jsonl"
+    with stub_for(mission, speedup=40, autopilot=autopilot) as stub:
+        summary = await fly(
+            mission,
+            FlightOptions(
+                url=stub.url,
+                log_path=log_path,
+                strategy="CUM",
+                reference="DRL",
+                mission_timeout_s=180,
+            ),
+            lines.append,
+        )
+    log = read_field_log(log_path)
+    assert log.damaged_lines == 0
+    assert log.header["autopilot"] == autopilot
+    # one measurement per waypoint, in order, taken where the waypoint is
+    assert [m.waypoint_index for m in log.measurements] == list(range(121))
+    planned = experiments(mission, ("CUM",))["fixed"].waypoints_enu_m
+    for m in log.measurements:
+        offset = np.hypot(
+            m.east_m - planned[m.waypoint_index, 0], m.north_m - planned[m.waypoint_index, 1]
+        )
+        assert offset <= mission.flight.acceptance_radius_m + 1.0
+    # every strategy x reference estimates after every measurement, the primary first
+    assert len(log.estimates) == 121 * len(STRATEGIES) * len(REFERENCES)
+    assert all(e.primary == ((e.strategy, e.reference) == ("CUM", "DRL")) for e in log.estimates)
+    names = [e.name for e in log.events]
+    assert names[:3] == ["connected", "uploaded", "mission_started"]
+    assert names[-2:] == ["survey_complete", "return_to_launch"]
+    # the threshold event is where simulate predicts it for the same seed and noise stream
+    threshold = [e for e in log.events if e.name == "threshold_reached"]
+    assert len(threshold) == 1
+    assert threshold[0].detail["waypoint_index"] == predicted_threshold_waypoint(mission)
+    assert summary.measurements == 121
+    assert len(lines) == 121 and lines[-1].startswith("wp  121/121")
+
+
+async def test_logged_estimates_replay_exactly(tmp_path: Path) -> None:
+    mission = paper_mission()
+    log_path = tmp_path / "flight.jsonl"
+    with stub_for(mission, speedup=50) as stub:
+        await fly(
+            mission,
+            FlightOptions(
+                url=stub.url,
+                log_path=log_path,
+                strategy="CHLM",
+                reference="SRL",
+                mission_timeout_s=180,
+            ),
+            lambda _: None,
+        )
+    log = read_field_log(log_path)
+    replay = LiveLocalizer(
+        tuple(STRATEGIES),
+        REFERENCES,
+        ("CHLM", "SRL"),
+        mission.localization.solver(),
+        mission.localization.target_up_m,
+    )
+    by_measurement: dict[int, list] = {}
+    for e in log.estimates:
+        by_measurement.setdefault(e.measurement_index, []).append(e)
+    for i, m in enumerate(log.measurements):
+        again = replay.add((m.east_m, m.north_m, m.up_m), m.range_m)
+        for logged, live in zip(by_measurement[i], again, strict=True):
+            assert (logged.strategy, logged.reference) == (live.strategy, live.reference)
+            if logged.east_m is None:
+                assert not np.isfinite(live.step.estimate_enu_m).all()
+            else:
+                np.testing.assert_allclose(
+                    [logged.east_m, logged.north_m], live.step.estimate_enu_m[:2], atol=1e-9
+                )
+
+
+async def test_mission_outside_geofence_is_refused_before_upload(tmp_path: Path) -> None:
+    mission = paper_mission(**{"flight.max_distance_from_home_m": 200.0})
+    log_path = tmp_path / "flight.jsonl"
+    with (
+        stub_for(mission, speedup=20) as stub,
+        pytest.raises(
+            ConfigError,
+            match=r"flight\.max_distance_from_home_m: the survey "
+            r"reaches 424 m from home",
+        ),
+    ):
+        await fly(
+            mission,
+            FlightOptions(url=stub.url, log_path=log_path, strategy="CUM", reference="DRL"),
+            lambda _: None,
+        )
+    assert not log_path.exists()
