@@ -88,7 +88,8 @@ async def test_fly_the_paper_survey(tmp_path: Path, autopilot: str) -> None:
     assert len(threshold) == 1
     assert threshold[0].detail["waypoint_index"] == predicted_threshold_waypoint(mission)
     assert summary.measurements == 121
-    assert len(lines) == 121 and lines[-1].startswith("wp  121/121")
+    assert len(lines) == 121
+    assert lines[-1].startswith("wp  121/121")
 
 
 async def test_logged_estimates_replay_exactly(tmp_path: Path) -> None:
