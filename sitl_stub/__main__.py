@@ -15,9 +15,11 @@ import signal
 import sys
 from collections.abc import Sequence
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from .clock import MAX_SPEEDUP, MIN_SPEEDUP
 from .identity import PROFILES
-from .kinematics import GeoPoint
+from .kinematics import GeoPoint, LocalFrame
 from .link import Endpoint, LinkFaults
 from .sensors import BatteryConfig, GpsConfig
 from .stub import SitlStub, StubConfig
@@ -25,7 +27,10 @@ from .vehicle import VehicleConfig
 
 logger = logging.getLogger("sitl_stub")
 
-HOME_SPACING_M = 10.0  # vehicle i of --count starts i * this many metres east of --home
+HOME_SPACING_M = 10.0
+QUIET_RATES_HZ = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0
+}  # vehicle i of --count starts i * this many metres east of --home
 
 
 def _home(text: str) -> GeoPoint:
@@ -61,6 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter at boot"
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the fault and noise generators")
+    p.add_argument(
+        "--quiet-streams",
+        action="store_true",
+        help="send only HEARTBEAT until a client sets message intervals (as ArduPilot does)",
+    )
     faults = p.add_argument_group("link faults (each direction)")
     faults.add_argument("--loss-pct", type=float, default=0.0)
     faults.add_argument("--latency-ms", type=float, default=0.0)
@@ -121,8 +131,6 @@ def configs_from_args(args: argparse.Namespace) -> list[StubConfig]:
     for i in range(args.count):
         home = args.home
         if i:
-            from .kinematics import LocalFrame
-
             home = LocalFrame(args.home).to_geo(i * HOME_SPACING_M, 0.0, 0.0)
         vehicle = VehicleConfig(
             profile=profile,
@@ -132,6 +140,7 @@ def configs_from_args(args: argparse.Namespace) -> list[StubConfig]:
             battery=battery,
             param_overrides=params or None,
             seed=args.seed + i,
+            stream_rates_hz=QUIET_RATES_HZ if args.quiet_streams else None,
         )
         connect = str(Endpoint(mode=endpoint.mode, host=endpoint.host, port=endpoint.port + i))
         configs.append(

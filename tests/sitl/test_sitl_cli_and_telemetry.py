@@ -158,3 +158,30 @@ def test_arm_refused_with_statustext_until_gps_fix(port, tmp_path):
         ack = client.recv(M.MAVLink_command_ack_message)
     assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert "GPS" in text.text
+
+
+def test_quiet_streams_start_on_request(port, tmp_path):
+    gpi = M.MAVLink_global_position_int_message
+    with (
+        mav_client(port) as client,
+        stub_process(
+            tmp_path / "stub.log",
+            "--autopilot",
+            "ardupilot",
+            "--quiet-streams",
+            "--connect",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            "10",
+        ),
+    ):
+        client.wait_vehicle()
+        with pytest.raises(TimeoutError):
+            client.recv(gpi, timeout_s=1.0)
+        client.send(
+            command_long(
+                M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 100_000
+            )
+        )
+        assert client.recv(M.MAVLink_command_ack_message).result == M.MAV_RESULT_ACCEPTED
+        client.recv(gpi, timeout_s=2.0)
