@@ -146,7 +146,7 @@ def _panels(result: SimulationResult, threshold_m: float, both_references: bool)
     panels = [(title, members) for title, members in grouped if members]
     if others:
         panels.append(("Other", others))
-    fig = Figure(figsize=(4.2 * len(panels), 3.6))
+    fig = Figure(figsize=(4.2 * len(panels), 3.8), layout="constrained")
     axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)
     references = sorted({r for _, r in result.curves})
     shown = references if both_references else [("DRL" if "DRL" in references else references[0])]
@@ -165,13 +165,12 @@ def _panels(result: SimulationResult, threshold_m: float, both_references: bool)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel("RMSE (m)")
-    fig.tight_layout()
     return fig
 
 
 def _cdf_figure(result: SimulationResult) -> Figure:
     """CDF over targets of the long-term RMSE of every strategy (DRL where evaluated)."""
-    fig = Figure(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4), layout="constrained")
     ax = fig.subplots()
     references = {r for _, r in result.curves}
     ref = "DRL" if "DRL" in references else min(references)
@@ -188,7 +187,6 @@ def _cdf_figure(result: SimulationResult) -> Figure:
     ax.set_title(f"CDF of long-term RMSE over targets ({ref})")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
     return fig
 
 

@@ -29,7 +29,7 @@ radio:
     pl0_db: null             # null: free space at frequency_hz and d0_m (40.05 dB at 2.4 GHz, 1 m)
     d0_m: 1
     exponent: 2
-  shadowing_sigma_db: 2
+  shadowing_sigma_db: 0.1   # the Table I fit (docs/reproduction.md); field values are 2 to 8 dB
   noise_figure_db: 6
   driver: simulated          # or a plug-in from the companion.radio_drivers entry points
   options: {}                # driver options (simulated: sample_noise_db)
