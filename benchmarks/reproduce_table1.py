@@ -10,8 +10,11 @@ mean absolute log-ratio to the paper's accuracy column (0 = a perfect match).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import time
+
+import numpy as np
 
 from companion.config import load_mission, with_overrides
 from companion.localization import STRATEGIES
@@ -33,10 +36,13 @@ def main() -> None:
     ap.add_argument("--sigmas", default="0.1,0.25,0.5,1,2")
     ap.add_argument("--degenerate", default="min_norm", choices=["no_fix", "min_norm"])
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--grid-offset-m", type=float, default=0.0,
+                    help="shift every target east and north, e.g. 15 to put them between lines")
     args = ap.parse_args()
     base = load_mission(args.mission)
     names = list(STRATEGIES)
-    print(f"degenerate={args.degenerate} trials={args.trials}; accuracy (m) per strategy, DRL")
+    print(f"degenerate={args.degenerate} trials={args.trials} grid offset {args.grid_offset_m:g} m;"
+          " long-term RMSE (m) per strategy, DRL")
     print(f"{'alt':>5} {'sigma':>5} " + " ".join(f"{n:>8}" for n in names) + "  score")
     print(f"{'paper':>11} " + " ".join(f"{PAPER_ACCURACY_M[n]:8.2f}" for n in names))
     for alt in (float(a) for a in args.altitudes.split(",")):
@@ -47,6 +53,8 @@ def main() -> None:
                 "localization.degenerate": args.degenerate})
             t0 = time.perf_counter()
             spec = experiments(mission, tuple(names), ("DRL",))["grid"]
+            shifted = spec.targets_enu_m + np.array([args.grid_offset_m, args.grid_offset_m, 0.0])
+            spec = dataclasses.replace(spec, targets_enu_m=shifted)
             rows = summarize(simulate(spec, args.workers), "grid",
                              mission.localization.threshold_m,
                              mission.localization.reliability_beta_m)
