@@ -34,13 +34,16 @@ from companion.localization import REFERENCES, STRATEGIES, Reference
 from companion.mission import flight_distance_m, parallel_track_enu_m
 from companion.radio import RadioDriver, make_driver
 from companion.radio.driver import RadioContext
-from companion.radio.simulated import SimulatedRadio
 
 log = logging.getLogger(__name__)
 
 LINK_TIMEOUT_S = 3.0
 RADIO_TIMEOUT_S = 5.0
 POSITION_BUFFER = 400
+MISSED_FACTOR = 3.0
+"""A waypoint whose closest recorded position is farther than MISSED_FACTOR x the acceptance
+radius (at least MISSED_MIN_M) was passed without telemetry: reported, not measured."""
+MISSED_MIN_M = 10.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -109,7 +112,7 @@ class _Flight:
                                        (options.strategy, options.reference), loc.solver(),
                                        loc.target_up_m)
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
-                      if isinstance(radio, SimulatedRadio) else None)
+                      if getattr(radio, "knows_truth", False) else None)
         self.positions: collections.deque[Position] = collections.deque(maxlen=POSITION_BUFFER)
         self.arrivals: asyncio.Queue[int] = asyncio.Queue()
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
@@ -176,6 +179,10 @@ class _Flight:
             return
         pos = self.closest_position(index)
         enu = self.to_enu(pos)
+        off_m = math.dist(enu, tuple(self.enu[index]))
+        if off_m > max(MISSED_FACTOR * self.mission.flight.acceptance_radius_m, MISSED_MIN_M):
+            self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m)
+            return
         radio = self.mission.radio
         try:
             async with asyncio.timeout(RADIO_TIMEOUT_S + radio.dwell_s):
@@ -250,14 +257,22 @@ class _Flight:
                 task.cancel()
 
 
-async def fly(mission: Mission, options: FlightOptions,
-              console: Callable[[str], None] = print) -> FlightSummary:
-    """Plan, upload, fly the mission and localize live; writes the field log."""
+def radio_for(mission: Mission) -> RadioDriver:
+    """The radio driver the mission names, built with its options."""
     radio_cfg = mission.radio
     context = RadioContext(channel=radio_cfg.channel(),
                            target_enu_m=radio_cfg.simulated_target_enu_m,
                            seed=mission.simulation.seed)
-    radio = make_driver(radio_cfg.driver, dict(radio_cfg.options), context)
+    return make_driver(radio_cfg.driver, dict(radio_cfg.options), context)
+
+
+async def fly(mission: Mission, options: FlightOptions,
+              console: Callable[[str], None] = print,
+              radio: RadioDriver | None = None) -> FlightSummary:
+    """Plan, upload, fly the mission and localize live; writes the field log.
+
+    ``radio`` overrides the mission's driver (an instance already built)."""
+    radio = radio or radio_for(mission)
     try:
         async with MavsdkVehicle(options.url) as vehicle:
             home = await vehicle.wait_ready()

@@ -49,8 +49,11 @@ class RadioDriver(Protocol):
     """The plug-in interface: one reading at the vehicle's position (ENU metres).
 
     ``position_enu_m`` is what the companion knows of the antenna position; a real receiver
-    ignores it, a simulated one uses it.
+    ignores it, a simulated one uses it. A driver whose ``knows_truth`` is True reads from the
+    configured ``radio.simulated_target_enu_m``, so true errors can be logged.
     """
+
+    knows_truth: bool
 
     async def read(self, position_enu_m: tuple[float, float, float], samples: int,
                    dwell_s: float) -> RadioReading: ...

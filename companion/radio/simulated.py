@@ -23,6 +23,8 @@ FIXED_TARGET_STREAM = 1
 class SimulatedRadio:
     """A RadioDriver computing RSSI from the true distance to the configured target."""
 
+    knows_truth = True
+
     def __init__(self, context: RadioContext, sample_noise_db: float = 0.0) -> None:
         self._context = context
         self._target = np.asarray(context.target_enu_m, dtype=float)

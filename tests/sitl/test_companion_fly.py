@@ -12,7 +12,7 @@ from companion.config import Mission, load_mission, with_overrides
 from companion.errors import ConfigError
 from companion.fieldlog import read_field_log
 from companion.flight.localizer import LiveLocalizer
-from companion.flight.runner import FlightOptions, fly
+from companion.flight.runner import FlightOptions, fly, radio_for
 from companion.flight.stub_process import StubProcess
 from companion.localization import REFERENCES, STRATEGIES, History, Tracker, make_strategy
 from companion.simulate import draw_ranges_m
@@ -147,3 +147,61 @@ async def test_mission_outside_geofence_is_refused_before_upload(tmp_path: Path)
             lambda _: None,
         )
     assert not log_path.exists()
+
+
+class EveryFifthReadFails:
+    """A third-party-like driver wrapping the simulated one: every fifth read raises."""
+
+    knows_truth = True
+
+    def __init__(self, mission: Mission) -> None:
+        self._inner = radio_for(mission)
+        self.reads = 0
+
+    async def read(self, position_enu_m, samples, dwell_s):  # type: ignore[no-untyped-def]
+        self.reads += 1
+        if self.reads % 5 == 0:
+            raise OSError("USB transfer failed")
+        return await self._inner.read(position_enu_m, samples, dwell_s)
+
+    async def close(self) -> None:
+        await self._inner.close()
+
+
+async def test_a_failing_radio_loses_only_its_readings(tmp_path: Path) -> None:
+    mission = paper_mission()
+    log_path = tmp_path / "flight.jsonl"
+    radio = EveryFifthReadFails(mission)
+    with stub_for(mission, speedup=50) as stub:
+        summary = await fly(mission, FlightOptions(url=stub.url, log_path=log_path,
+                                                   strategy="CUM", reference="DRL",
+                                                   mission_timeout_s=180), lambda _: None, radio)
+    log = read_field_log(log_path)
+    errors = [e for e in log.events if e.name == "radio_error"]
+    assert len(errors) == 121 // 5
+    assert all("USB transfer failed" in e.detail["error"] for e in errors)
+    failed = {e.detail["waypoint_index"] for e in errors}
+    assert failed == {i for i in range(121) if (i + 1) % 5 == 0}
+    assert [m.waypoint_index for m in log.measurements] == [i for i in range(121)
+                                                            if i not in failed]
+    assert summary.measurements == 121 - len(failed)
+    assert log.events[-1].name == "return_to_launch"
+
+
+async def test_packet_loss_and_an_outage_lose_no_measurement_taken(tmp_path: Path) -> None:
+    mission = paper_mission()
+    log_path = tmp_path / "flight.jsonl"
+    # 10 % loss each way and a 5 s (vehicle time) outage in the middle of the survey
+    # (the upload and its check take most of the time: each lost item waits for MAVSDK's retry)
+    with stub_for(mission, speedup=20,
+                  extra_args=("--loss-pct", "10", "--outage", "150,5", "--seed", "3")) as stub:
+        await fly(mission, FlightOptions(url=stub.url, log_path=log_path, strategy="CUM",
+                                         reference="DRL", mission_timeout_s=240), lambda _: None)
+    log = read_field_log(log_path)
+    assert log.damaged_lines == 0
+    measured = [m.waypoint_index for m in log.measurements]
+    missed = [e.detail["waypoint_index"] for e in log.events if e.name == "waypoint_missed"]
+    assert sorted(measured + missed) == list(range(121))  # every waypoint accounted for
+    assert len(measured) >= 115
+    assert len(log.estimates) == len(measured) * len(STRATEGIES) * len(REFERENCES)
+    assert [e.name for e in log.events][-2:] == ["survey_complete", "return_to_launch"]
