@@ -99,7 +99,8 @@ def _fly(args: argparse.Namespace) -> int:
 
     def _options(url: str) -> FlightOptions:
         return FlightOptions(url=url, log_path=log_path, strategy=strategy[0],
-                             reference="SRL" if reference[0] == "SRL" else "DRL")
+                             reference="SRL" if reference[0] == "SRL" else "DRL",
+                             control=args.control)
 
     return asyncio.run(run())
 
@@ -142,6 +143,9 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--reference", help="SRL or DRL (default: the mission's)")
     fly.add_argument("--radio", help="radio driver (default: the mission's)")
     fly.add_argument("--log", help="field log path (default out/flights/NAME-TIME.jsonl)")
+    fly.add_argument("--control", choices=["mission", "guided", "observe"], default="mission",
+                     help="mission: upload and start the survey; guided: goto each waypoint; "
+                          "observe: never command, measure as the pilot flies")
     fly.set_defaults(func=_fly)
     return parser
 

@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -46,14 +46,25 @@ radius (at least MISSED_MIN_M) was passed without telemetry: reported, not measu
 MISSED_MIN_M = 10.0
 
 
+Control = Literal["mission", "guided", "observe"]
+
+
 @dataclass(frozen=True, kw_only=True)
 class FlightOptions:
-    """How to fly: vehicle URL, field log path, primary strategy and the timeouts (seconds)."""
+    """How to fly: vehicle URL, field log path, primary strategy, control mode and the timeout
+    of the whole survey (seconds).
+
+    ``control``: ``mission`` uploads the survey, arms, takes off and starts it; ``guided`` flies
+    the same waypoints as successive goto commands (for testbeds allowing only GUIDED and LAND);
+    ``observe`` never commands the vehicle: the pilot flies and the companion measures whenever
+    the vehicle comes within the acceptance radius of a waypoint not yet measured.
+    """
 
     url: str
     log_path: Path
     strategy: str
     reference: Reference
+    control: Control = "mission"
     mission_timeout_s: float = 1800.0
 
 
@@ -158,6 +169,37 @@ class _Flight:
             if announced >= len(self.enu):
                 return
 
+    async def fly_guided(self, waypoints: list[Waypoint]) -> None:
+        """Guided control: a goto per waypoint, the next once the vehicle is within the
+        acceptance radius of the current one."""
+        await self.vehicle.take_off(self.mission.flight.altitude_m)
+        self.event("took_off", alt_rel_m=self.mission.flight.altitude_m)
+        for index, waypoint in enumerate(waypoints):
+            await self.vehicle.goto(waypoint, self.home)
+            await self._until_within(index)
+            await self.arrivals.put(index)
+
+    async def observe(self) -> None:
+        """Observe control: an arrival whenever the vehicle is within the acceptance radius of a
+        waypoint not yet measured (the pilot chooses the order)."""
+        pending = set(range(len(self.enu)))
+        radius = self.mission.flight.acceptance_radius_m
+        async for p in self.vehicle.positions():
+            here = self.to_enu(p)
+            near = [i for i in pending if math.dist(here, tuple(self.enu[i])) <= radius]
+            for index in sorted(near):
+                pending.discard(index)
+                await self.arrivals.put(index)
+            if not pending:
+                return
+
+    async def _until_within(self, index: int) -> None:
+        radius = self.mission.flight.acceptance_radius_m
+        target = tuple(self.enu[index])
+        async for p in self.vehicle.positions():
+            if math.dist(self.to_enu(p), target) <= radius:
+                return
+
     def closest_position(self, index: int) -> Position:
         """The buffered position nearest (in 3D) to waypoint ``index``: on a survey that starts
         above home, the climb passes under the first waypoint and must not count as there."""
@@ -165,12 +207,10 @@ class _Flight:
         return min(self.positions, key=lambda p: math.dist(self.to_enu(p), target))
 
     async def measure(self) -> None:
-        """Consume arrivals until the last waypoint: read, localize, log, print."""
-        while True:
+        """Consume one arrival per waypoint: read, localize, log, print."""
+        for _ in range(len(self.enu)):
             index = await self.arrivals.get()
             await self.measure_at(index)
-            if index == len(self.enu) - 1:
-                return
 
     async def measure_at(self, index: int) -> None:
         """One waypoint's measurement and every strategy's estimate."""
@@ -248,9 +288,17 @@ class _Flight:
                      f"RSSI {rssi_dbm:6.1f} dBm  {primary.strategy}/{primary.reference} "
                      f"{est}{err}")
 
-    async def run(self) -> None:
+    async def run(self, waypoints: list[Waypoint]) -> None:
+        """The TaskGroup: position reader, the arrival source of the control mode, consumer."""
+        control = self.options.control
         async with asyncio.TaskGroup() as tg:
-            readers = [tg.create_task(self.read_positions()), tg.create_task(self.read_progress())]
+            readers = [tg.create_task(self.read_positions())]
+            if control == "mission":
+                readers.append(tg.create_task(self.read_progress()))
+            elif control == "guided":
+                readers.append(tg.create_task(self.fly_guided(waypoints)))
+            else:
+                readers.append(tg.create_task(self.observe()))
             async with asyncio.timeout(self.options.mission_timeout_s):
                 await self.measure()
             for task in readers:
@@ -285,19 +333,22 @@ async def fly(mission: Mission, options: FlightOptions,
                       "autopilot": vehicle.autopilot.value,
                       "primary": {"strategy": options.strategy,
                                   "reference": options.reference}}
+            header["control"] = options.control
             with FieldLogWriter(options.log_path, header) as writer:
                 flight = _Flight(mission, options, vehicle, radio, writer, console, enu, home)
                 flight.event("connected", url=options.url, autopilot=vehicle.autopilot.value)
                 try:
-                    await vehicle.upload(waypoints, home, mission.flight.speed_m_s,
-                                         mission.flight.acceptance_radius_m)
-                    flight.event("uploaded", waypoints=len(waypoints))
-                    await vehicle.arm_and_start()
-                    flight.event("mission_started")
-                    await flight.run()
+                    if options.control == "mission":
+                        await vehicle.upload(waypoints, home, mission.flight.speed_m_s,
+                                             mission.flight.acceptance_radius_m)
+                        flight.event("uploaded", waypoints=len(waypoints))
+                        await vehicle.arm_and_start()
+                        flight.event("mission_started")
+                    await flight.run(waypoints)
                     flight.event("survey_complete", measurements=flight.summary.measurements)
-                    await vehicle.return_to_launch()
-                    flight.event("return_to_launch")
+                    if options.control != "observe":  # the pilot flies; we never command
+                        await vehicle.return_to_launch()
+                        flight.event("return_to_launch")
                 except VehicleError as e:
                     flight.event("error", error=str(e))
                     raise

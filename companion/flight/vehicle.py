@@ -229,6 +229,25 @@ class MavsdkVehicle:
             return False
         return False
 
+    async def take_off(self, alt_rel_m: float, timeout_s: float = COMMAND_TIMEOUT_S) -> None:
+        """Arm and climb to ``alt_rel_m`` above home (guided control), waiting for the height."""
+        await self._call("set takeoff altitude", self.action.set_takeoff_altitude(alt_rel_m))
+        await self._call("arm", self.action.arm())
+        await self._call("takeoff", self.action.takeoff())
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for p in self.telemetry.subscribe_position():
+                    if p.relative_altitude_m >= 0.9 * alt_rel_m:
+                        return
+        except TimeoutError as e:
+            raise VehicleError(f"takeoff did not reach {alt_rel_m:g} m within "
+                               f"{timeout_s:g} s") from e
+
+    async def goto(self, waypoint: Waypoint, home: Home) -> None:
+        """Command the vehicle to fly to ``waypoint`` (guided control; yaw left free)."""
+        await self._call("goto", self.action.goto_location(
+            waypoint.lat_deg, waypoint.lon_deg, home.alt_amsl_m + waypoint.alt_rel_m, math.nan))
+
     async def return_to_launch(self) -> None:
         """Command RTL."""
         await self._call("return to launch", self.action.return_to_launch())

@@ -205,3 +205,28 @@ async def test_packet_loss_and_an_outage_lose_no_measurement_taken(tmp_path: Pat
     assert len(measured) >= 115
     assert len(log.estimates) == len(measured) * len(STRATEGIES) * len(REFERENCES)
     assert [e.name for e in log.events][-2:] == ["survey_complete", "return_to_launch"]
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_guided_control_flies_gotos(tmp_path: Path, autopilot: str) -> None:
+    # a smaller survey: guided control stops at every waypoint
+    mission = paper_mission(**{"survey.width_m": 90.0, "survey.height_m": 60.0,
+                               "radio.simulated_target_enu_m": (40.0, 25.0, 0.0)})
+    log_path = tmp_path / "flight.jsonl"
+    with stub_for(mission, speedup=50, autopilot=autopilot) as stub:
+        summary = await fly(mission, FlightOptions(url=stub.url, log_path=log_path,
+                                                   strategy="CUM", reference="DRL",
+                                                   control="guided", mission_timeout_s=120),
+                            lambda _: None)
+    log = read_field_log(log_path)
+    assert log.header["control"] == "guided"
+    names = [e.name for e in log.events]
+    assert "uploaded" not in names  # guided control sends no mission
+    assert names[:2] == ["connected", "took_off"]
+    assert [m.waypoint_index for m in log.measurements] == list(range(12))
+    planned = experiments(mission, ("CUM",))["fixed"].waypoints_enu_m
+    for m in log.measurements:
+        assert np.hypot(m.east_m - planned[m.waypoint_index, 0],
+                        m.north_m - planned[m.waypoint_index, 1]) <= 2.0
+        assert abs(m.up_m - 20.0) < 2.0
+    assert summary.measurements == 12
