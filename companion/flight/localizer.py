@@ -20,18 +20,21 @@ from companion.localization import (
     TrackerStep,
     make_strategy,
 )
+from companion.localization.bounds import horizontal_crlb_m
 
 FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class LiveEstimate:
-    """One strategy x reference after the newest anchor; ``step`` is the tracker's result."""
+    """One strategy x reference after the newest anchor; ``step`` is the tracker's result and
+    ``predicted_error_m`` the CRLB of the anchors its fix used, at the estimate (metres)."""
 
     strategy: str
     reference: Reference
     primary: bool
     step: TrackerStep
+    predicted_error_m: float | None
 
     @property
     def no_fix_reason(self) -> str | None:
@@ -44,8 +47,10 @@ class LiveLocalizer:
 
     def __init__(self, strategies: tuple[str, ...], references: tuple[Reference, ...],
                  primary: tuple[str, Reference], solver: SolverOptions,
-                 target_up_m: float) -> None:
+                 target_up_m: float, exponent: float = 2.0, sigma_db: float = 0.0) -> None:
         self.primary = primary
+        self._exponent, self._sigma_db = exponent, sigma_db
+        self._predicted: dict[tuple[str, Reference], float | None] = {}
         self._trackers = {(s, r): Tracker(make_strategy(s), r, solver, (), target_up_m)
                           for s in strategies for r in references}
         self._positions = np.zeros((64, 3))
@@ -62,6 +67,20 @@ class LiveLocalizer:
         self._ranges[self.n] = range_m
         self.n += 1
         history = History(self._positions[: self.n], self._ranges[: self.n])
-        out = [LiveEstimate(s, r, (s, r) == self.primary, t.update(history))
-               for (s, r), t in self._trackers.items()]
+        out = []
+        for key, tracker in self._trackers.items():
+            step = tracker.update(history)
+            if bool(step.fix.ok):
+                self._predicted[key] = self._bound(history, step)
+            out.append(LiveEstimate(key[0], key[1], key == self.primary, step,
+                                    self._predicted.get(key)))
         return sorted(out, key=lambda e: not e.primary)
+
+    def _bound(self, history: History, step: TrackerStep) -> float | None:
+        """CRLB of the anchors of a fresh fix, evaluated at the fix."""
+        indices = None if step.selection is None else step.selection.indices
+        anchors = history.positions_enu_m if indices is None else history.positions_enu_m[
+            np.asarray(indices).reshape(-1)]
+        bound = horizontal_crlb_m(anchors, step.fix.position_enu_m, self._exponent,
+                                  self._sigma_db)
+        return bound if np.isfinite(bound) else None

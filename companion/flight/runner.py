@@ -119,9 +119,11 @@ class _Flight:
         self.origin = _origin(mission)
         self.distance_m = flight_distance_m(enu)
         loc = mission.localization
+        channel = mission.radio.channel()
         self.localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES,
                                        (options.strategy, options.reference), loc.solver(),
-                                       loc.target_up_m)
+                                       loc.target_up_m, channel.exponent,
+                                       channel.shadowing_sigma_db)
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
                       if getattr(radio, "knows_truth", False) else None)
         self.positions: collections.deque[Position] = collections.deque(maxlen=POSITION_BUFFER)
@@ -267,26 +269,32 @@ class _Flight:
             up_m=float(position[2]) if has else None,
             lat_deg=float(geo[0]) if geo is not None else None,
             lon_deg=float(geo[1]) if geo is not None else None,
+            predicted_error_m=est.predicted_error_m if has else None,
             true_error_m=true_error)
 
     def _report(self, index: int, measurement_index: int, rssi_dbm: float,
                 primary: LiveEstimate) -> None:
         position = primary.step.estimate_enu_m
-        error = (float(np.linalg.norm(position - self.truth))
-                 if self.truth is not None and np.isfinite(position).all() else None)
+        has = bool(np.isfinite(position).all())
+        true_error = (float(np.linalg.norm(position - self.truth))
+                      if self.truth is not None and has else None)
+        # the truth where the radio knows it; the predicted error (CRLB) otherwise, so labelled
+        error, source = ((true_error, "truth") if self.truth is not None
+                         else (primary.predicted_error_m if has else None, "predicted"))
         threshold = self.mission.localization.threshold_m
         if (error is not None and error < threshold
                 and self.summary.threshold_measurement is None):
             self.summary.threshold_measurement = measurement_index
             self.event("threshold_reached", waypoint_index=index,
                        measurement_index=measurement_index, error_m=error, threshold_m=threshold,
-                       source="truth", flight_distance_m=float(self.distance_m[index]))
-        est = ("no fix yet" if not np.isfinite(position).all()
-               else f"({position[0]:7.1f}, {position[1]:7.1f})")
-        err = "" if error is None else f" err {error:6.1f} m"
+                       source=source, flight_distance_m=float(self.distance_m[index]))
+        est = f"({position[0]:7.1f}, {position[1]:7.1f})" if has else "no fix yet"
+        err = "" if true_error is None else f" err {true_error:6.1f} m"
+        bound = ("" if primary.predicted_error_m is None
+                 else f" crlb {primary.predicted_error_m:5.1f} m")
         self.console(f"wp {index + 1:4d}/{len(self.enu)} {self.distance_m[index]:7.0f} m  "
                      f"RSSI {rssi_dbm:6.1f} dBm  {primary.strategy}/{primary.reference} "
-                     f"{est}{err}")
+                     f"{est}{err}{bound}")
 
     async def run(self, waypoints: list[Waypoint]) -> None:
         """The TaskGroup: position reader, the arrival source of the control mode, consumer."""

@@ -230,3 +230,30 @@ async def test_guided_control_flies_gotos(tmp_path: Path, autopilot: str) -> Non
                         m.north_m - planned[m.waypoint_index, 1]) <= 2.0
         assert abs(m.up_m - 20.0) < 2.0
     assert summary.measurements == 12
+
+
+class RealLikeRadio(EveryFifthReadFails):
+    """The simulated channel behind a driver that, like a real receiver, knows no truth."""
+
+    knows_truth = False
+
+    async def read(self, position_enu_m, samples, dwell_s):  # type: ignore[no-untyped-def]
+        return await self._inner.read(position_enu_m, samples, dwell_s)
+
+
+async def test_without_truth_the_threshold_uses_the_predicted_error(tmp_path: Path) -> None:
+    mission = paper_mission()
+    log_path = tmp_path / "flight.jsonl"
+    with stub_for(mission, speedup=50) as stub:
+        await fly(mission, FlightOptions(url=stub.url, log_path=log_path, strategy="CUM",
+                                         reference="DRL", mission_timeout_s=180),
+                  lambda _: None, RealLikeRadio(mission))
+    log = read_field_log(log_path)
+    assert all(m.true_range_m is None for m in log.measurements)
+    assert all(e.true_error_m is None for e in log.estimates)
+    primary = [e for e in log.estimates if e.primary and e.ok]
+    assert primary
+    assert all(e.predicted_error_m is not None and e.predicted_error_m > 0 for e in primary)
+    (threshold,) = [e for e in log.events if e.name == "threshold_reached"]
+    assert threshold.detail["source"] == "predicted"
+    assert threshold.detail["error_m"] < mission.localization.threshold_m

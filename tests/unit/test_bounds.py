@@ -1,0 +1,39 @@
+"""The CRLB against a Monte Carlo of the maximum-likelihood-like limit: an oracle check of the
+Fisher information by finite differences of the log-likelihood."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.localization.bounds import horizontal_crlb_m
+
+
+def _fisher_numeric(anchors: np.ndarray, target: np.ndarray, alpha: float, sigma: float):
+    """E[grad log p grad log p^T] for Gaussian dB residuals, by central differences of the mean
+    RSSI (an independent formulation of the same information)."""
+    def mean_rssi(xy: np.ndarray) -> np.ndarray:
+        p = np.array([xy[0], xy[1], target[2]])
+        return -10 * alpha * np.log10(np.linalg.norm(anchors - p, axis=1))
+
+    h = 1e-4
+    jac = np.stack([(mean_rssi(target[:2] + h * e) - mean_rssi(target[:2] - h * e)) / (2 * h)
+                    for e in np.eye(2)], axis=1)
+    return jac.T @ jac / sigma**2
+
+
+def test_matches_numeric_fisher_information() -> None:
+    rng = np.random.default_rng(1)
+    anchors = np.column_stack([rng.uniform(0, 300, (12, 2)), np.full(12, 20.0)])
+    target = np.array([140.0, 90.0, 0.0])
+    fisher = _fisher_numeric(anchors, target, 2.0, 4.0)
+    expected = math.sqrt(np.trace(np.linalg.inv(fisher)))
+    assert horizontal_crlb_m(anchors, target, 2.0, 4.0) == pytest.approx(expected, rel=1e-6)
+
+
+def test_collinear_anchors_give_an_infinite_bound_and_no_noise_zero() -> None:
+    anchors = np.array([[0.0, 0, 20], [30, 0, 20], [60, 0, 20]])
+    assert math.isinf(horizontal_crlb_m(anchors, np.array([30.0, 0.0, 0.0]), 2.0, 4.0))
+    assert horizontal_crlb_m(anchors, np.array([30.0, 50.0, 0.0]), 2.0, 0.0) == 0.0
