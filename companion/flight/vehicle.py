@@ -38,6 +38,7 @@ CONNECT_TIMEOUT_S = 30.0
 READY_TIMEOUT_S = 60.0
 COMMAND_TIMEOUT_S = 30.0
 UPLOAD_TIMEOUT_S = 120.0
+UPLOAD_ATTEMPTS = 3
 START_ATTEMPTS = 4
 START_BACKOFF_S = 1.0
 MISSION_MODE_WAIT_S = 5.0
@@ -177,7 +178,20 @@ class MavsdkVehicle:
 
     async def upload(self, waypoints: Sequence[Waypoint], home: Home, speed_m_s: float,
                      acceptance_radius_m: float) -> None:
-        """Upload the survey and check it by downloading it back."""
+        """Upload the survey and check it by downloading it back; a transfer that MAVSDK gives
+        up on (a lossy link) is tried again, UPLOAD_ATTEMPTS times in all."""
+        for attempt in range(1, UPLOAD_ATTEMPTS + 1):
+            try:
+                await self._upload_once(waypoints, home, speed_m_s, acceptance_radius_m)
+                return
+            except VehicleError as e:
+                if "TIMEOUT" not in str(e) or attempt == UPLOAD_ATTEMPTS:
+                    raise
+                log.warning("mission transfer timed out (attempt %d of %d); retrying", attempt,
+                            UPLOAD_ATTEMPTS)
+
+    async def _upload_once(self, waypoints: Sequence[Waypoint], home: Home, speed_m_s: float,
+                           acceptance_radius_m: float) -> None:
         if self.autopilot is Autopilot.ARDUPILOT:
             items = _raw_items(waypoints, home, acceptance_radius_m)
             self._raw_offset = 2
