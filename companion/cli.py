@@ -18,6 +18,9 @@ from companion.localization import REFERENCES, STRATEGIES
 
 log = logging.getLogger(__name__)
 
+DEFAULT_STUB_HOME = (35.7275, -78.6960, 0.0)
+"""Where --sitl-stub puts the vehicle when the mission's origin is its home (NC State, Raleigh)."""
+
 
 def _names(value: str, known: Sequence[str], flag: str) -> tuple[str, ...]:
     """A comma-separated list checked against ``known`` ("all" for every one)."""
@@ -87,8 +90,9 @@ def _fly(args: argparse.Namespace) -> int:
     async def run() -> int:
         url = args.connect
         if args.sitl_stub:
-            stub = StubProcess(mission.origin.lat_deg, mission.origin.lon_deg,
-                               mission.origin.alt_m, speedup=args.speedup)
+            o = mission.origin
+            stub = StubProcess(*DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
+                               else (o.lat_deg, o.lon_deg, o.alt_m), speedup=args.speedup)
             url = stub.url
             with stub:
                 summary = await fly(mission, _options(url), print)

@@ -32,11 +32,22 @@ class _Section(BaseModel):
 
 
 class Origin(_Section):
-    """WGS84 position of the ENU origin (the survey area's south-west corner before rotation)."""
+    """Where the local ENU frame starts (the survey's south-west corner before rotation): a
+    WGS84 point, or the vehicle's home (``home: true``, as SITL users need where the simulator
+    starts somewhere else), moved by an optional offset in metres."""
 
-    lat_deg: Annotated[float, Field(ge=-90, le=90)]
-    lon_deg: Annotated[float, Field(ge=-180, le=180)]
+    home: bool = False
+    lat_deg: Annotated[float, Field(ge=-90, le=90)] | None = None
+    lon_deg: Annotated[float, Field(ge=-180, le=180)] | None = None
     alt_m: float = 0.0
+    offset_east_m: float = 0.0
+    offset_north_m: float = 0.0
+
+    @model_validator(mode="after")
+    def _point_or_home(self) -> Origin:
+        if not self.home and (self.lat_deg is None or self.lon_deg is None):
+            raise ValueError("lat_deg: is required (with lon_deg) unless home: true")
+        return self
 
 
 class Survey(_Section):

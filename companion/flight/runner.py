@@ -85,10 +85,23 @@ def utc_now() -> str:
     return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
-def plan_waypoints(mission: Mission, home: Home) -> tuple[np.ndarray, list[Waypoint]]:
+def resolve_origin(mission: Mission, home: Home) -> GeoOrigin:
+    """The ENU origin: the mission's point, or home, moved by the configured offset."""
+    o = mission.origin
+    if o.home or o.lat_deg is None or o.lon_deg is None:
+        base = GeoOrigin(lat_deg=home.lat_deg, lon_deg=home.lon_deg, alt_m=home.alt_amsl_m)
+    else:
+        base = GeoOrigin(lat_deg=o.lat_deg, lon_deg=o.lon_deg, alt_m=o.alt_m)
+    if o.offset_east_m == 0 and o.offset_north_m == 0:
+        return base
+    lat, lon, _ = enu_to_wgs84([o.offset_east_m, o.offset_north_m, 0.0], base)
+    return GeoOrigin(lat_deg=float(lat), lon_deg=float(lon), alt_m=base.alt_m)
+
+
+def plan_waypoints(mission: Mission, origin: GeoOrigin,
+                   home: Home) -> tuple[np.ndarray, list[Waypoint]]:
     """The survey in ENU (N, 3) and WGS84, checked against the geofence before any upload."""
     enu = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
-    origin = _origin(mission)
     geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(len(enu))]), origin)
     home_enu = wgs84_to_enu(home.lat_deg, home.lon_deg, origin.alt_m, origin)
     farthest = float(np.max(np.hypot(*(enu[:, :2] - home_enu[:2]).T)))
@@ -102,21 +115,15 @@ def plan_waypoints(mission: Mission, home: Home) -> tuple[np.ndarray, list[Waypo
     return enu, waypoints
 
 
-def _origin(mission: Mission) -> GeoOrigin:
-    o = mission.origin
-    return GeoOrigin(lat_deg=o.lat_deg, lon_deg=o.lon_deg, alt_m=o.alt_m)
-
-
 class _Flight:
     """State of one flight; :meth:`run` is the TaskGroup."""
 
     def __init__(self, mission: Mission, options: FlightOptions, vehicle: MavsdkVehicle,
                  radio: RadioDriver, writer: FieldLogWriter, console: Callable[[str], None],
-                 enu: np.ndarray, home: Home) -> None:
+                 enu: np.ndarray, home: Home, origin: GeoOrigin) -> None:
         self.mission, self.options, self.vehicle = mission, options, vehicle
         self.radio, self.writer, self.console = radio, writer, console
-        self.enu, self.home = enu, home
-        self.origin = _origin(mission)
+        self.enu, self.home, self.origin = enu, home, origin
         self.distance_m = flight_distance_m(enu)
         loc = mission.localization
         channel = mission.radio.channel()
@@ -332,10 +339,12 @@ async def fly(mission: Mission, options: FlightOptions,
     try:
         async with MavsdkVehicle(options.url) as vehicle:
             home = await vehicle.wait_ready()
-            enu, waypoints = plan_waypoints(mission, home)
+            origin = resolve_origin(mission, home)
+            enu, waypoints = plan_waypoints(mission, origin, home)
             header = {"tool_version": __version__, "started_utc": utc_now(),
                       "mission": mission.model_dump(mode="json"),
-                      "origin": mission.origin.model_dump(),
+                      "origin": {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg,
+                                 "alt_m": origin.alt_m},
                       "home": {"lat_deg": home.lat_deg, "lon_deg": home.lon_deg,
                                "alt_m": home.alt_amsl_m},
                       "autopilot": vehicle.autopilot.value,
@@ -343,7 +352,8 @@ async def fly(mission: Mission, options: FlightOptions,
                                   "reference": options.reference}}
             header["control"] = options.control
             with FieldLogWriter(options.log_path, header) as writer:
-                flight = _Flight(mission, options, vehicle, radio, writer, console, enu, home)
+                flight = _Flight(mission, options, vehicle, radio, writer, console, enu, home,
+                                 origin)
                 flight.event("connected", url=options.url, autopilot=vehicle.autopilot.value)
                 try:
                     if options.control == "mission":

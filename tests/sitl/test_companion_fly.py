@@ -257,3 +257,25 @@ async def test_without_truth_the_threshold_uses_the_predicted_error(tmp_path: Pa
     (threshold,) = [e for e in log.events if e.name == "threshold_reached"]
     assert threshold.detail["source"] == "predicted"
     assert threshold.detail["error_m"] < mission.localization.threshold_m
+
+
+async def test_origin_at_home_with_an_offset(tmp_path: Path) -> None:
+    # SITL starts somewhere else (Zurich); the survey is centred on wherever home is
+    mission = paper_mission(**{"origin": {"home": True, "offset_east_m": -45.0,
+                                          "offset_north_m": -30.0},
+                               "survey.width_m": 90.0, "survey.height_m": 60.0,
+                               "radio.simulated_target_enu_m": (40.0, 25.0, 0.0)})
+    log_path = tmp_path / "flight.jsonl"
+    with StubProcess(47.3977, 8.5456, 488.0, speedup=50) as stub:
+        await fly(mission, FlightOptions(url=stub.url, log_path=log_path, strategy="CUM",
+                                         reference="DRL", mission_timeout_s=120), lambda _: None)
+    log = read_field_log(log_path)
+    assert log.header["home"]["lat_deg"] == pytest.approx(47.3977, abs=1e-6)
+    first, last = log.measurements[0], log.measurements[-1]
+    # waypoint 0 is 45 m west and 30 m south of home; the last, 45 m east and 30 m north
+    assert (first.east_m, first.north_m) == (pytest.approx(0.0, abs=2.5), pytest.approx(0.0,
+                                                                                       abs=2.5))
+    assert (last.east_m, last.north_m) == (pytest.approx(90.0, abs=2.5), pytest.approx(60.0,
+                                                                                      abs=2.5))
+    assert first.lat_deg < 47.3977 < last.lat_deg
+    assert len(log.measurements) == 12

@@ -36,6 +36,7 @@ def test_paper_mission_loads() -> None:
          "localization.reference: must be one of"),
         ({"origin": {"lat_deg": 95, "lon_deg": 0}}, "origin.lat_deg: must be <= 90"),
         ({"survey": {}}, "origin: is required"),
+        ({"origin": {"lon_deg": 3}}, "origin.lat_deg: is required (with lon_deg) unless home"),
         ({"origin": ORIGIN, "simulation": {"trials": 2.5}}, "simulation.trials: must be a whole"),
     ],
 )
@@ -68,3 +69,9 @@ def test_overrides_are_validated() -> None:
     assert with_overrides(m, {"radio.shadowing_sigma_db": 4}).radio.shadowing_sigma_db == 4
     with pytest.raises(ConfigError, match=r"flight\.altitude_m: must be > 0"):
         with_overrides(m, {"flight.altitude_m": -3})
+
+
+def test_origin_may_be_home_with_an_offset() -> None:
+    m = parse_mission({"origin": {"home": True, "offset_east_m": -150, "offset_north_m": -150}})
+    assert m.origin.home
+    assert m.origin.lat_deg is None
