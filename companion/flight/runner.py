@@ -78,6 +78,8 @@ class FlightSummary:
     threshold_measurement: int | None = None
     final: list[LiveEstimate] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
+    latencies_s: list[float] = field(default_factory=list)
+    """Per measurement: from the telemetry that signalled the arrival to the logged estimates."""
 
 
 def utc_now() -> str:
@@ -134,7 +136,7 @@ class _Flight:
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
                       if getattr(radio, "knows_truth", False) else None)
         self.positions: collections.deque[Position] = collections.deque(maxlen=POSITION_BUFFER)
-        self.arrivals: asyncio.Queue[int] = asyncio.Queue()
+        self.arrivals: asyncio.Queue[tuple[int, float]] = asyncio.Queue()
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
 
     def event(self, name: str, **detail: Any) -> None:
@@ -173,7 +175,7 @@ class _Flight:
             if state.reached - announced > 1:
                 self.event("progress_jump", from_reached=announced, to_reached=state.reached)
             while announced < min(state.reached, len(self.enu)):
-                await self.arrivals.put(announced)
+                await self.arrivals.put((announced, time.monotonic()))
                 announced += 1
             if announced >= len(self.enu):
                 return
@@ -186,7 +188,7 @@ class _Flight:
         for index, waypoint in enumerate(waypoints):
             await self.vehicle.goto(waypoint, self.home)
             await self._until_within(index)
-            await self.arrivals.put(index)
+            await self.arrivals.put((index, time.monotonic()))
 
     async def observe(self) -> None:
         """Observe control: an arrival whenever the vehicle is within the acceptance radius of a
@@ -198,7 +200,7 @@ class _Flight:
             near = [i for i in pending if math.dist(here, tuple(self.enu[i])) <= radius]
             for index in sorted(near):
                 pending.discard(index)
-                await self.arrivals.put(index)
+                await self.arrivals.put((index, p.t_mono_s))
             if not pending:
                 return
 
@@ -218,34 +220,35 @@ class _Flight:
     async def measure(self) -> None:
         """Consume one arrival per waypoint: read, localize, log, print."""
         for _ in range(len(self.enu)):
-            index = await self.arrivals.get()
-            await self.measure_at(index)
+            index, noticed_s = await self.arrivals.get()
+            if await self.measure_at(index):
+                self.summary.latencies_s.append(time.monotonic() - noticed_s)
 
-    async def measure_at(self, index: int) -> None:
-        """One waypoint's measurement and every strategy's estimate."""
+    async def measure_at(self, index: int) -> bool:
+        """One waypoint's measurement and every strategy's estimate; False if none was taken."""
         if not self.positions:
             self.event("no_position", waypoint_index=index)
-            return
+            return False
         pos = self.closest_position(index)
         enu = self.to_enu(pos)
         off_m = math.dist(enu, tuple(self.enu[index]))
         if off_m > max(MISSED_FACTOR * self.mission.flight.acceptance_radius_m, MISSED_MIN_M):
             self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m)
-            return
+            return False
         radio = self.mission.radio
         try:
             async with asyncio.timeout(RADIO_TIMEOUT_S + radio.dwell_s):
                 reading = await self.radio.read(enu, radio.samples_per_reading, radio.dwell_s)
         except TimeoutError:
             self.event("radio_timeout", waypoint_index=index)
-            return
+            return False
         except Exception as e:  # a third-party driver failing must not end the flight
             self.event("radio_error", waypoint_index=index, error=f"{type(e).__name__}: {e}")
-            return
+            return False
         if not reading.usable:
             self.event("no_reading", waypoint_index=index, rssi_dbm=reading.rssi_dbm,
                        saturated=reading.saturated)
-            return
+            return False
         range_m = float(radio.channel().distance_m(reading.rssi_dbm))
         true_range = (None if self.truth is None else float(np.linalg.norm(np.asarray(enu) -
                                                                            self.truth)))
@@ -261,6 +264,7 @@ class _Flight:
             self.writer.write(self._estimate_record(measurement_index, est))
         self.summary.final = estimates
         self._report(index, measurement_index, reading.rssi_dbm, estimates[0])
+        return True
 
     def _estimate_record(self, measurement_index: int, est: LiveEstimate) -> Estimate:
         position = est.step.estimate_enu_m
