@@ -12,7 +12,7 @@ from companion.config import Mission, load_mission, with_overrides
 from companion.errors import ConfigError
 from companion.fieldlog import read_field_log
 from companion.flight.localizer import LiveLocalizer
-from companion.flight.runner import FlightOptions, fly, radio_for
+from companion.flight.runner import FlightOptions, FlightSummary, fly, radio_for
 from companion.flight.stub_process import StubProcess
 from companion.localization import REFERENCES, STRATEGIES, History, Tracker, make_strategy
 from companion.simulate import draw_ranges_m
@@ -35,6 +35,20 @@ def stub_for(mission: Mission, **kwargs: object) -> StubProcess:
     return StubProcess(o.lat_deg, o.lon_deg, o.alt_m, **kwargs)  # type: ignore[arg-type]
 
 
+async def fly_stub(mission: Mission, log_path: Path, *, stub: dict | None = None,
+                   home: tuple[float, float, float] | None = None, console=lambda _: None,
+                   radio=None, **options: object) -> FlightSummary:
+    """Fly ``mission`` against a sitl_stub child process at ``home`` (default: the mission
+    origin; ``stub``: its keyword arguments); ``options`` override the FlightOptions (CUM/DRL,
+    180 s by default)."""
+    settings = {"strategy": "CUM", "reference": "DRL", "mission_timeout_s": 180.0, **options}
+    stub_args = {"speedup": 50, **(stub or {})}
+    process = StubProcess(*home, **stub_args) if home else stub_for(mission, **stub_args)
+    with process:
+        return await fly(mission, FlightOptions(url=process.url, log_path=log_path,
+                                                **settings), console, radio)
+
+
 def predicted_threshold_waypoint(mission: Mission) -> int | None:
     """The waypoint where `companion simulate`'s trial 0 (same seed and noise stream) first
     brings CUM/DRL below theta at the fixed target."""
@@ -54,18 +68,8 @@ async def test_fly_the_paper_survey(tmp_path: Path, autopilot: str) -> None:
     mission = paper_mission()
     lines: list[str] = []
     log_path = tmp_path / "flight.jsonl"
-    with stub_for(mission, speedup=40, autopilot=autopilot) as stub:
-        summary = await fly(
-            mission,
-            FlightOptions(
-                url=stub.url,
-                log_path=log_path,
-                strategy="CUM",
-                reference="DRL",
-                mission_timeout_s=180,
-            ),
-            lines.append,
-        )
+    summary = await fly_stub(mission, log_path, stub={"speedup": 40, "autopilot": autopilot},
+                             console=lines.append)
     log = read_field_log(log_path)
     assert log.damaged_lines == 0
     assert log.header["autopilot"] == autopilot
@@ -95,18 +99,7 @@ async def test_fly_the_paper_survey(tmp_path: Path, autopilot: str) -> None:
 async def test_logged_estimates_replay_exactly(tmp_path: Path) -> None:
     mission = paper_mission()
     log_path = tmp_path / "flight.jsonl"
-    with stub_for(mission, speedup=50) as stub:
-        await fly(
-            mission,
-            FlightOptions(
-                url=stub.url,
-                log_path=log_path,
-                strategy="CHLM",
-                reference="SRL",
-                mission_timeout_s=180,
-            ),
-            lambda _: None,
-        )
+    await fly_stub(mission, log_path, strategy="CHLM", reference="SRL")
     log = read_field_log(log_path)
     replay = LiveLocalizer(
         tuple(STRATEGIES),
@@ -133,19 +126,9 @@ async def test_logged_estimates_replay_exactly(tmp_path: Path) -> None:
 async def test_mission_outside_geofence_is_refused_before_upload(tmp_path: Path) -> None:
     mission = paper_mission(**{"flight.max_distance_from_home_m": 200.0})
     log_path = tmp_path / "flight.jsonl"
-    with (
-        stub_for(mission, speedup=20) as stub,
-        pytest.raises(
-            ConfigError,
-            match=r"flight\.max_distance_from_home_m: the survey "
-            r"reaches 424 m from home",
-        ),
-    ):
-        await fly(
-            mission,
-            FlightOptions(url=stub.url, log_path=log_path, strategy="CUM", reference="DRL"),
-            lambda _: None,
-        )
+    with pytest.raises(ConfigError, match=r"flight\.max_distance_from_home_m: the survey "
+                                          r"reaches 424 m from home"):
+        await fly_stub(mission, log_path, stub={"speedup": 20})
     assert not log_path.exists()
 
 
@@ -172,10 +155,7 @@ async def test_a_failing_radio_loses_only_its_readings(tmp_path: Path) -> None:
     mission = paper_mission()
     log_path = tmp_path / "flight.jsonl"
     radio = EveryFifthReadFails(mission)
-    with stub_for(mission, speedup=50) as stub:
-        summary = await fly(mission, FlightOptions(url=stub.url, log_path=log_path,
-                                                   strategy="CUM", reference="DRL",
-                                                   mission_timeout_s=180), lambda _: None, radio)
+    summary = await fly_stub(mission, log_path, radio=radio)
     log = read_field_log(log_path)
     errors = [e for e in log.events if e.name == "radio_error"]
     assert len(errors) == 121 // 5
@@ -193,10 +173,9 @@ async def test_packet_loss_and_an_outage_lose_no_measurement_taken(tmp_path: Pat
     log_path = tmp_path / "flight.jsonl"
     # 10 % loss each way and a 5 s (vehicle time) outage in the middle of the survey
     # (the upload and its check take most of the time: each lost item waits for MAVSDK's retry)
-    with stub_for(mission, speedup=20,
-                  extra_args=("--loss-pct", "10", "--outage", "150,5", "--seed", "3")) as stub:
-        await fly(mission, FlightOptions(url=stub.url, log_path=log_path, strategy="CUM",
-                                         reference="DRL", mission_timeout_s=240), lambda _: None)
+    faults = ("--loss-pct", "10", "--outage", "150,5", "--seed", "3")
+    await fly_stub(mission, log_path, stub={"speedup": 20, "extra_args": faults},
+                   mission_timeout_s=240.0)
     log = read_field_log(log_path)
     assert log.damaged_lines == 0
     measured = [m.waypoint_index for m in log.measurements]
@@ -213,11 +192,8 @@ async def test_guided_control_flies_gotos(tmp_path: Path, autopilot: str) -> Non
     mission = paper_mission(**{"survey.width_m": 90.0, "survey.height_m": 60.0,
                                "radio.simulated_target_enu_m": (40.0, 25.0, 0.0)})
     log_path = tmp_path / "flight.jsonl"
-    with stub_for(mission, speedup=50, autopilot=autopilot) as stub:
-        summary = await fly(mission, FlightOptions(url=stub.url, log_path=log_path,
-                                                   strategy="CUM", reference="DRL",
-                                                   control="guided", mission_timeout_s=120),
-                            lambda _: None)
+    summary = await fly_stub(mission, log_path, stub={"autopilot": autopilot},
+                             control="guided", mission_timeout_s=120.0)
     log = read_field_log(log_path)
     assert log.header["control"] == "guided"
     names = [e.name for e in log.events]
@@ -244,10 +220,7 @@ class RealLikeRadio(EveryFifthReadFails):
 async def test_without_truth_the_threshold_uses_the_predicted_error(tmp_path: Path) -> None:
     mission = paper_mission()
     log_path = tmp_path / "flight.jsonl"
-    with stub_for(mission, speedup=50) as stub:
-        await fly(mission, FlightOptions(url=stub.url, log_path=log_path, strategy="CUM",
-                                         reference="DRL", mission_timeout_s=180),
-                  lambda _: None, RealLikeRadio(mission))
+    await fly_stub(mission, log_path, radio=RealLikeRadio(mission))
     log = read_field_log(log_path)
     assert all(m.true_range_m is None for m in log.measurements)
     assert all(e.true_error_m is None for e in log.estimates)
@@ -266,9 +239,7 @@ async def test_origin_at_home_with_an_offset(tmp_path: Path) -> None:
                                "survey.width_m": 90.0, "survey.height_m": 60.0,
                                "radio.simulated_target_enu_m": (40.0, 25.0, 0.0)})
     log_path = tmp_path / "flight.jsonl"
-    with StubProcess(47.3977, 8.5456, 488.0, speedup=50) as stub:
-        await fly(mission, FlightOptions(url=stub.url, log_path=log_path, strategy="CUM",
-                                         reference="DRL", mission_timeout_s=120), lambda _: None)
+    await fly_stub(mission, log_path, home=(47.3977, 8.5456, 488.0))
     log = read_field_log(log_path)
     assert log.header["home"]["lat_deg"] == pytest.approx(47.3977, abs=1e-6)
     first, last = log.measurements[0], log.measurements[-1]
