@@ -137,6 +137,7 @@ class _Flight:
                       if getattr(radio, "knows_truth", False) else None)
         self.positions: collections.deque[Position] = collections.deque(maxlen=POSITION_BUFFER)
         self.arrivals: asyncio.Queue[tuple[int, float]] = asyncio.Queue()
+        self._position_seen = asyncio.Event()
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
 
     def event(self, name: str, **detail: Any) -> None:
@@ -152,21 +153,27 @@ class _Flight:
         return float(e), float(n), p.alt_rel_m + self.home.alt_amsl_m - self.origin.alt_m
 
     async def read_positions(self) -> None:
-        """Keep the recent position track; log link loss and recovery."""
-        stream = self.vehicle.positions()
+        """Keep the recent position track."""
+        async for p in self.vehicle.positions():
+            self.positions.append(p)
+            self._position_seen.set()
+
+    async def watch_link(self) -> None:
+        """Log link loss after LINK_TIMEOUT_S without a position, and its recovery. (A timeout
+        around the telemetry iterator itself would close it: waiting is on an Event.)"""
         lost = False
         while True:
             try:
                 async with asyncio.timeout(None if lost else LINK_TIMEOUT_S):
-                    p = await anext(stream)
+                    await self._position_seen.wait()
             except TimeoutError:
                 lost = True
                 self.event("link_lost", silent_s=LINK_TIMEOUT_S)
                 continue
+            self._position_seen.clear()
             if lost:
                 lost = False
                 self.event("link_regained")
-            self.positions.append(p)
 
     async def read_progress(self) -> None:
         """Turn mission progress into one arrival per survey waypoint passed."""
@@ -311,7 +318,7 @@ class _Flight:
         """The TaskGroup: position reader, the arrival source of the control mode, consumer."""
         control = self.options.control
         async with asyncio.TaskGroup() as tg:
-            readers = [tg.create_task(self.read_positions())]
+            readers = [tg.create_task(self.read_positions()), tg.create_task(self.watch_link())]
             if control == "mission":
                 readers.append(tg.create_task(self.read_progress()))
             elif control == "guided":

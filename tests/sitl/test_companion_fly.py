@@ -250,3 +250,22 @@ async def test_origin_at_home_with_an_offset(tmp_path: Path) -> None:
                                                                                       abs=2.5))
     assert first.lat_deg < 47.3977 < last.lat_deg
     assert len(log.measurements) == 12
+
+
+async def test_a_long_outage_is_logged_and_the_survey_completes(tmp_path: Path) -> None:
+    mission = paper_mission()
+    log_path = tmp_path / "flight.jsonl"
+    # 80 s of vehicle time without a link at 20x: 4 s of wall time, past the 3 s link timeout;
+    # duplicated packets on top
+    faults = ("--outage", "120,80", "--duplicate-pct", "5", "--seed", "4")
+    await fly_stub(mission, log_path, stub={"speedup": 20, "extra_args": faults})
+    log = read_field_log(log_path)
+    names = [e.name for e in log.events]
+    assert "link_lost" in names
+    assert names.index("link_regained") > names.index("link_lost")
+    measured = [m.waypoint_index for m in log.measurements]
+    missed = [e.detail["waypoint_index"] for e in log.events if e.name == "waypoint_missed"]
+    assert missed  # the vehicle flew on while we were blind
+    assert sorted(measured + missed) == list(range(121))
+    assert len(set(measured)) == len(measured)  # duplicates did not double a measurement
+    assert names[-2:] == ["survey_complete", "return_to_launch"]
