@@ -20,6 +20,11 @@ logger = logging.getLogger(__name__)
 
 ITEM_TIMEOUT_S = 0.25  # wall seconds before an item is re-requested
 ITEM_RETRIES = 5  # re-requests of one item before the upload is cancelled
+# MAVSDK's uploader does not resend its last item when the final MISSION_ACK is lost (it only
+# waits, then reports TIMEOUT), so the vehicle repeats that ACK this many times, spaced by
+# FINAL_ACK_SPACING_S wall seconds, unless the client speaks again first.
+FINAL_ACK_REPEATS = 2
+FINAL_ACK_SPACING_S = 0.05
 DEFAULT_MAX_ITEMS = 1000
 
 GLOBAL_FRAMES = frozenset(
@@ -225,6 +230,9 @@ class MissionServer:
         self.items: tuple[MissionItem, ...] = ()
         self.mission_id = 0  # bumped on every change, sent as the opaque mission id
         self.retransmissions = 0  # item re-requests sent (for tests and logs)
+        self._final_ack_to: tuple[int, int] | None = None
+        self._final_acks_left = 0
+        self._final_ack_due_wall_s = 0.0
         self._handlers: dict[int, Callable[[mavlink.MAVLink_message], None]] = {
             mavlink.MAVLINK_MSG_ID_MISSION_COUNT: self._on_count,
             mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT: self._on_item,
@@ -249,12 +257,19 @@ class MissionServer:
 
     def handle(self, msg: mavlink.MAVLink_message) -> None:
         """Process one mission-protocol message addressed to the vehicle."""
+        self._final_acks_left = 0  # the client moved on: no more repeated final ACKs
         self._handlers[msg.get_msgId()](msg)
 
     def poll(self) -> None:
-        """Re-request the awaited item after a timeout; cancel after too many retries."""
+        """Re-request the awaited item after a timeout (cancel after too many retries); repeat
+        the final ACK of a completed upload."""
+        now_s = self._wall_s()
+        if self._final_acks_left and self._final_ack_to and now_s >= self._final_ack_due_wall_s:
+            self._final_acks_left -= 1
+            self._final_ack_due_wall_s = now_s + FINAL_ACK_SPACING_S
+            self._ack(self._final_ack_to, mavlink.MAV_MISSION_ACCEPTED)
         upload = self._upload
-        if upload is None or self._wall_s() < upload.deadline_wall_s:
+        if upload is None or now_s < upload.deadline_wall_s:
             return
         if upload.retries >= ITEM_RETRIES:
             logger.warning("mission upload timed out at item %d", len(upload.items))
@@ -288,6 +303,8 @@ class MissionServer:
             self._ack(partner, mavlink.MAV_MISSION_ACCEPTED)
             return
         # A new MISSION_COUNT (also mid-transfer) starts the upload over.
+        if self._upload is not None:
+            logger.info("MISSION_COUNT restarts the upload at item %d", len(self._upload.items))
         self._upload = _Upload(partner=partner, count=msg.count, items=[], deadline_wall_s=0.0)
         self._request(self._upload)
 
@@ -297,9 +314,10 @@ class MissionServer:
         if upload is None:
             if self._last_upload_count is not None and msg.seq == self._last_upload_count - 1:
                 # Our final ACK was lost and the client resent the last item: ACK again.
+                logger.info("last mission item %d again: MISSION_ACK repeated", msg.seq)
                 self._ack(partner, mavlink.MAV_MISSION_ACCEPTED)
             else:
-                logger.debug("mission item %d outside an upload ignored", msg.seq)
+                logger.info("mission item %d outside an upload ignored", msg.seq)
             return
         expected = len(upload.items)
         if msg.seq < expected:
@@ -330,6 +348,9 @@ class MissionServer:
         self._last_upload_count = upload.count
         self._store(tuple(upload.items))
         self._ack(upload.partner, mavlink.MAV_MISSION_ACCEPTED)
+        self._final_ack_to = upload.partner
+        self._final_acks_left = FINAL_ACK_REPEATS
+        self._final_ack_due_wall_s = self._wall_s() + FINAL_ACK_SPACING_S
         logger.info("mission of %d items uploaded", upload.count)
 
     def _request(self, upload: _Upload) -> None:

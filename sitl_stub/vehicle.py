@@ -6,6 +6,7 @@ message that reaches it; it sends through the ``send`` function it is given.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Callable
@@ -15,14 +16,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .identity import AutopilotProfile, Behaviour, FlightMode
 from .kinematics import FlightLimits, GeoPoint, LocalFrame, PointMass, Setpoint
+from .messages import BUILDERS
 from .mission_protocol import AMSL_FRAMES, NAV_COMMANDS, MissionItem, MissionServer
 from .params import ParamServer
 from .sensors import BatteryConfig, BatteryModel, GpsConfig, GpsModel
-from .telemetry import DEFAULT_RATES_HZ, TelemetryScheduler, wrap_pi
+from .telemetry import DEFAULT_RATES_HZ, TelemetryScheduler
 
 logger = logging.getLogger(__name__)
 
-GRAVITY_M_S2 = 9.80665
 ALT_ACCEPT_M = 1.0  # vertical acceptance for waypoints and takeoff
 LAND_SLOW_BELOW_M = 10.0  # below this height the land speed applies
 FORCE_DISARM_MAGIC = 21196.0
@@ -99,7 +100,7 @@ class Vehicle:
         self.profile: AutopilotProfile = config.profile
         self._mav = mav
         self._send = send
-        self._time_unix_usec = time_unix_usec
+        self.time_unix_usec = time_unix_usec
         self.t_sim_s = 0.0
         self.frame = LocalFrame(config.home)
         self.body = PointMass()
@@ -118,7 +119,7 @@ class Vehicle:
         self._rtl_return_up_m = 0.0
         self.mission_current = 0
         self.mission_reached = -1
-        self._mission_complete = False
+        self.mission_complete = False
         self._mission_climb_done = False
         self._hold_until_s: float | None = None
         self.params = ParamServer(
@@ -139,18 +140,7 @@ class Vehicle:
             max_items=config.max_mission_items,
         )
         builders = {
-            mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
-            mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
-            mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: self._system_time,
-            mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
-            mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position_int,
-            mavlink.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
-            mavlink.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
-            mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
-            mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
-            mavlink.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
-            mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current_msg,
-            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            msg_id: functools.partial(build, self, mav) for msg_id, build in BUILDERS.items()
         }
         rates = DEFAULT_RATES_HZ if config.stream_rates_hz is None else config.stream_rates_hz
         self.telemetry = TelemetryScheduler(
@@ -330,7 +320,7 @@ class Vehicle:
 
     # -- commands -----------------------------------------------------------------------------
 
-    def _arm_refusal(self) -> str | None:
+    def arm_refusal(self) -> str | None:
         """Why arming is refused now, or None."""
         texts = self.profile.texts
         if not self.gps.fix(self.t_sim_s).has_3d_fix:
@@ -347,7 +337,7 @@ class Vehicle:
         if cmd.params[0] >= 0.5:
             if self.armed:
                 return mavlink.MAV_RESULT_ACCEPTED
-            refusal = self._arm_refusal()
+            refusal = self.arm_refusal()
             if refusal is not None:
                 self.status_text(refusal, mavlink.MAV_SEVERITY_CRITICAL)
                 return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
@@ -560,7 +550,7 @@ class Vehicle:
         elif mode.behaviour is Behaviour.RTL:
             self._rtl_phase = "climb"
         elif mode.behaviour is Behaviour.MISSION:
-            if self._mission_complete or self.mission_current >= len(self.mission.items):
+            if self.mission_complete or self.mission_current >= len(self.mission.items):
                 self._reset_mission_progress()
             self._mission_climb_done = self.in_air
             self._hold_until_s = None
@@ -595,7 +585,7 @@ class Vehicle:
     def _reset_mission_progress(self) -> None:
         self.mission_current = self._first_seq()
         self.mission_reached = -1
-        self._mission_complete = False
+        self.mission_complete = False
         self._hold_until_s = None
 
     def _on_mission_changed(self, _items: tuple[MissionItem, ...]) -> None:
@@ -609,7 +599,7 @@ class Vehicle:
         if not 0 <= seq < len(self.mission.items):
             return False
         self.mission_current = max(seq, self._first_seq())
-        self._mission_complete = False
+        self.mission_complete = False
         self._hold_until_s = None
         self.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
         return True
@@ -652,7 +642,7 @@ class Vehicle:
         items = self.mission.items
         # Non-positional items complete at once; a bounded loop walks past them.
         for _ in range(len(items) + 1):
-            if self._mission_complete or self.mission_current >= len(items):
+            if self.mission_complete or self.mission_current >= len(items):
                 return self._mission_end()
             item = items[self.mission_current]
             setpoint = self._execute_item(item)
@@ -661,8 +651,8 @@ class Vehicle:
         return None
 
     def _mission_end(self) -> Setpoint | None:
-        if not self._mission_complete:
-            self._mission_complete = True
+        if not self.mission_complete:
+            self.mission_complete = True
             self.status_text(self.profile.texts.mission_finished)
             self.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
             self._target = Setpoint(
@@ -905,9 +895,9 @@ class Vehicle:
         ):
             self._disarm(texts.disarmed_preflight)
 
-    # -- telemetry builders -------------------------------------------------------------------
+    # -- what the sensors report -------------------------------------------------------------
 
-    def _reported_position(self) -> tuple[float, float, float]:
+    def reported_position(self) -> tuple[float, float, float]:
         """Latitude, longitude (deg) and AMSL altitude (m) as the GPS reports them."""
         fix = self.gps.fix(self.t_sim_s)
         geo = self.frame.to_geo(
@@ -917,7 +907,7 @@ class Vehicle:
         )
         return geo.lat_deg, geo.lon_deg, geo.alt_amsl_m
 
-    def _landed_state(self) -> int:
+    def landed_state(self) -> int:
         if not self.in_air:
             return mavlink.MAV_LANDED_STATE_ON_GROUND
         if self.body.v_up_m_s < -0.2 and self.mode.behaviour in (Behaviour.LAND, Behaviour.RTL):
@@ -925,224 +915,3 @@ class Vehicle:
         if self.body.v_up_m_s > 0.2 and self.body.up_m < self.limits.takeoff_alt_m:
             return mavlink.MAV_LANDED_STATE_TAKEOFF
         return mavlink.MAV_LANDED_STATE_IN_AIR
-
-    def _heartbeat(self) -> mavlink.MAVLink_message:
-        base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if self.armed:
-            base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.mode.behaviour is not Behaviour.HOLD:
-            base_mode |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-        base_mode |= mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if self.battery.low and self.armed:
-            status = mavlink.MAV_STATE_CRITICAL
-        elif self.armed:
-            status = mavlink.MAV_STATE_ACTIVE
-        else:
-            status = mavlink.MAV_STATE_STANDBY
-        return self._mav.heartbeat_encode(
-            mavlink.MAV_TYPE_QUADROTOR,
-            self.profile.mav_autopilot,
-            base_mode,
-            self.mode.custom_mode,
-            status,
-            3,
-        )
-
-    def _sys_status(self) -> mavlink.MAVLink_message:
-        sensors = (
-            mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
-            | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
-            | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | mavlink.MAV_SYS_STATUS_SENSOR_GPS
-            | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-            | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-            | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-            | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-            | mavlink.MAV_SYS_STATUS_AHRS
-            | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-            | mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        )
-        health = sensors
-        fix = self.gps.fix(self.t_sim_s)
-        if not fix.has_3d_fix or self.gps.in_glitch(self.t_sim_s):
-            health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
-        if self.battery.low:
-            health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-        if not self.armed and self._arm_refusal() is not None:
-            health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
-        return self._mav.sys_status_encode(
-            sensors,
-            sensors,
-            health,
-            250,
-            round(self.battery.voltage_v * 1000),
-            round(self.battery.current_a * 100),
-            round(self.battery.remaining_pct),
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-        )
-
-    def _system_time(self) -> mavlink.MAVLink_message:
-        return self._mav.system_time_encode(
-            self._time_unix_usec(self.t_sim_s), int(self.t_sim_s * 1000) & 0xFFFFFFFF
-        )
-
-    def _gps_raw_int(self) -> mavlink.MAVLink_message:
-        fix = self.gps.fix(self.t_sim_s)
-        if fix.has_3d_fix:
-            lat, lon, alt = self._reported_position()
-        else:
-            lat, lon, alt = 0.0, 0.0, 0.0
-        cog_cdeg = round(self.body.yaw_deg * 100) % 36000
-        return self._mav.gps_raw_int_encode(
-            self._time_unix_usec(self.t_sim_s),
-            fix.fix_type,
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round(alt * 1000),
-            round(fix.eph_m * 100),
-            round(fix.epv_m * 100),
-            round(self.body.ground_speed_m_s * 100),
-            cog_cdeg,
-            fix.satellites,
-            round(alt * 1000),
-            round(fix.eph_m * 1000),
-            round(fix.epv_m * 1000),
-            300,
-            50000,
-            0,
-        )
-
-    def _global_position_int(self) -> mavlink.MAVLink_message | None:
-        fix = self.gps.fix(self.t_sim_s)
-        if fix.has_3d_fix:
-            lat, lon, alt = self._reported_position()
-        elif self.profile.global_position_before_fix:
-            lat, lon, alt = 0.0, 0.0, 0.0  # ArduPilot reports zeros until the GPS is ready
-        else:
-            return None  # PX4 publishes no global position before it has one
-        b = self.body
-        return self._mav.global_position_int_encode(
-            int(self.t_sim_s * 1000) & 0xFFFFFFFF,
-            round(lat * 1e7),
-            round(lon * 1e7),
-            round(alt * 1000),
-            round(b.up_m * 1000),
-            round(b.v_north_m_s * 100),
-            round(b.v_east_m_s * 100),
-            round(-b.v_up_m_s * 100),
-            round(b.yaw_deg * 100) % 36000,
-        )
-
-    def _attitude(self) -> mavlink.MAVLink_message:
-        b = self.body
-        yaw = math.radians(b.yaw_deg)
-        # Tilt that produces the horizontal acceleration: forward accel pitches the nose down.
-        a_fwd = b.accel_north_m_s2 * math.cos(yaw) + b.accel_east_m_s2 * math.sin(yaw)
-        a_right = -b.accel_north_m_s2 * math.sin(yaw) + b.accel_east_m_s2 * math.cos(yaw)
-        pitch = -math.atan2(a_fwd, GRAVITY_M_S2)
-        roll = math.atan2(a_right, GRAVITY_M_S2)
-        return self._mav.attitude_encode(
-            int(self.t_sim_s * 1000) & 0xFFFFFFFF, roll, pitch, wrap_pi(yaw), 0.0, 0.0, 0.0
-        )
-
-    def _vfr_hud(self) -> mavlink.MAVLink_message:
-        b = self.body
-        throttle = 0 if not self.in_air else 50
-        return self._mav.vfr_hud_encode(
-            b.ground_speed_m_s,
-            b.ground_speed_m_s,
-            round(b.yaw_deg) % 360,
-            throttle,
-            self.config.home.alt_amsl_m + b.up_m,
-            b.v_up_m_s,
-        )
-
-    def _battery_status(self) -> mavlink.MAVLink_message:
-        cfg = self.battery.config
-        cell_mv = round(self.battery.voltage_v / cfg.cells * 1000)
-        voltages = [cell_mv] * cfg.cells + [0xFFFF] * (10 - cfg.cells)
-        charge_state = (
-            mavlink.MAV_BATTERY_CHARGE_STATE_LOW
-            if self.battery.low
-            else mavlink.MAV_BATTERY_CHARGE_STATE_OK
-        )
-        return self._mav.battery_status_encode(
-            0,
-            mavlink.MAV_BATTERY_FUNCTION_ALL,
-            mavlink.MAV_BATTERY_TYPE_LIPO,
-            0x7FFF,
-            voltages,
-            round(self.battery.current_a * 100),
-            round(self.battery.consumed_mah),
-            -1,
-            round(self.battery.remaining_pct),
-            0,
-            charge_state,
-            [0, 0, 0, 0],
-            0,
-            0,
-        )
-
-    def _extended_sys_state(self) -> mavlink.MAVLink_message:
-        return self._mav.extended_sys_state_encode(
-            mavlink.MAV_VTOL_STATE_UNDEFINED, self._landed_state()
-        )
-
-    def _home_position(self) -> mavlink.MAVLink_message | None:
-        if self.home is None:
-            return None
-        h = self.home
-        return self._mav.home_position_encode(
-            round(h.lat_deg * 1e7),
-            round(h.lon_deg * 1e7),
-            round(h.alt_amsl_m * 1000),
-            0.0,
-            0.0,
-            0.0,
-            [1.0, 0.0, 0.0, 0.0],
-            0.0,
-            0.0,
-            0.0,
-            self._time_unix_usec(self.t_sim_s),
-        )
-
-    def _mission_current_msg(self) -> mavlink.MAVLink_message:
-        total = len(self.mission.items)
-        if total == 0:
-            state = mavlink.MISSION_STATE_NO_MISSION
-        elif self._mission_complete:
-            state = mavlink.MISSION_STATE_COMPLETE
-        elif self.mode.behaviour is Behaviour.MISSION and self.armed:
-            state = mavlink.MISSION_STATE_ACTIVE
-        elif self.mission_reached >= 0:
-            state = mavlink.MISSION_STATE_PAUSED
-        else:
-            state = mavlink.MISSION_STATE_NOT_STARTED
-        seq = min(self.mission_current, max(total - 1, 0))
-        in_mission = int(self.mode.behaviour is Behaviour.MISSION)
-        return self._mav.mission_current_encode(seq, total, state, in_mission)
-
-    def _autopilot_version(self) -> mavlink.MAVLink_message:
-        uid = 0x5354_5542_0000_0000 | self.config.system_id  # "STUB" + system id
-        return self._mav.autopilot_version_encode(
-            self.profile.capabilities,
-            self.profile.flight_sw_version,
-            0,
-            0,
-            0,
-            [0] * 8,
-            [0] * 8,
-            [0] * 8,
-            0x5354,
-            0x0001,
-            uid,
-            [0] * 18,
-        )

@@ -29,7 +29,16 @@ async def fly_mission(system, mission, timeout_s: float) -> None:
 
 async def test_ten_percent_loss_upload_recovers_and_mission_completes(start_stub, port):
     faults = LinkFaults(loss_pct=10.0)
-    stub = await start_stub(port, profile=PX4, speedup=50, faults=faults, seed=3)
+    # A lost COMMAND_ACK costs MAVSDK a 0.5 s wall retry, 25 s of simulated time at 50x: more
+    # than PX4's 10 s preflight auto-disarm, so give the arm-to-start gap more room.
+    stub = await start_stub(
+        port,
+        profile=PX4,
+        speedup=50,
+        faults=faults,
+        seed=3,
+        param_overrides={"COM_DISARM_PRFLT": 120.0},
+    )
     plan = mission_plan(lawnmower())
     async with mavsdk_autopilot(port) as system:
         mission = MissionAsync(system)
