@@ -15,7 +15,7 @@ import collections
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -44,6 +44,7 @@ MISSED_FACTOR = 3.0
 """A waypoint whose closest recorded position is farther than MISSED_FACTOR x the acceptance
 radius (at least MISSED_MIN_M) was passed without telemetry: reported, not measured."""
 MISSED_MIN_M = 10.0
+LOW_BATTERY_PCT = 20.0
 
 
 Control = Literal["mission", "guided", "observe"]
@@ -174,6 +175,28 @@ class _Flight:
             if lost:
                 lost = False
                 self.event("link_regained")
+
+    async def watch_state(self) -> None:
+        """Log every change of flight mode, armed and landed state, and a low battery."""
+        async def changes(name: str, stream: AsyncIterator[Any]) -> None:
+            last = None
+            async for value in stream:
+                if value != last:
+                    self.event(name, value=value)
+                    last = value
+
+        async def battery() -> None:
+            warned = False
+            async for pct in self.vehicle.battery_percentages():
+                if not warned and pct < LOW_BATTERY_PCT:
+                    warned = True
+                    self.event("battery_low", remaining_pct=pct)
+
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(changes("flight_mode", self.vehicle.flight_modes()))
+            tg.create_task(changes("armed", self.vehicle.armed_states()))
+            tg.create_task(changes("landed_state", self.vehicle.landed_states()))
+            tg.create_task(battery())
 
     async def read_progress(self) -> None:
         """Turn mission progress into one arrival per survey waypoint passed."""
@@ -318,7 +341,8 @@ class _Flight:
         """The TaskGroup: position reader, the arrival source of the control mode, consumer."""
         control = self.options.control
         async with asyncio.TaskGroup() as tg:
-            readers = [tg.create_task(self.read_positions()), tg.create_task(self.watch_link())]
+            readers = [tg.create_task(self.read_positions()), tg.create_task(self.watch_link()),
+                       tg.create_task(self.watch_state())]
             if control == "mission":
                 readers.append(tg.create_task(self.read_progress()))
             elif control == "guided":

@@ -289,6 +289,21 @@ class MavsdkVehicle:
         async for mode in self.telemetry.subscribe_flight_mode():
             yield str(mode.name)
 
+    async def armed_states(self) -> AsyncIterator[bool]:
+        """Armed (True) or disarmed."""
+        async for armed in self.telemetry.subscribe_armed():
+            yield bool(armed)
+
+    async def landed_states(self) -> AsyncIterator[str]:
+        """Landed state names (ON_GROUND, TAKING_OFF, IN_AIR, LANDING, UNKNOWN)."""
+        async for state in self.telemetry.subscribe_landed_state():
+            yield str(state.name)
+
+    async def battery_percentages(self) -> AsyncIterator[float]:
+        """Remaining battery, percent (NaN when the vehicle does not say)."""
+        async for battery in self.telemetry.subscribe_battery():
+            yield float(battery.remaining_percent)
+
 
 def _mission_item(w: Waypoint, speed_m_s: float, acceptance_radius_m: float) -> MissionItem:
     return MissionItem(

@@ -198,7 +198,10 @@ async def test_guided_control_flies_gotos(tmp_path: Path, autopilot: str) -> Non
     assert log.header["control"] == "guided"
     names = [e.name for e in log.events]
     assert "uploaded" not in names  # guided control sends no mission
-    assert names[:2] == ["connected", "took_off"]
+    assert names[0] == "connected"
+    assert "took_off" in names
+    modes = [e.detail["value"] for e in log.events if e.name == "flight_mode"]
+    assert "MISSION" not in modes  # guided control never enters mission mode
     assert [m.waypoint_index for m in log.measurements] == list(range(12))
     planned = experiments(mission, ("CUM",))["fixed"].waypoints_enu_m
     for m in log.measurements:
