@@ -1,0 +1,72 @@
+"""``companion fly``: plan, upload, fly the survey, measure RSSI and localize live."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import time
+from pathlib import Path
+
+from companion.commands._common import names
+from companion.config import load_mission, with_overrides
+from companion.errors import ConfigError
+from companion.localization import REFERENCES, STRATEGIES
+
+NAME = "fly"
+HELP = "fly the survey, measure RSSI at each waypoint and localize live"
+
+DEFAULT_STUB_HOME = (35.7275, -78.6960, 0.0)
+"""Where --sitl-stub puts the vehicle when the mission's origin is its home (NC State, Raleigh)."""
+
+
+def add_arguments(fly: argparse.ArgumentParser) -> None:
+    fly.add_argument("mission", help="mission YAML file, e.g. missions/paper.yaml")
+    fly.add_argument("--connect", default="udpin://0.0.0.0:14540",
+                     help="MAVSDK connection URL (default suits PX4 SITL)")
+    fly.add_argument("--sitl-stub", action="store_true",
+                     help="start sitl_stub at the mission origin and fly it")
+    fly.add_argument("--speedup", type=float, default=20.0,
+                     help="simulated time factor of --sitl-stub (1 to 100)")
+    fly.add_argument("--strategy", help="primary strategy (default: the mission's)")
+    fly.add_argument("--reference", help="SRL or DRL (default: the mission's)")
+    fly.add_argument("--radio", help="radio driver (default: the mission's)")
+    fly.add_argument("--log", help="field log path (default out/flights/NAME-TIME.jsonl)")
+    fly.add_argument("--control", choices=["mission", "guided", "observe"], default="mission",
+                     help="mission: upload and start the survey; guided: goto each waypoint; "
+                          "observe: never command, measure as the pilot flies")
+
+
+def run(args: argparse.Namespace) -> int:
+    from companion.flight.runner import FlightOptions, fly
+    from companion.flight.stub_process import StubProcess
+    from companion.flight.summary import format_flight_summary
+
+    mission = load_mission(args.mission)
+    loc = mission.localization
+    strategy = names(args.strategy or loc.strategy, list(STRATEGIES), "--strategy")
+    reference = names(args.reference or loc.reference, REFERENCES, "--reference")
+    if len(strategy) != 1 or len(reference) != 1:
+        raise ConfigError("--strategy", "name one primary strategy and one reference")
+    if args.radio:
+        mission = with_overrides(mission, {"radio.driver": args.radio})
+    log_path = Path(args.log) if args.log else Path("out") / "flights" / (
+        f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
+
+    def options(url: str) -> FlightOptions:
+        return FlightOptions(url=url, log_path=log_path, strategy=strategy[0],
+                             reference="SRL" if reference[0] == "SRL" else "DRL",
+                             control=args.control)
+
+    async def main() -> int:
+        if args.sitl_stub:
+            o = mission.origin
+            home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
+                    else (o.lat_deg, o.lon_deg, o.alt_m))
+            with StubProcess(*home, speedup=args.speedup) as stub:
+                summary = await fly(mission, options(stub.url), print)
+        else:
+            summary = await fly(mission, options(args.connect), print)
+        print(format_flight_summary(summary))
+        return 0
+
+    return asyncio.run(main())

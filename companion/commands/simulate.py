@@ -1,0 +1,68 @@
+"""``companion simulate``: Monte Carlo evaluation of the strategies (Table I, Figs. 4-6)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import Any
+
+from companion.commands._common import names
+from companion.config import load_mission, with_overrides
+from companion.errors import ConfigError
+from companion.localization import REFERENCES, STRATEGIES
+
+NAME = "simulate"
+HELP = "Monte Carlo evaluation of the strategies (the paper's Table I and Figs. 4-6)"
+
+
+def add_arguments(sim: argparse.ArgumentParser) -> None:
+    sim.add_argument("mission", help="mission YAML file, e.g. missions/paper.yaml")
+    sim.add_argument("--trials", type=int, help="Monte Carlo trials per target")
+    sim.add_argument("--grid", type=int, help="targets per side of the target grid")
+    sim.add_argument("--targets", choices=["fixed", "grid", "both"])
+    sim.add_argument("--sigma", type=float, help="shadowing sigma, dB")
+    sim.add_argument("--altitude", type=float, help="flight altitude, metres")
+    sim.add_argument("--strategies", default="all", help="comma-separated, or 'all'")
+    sim.add_argument("--references", default="all", help="SRL, DRL or all")
+    sim.add_argument("--degenerate", choices=["no_fix", "min_norm"],
+                     help="collinear anchor sets: no fix (default) or paper-literal min-norm")
+    sim.add_argument("--seed", type=int)
+    sim.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                     help="worker processes (default: up to 2)")
+    sim.add_argument("--out", default="out/simulate", help="output directory")
+    sim.add_argument("--no-figures", action="store_true", help="write the CSV files only")
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from companion.simulate_job import run_simulate_job
+
+    overrides: dict[str, Any] = {
+        key: value for key, value in {
+            "simulation.trials": args.trials,
+            "simulation.grid": args.grid,
+            "simulation.targets": args.targets,
+            "simulation.seed": args.seed,
+            "radio.shadowing_sigma_db": args.sigma,
+            "flight.altitude_m": args.altitude,
+            "localization.degenerate": args.degenerate,
+        }.items() if value is not None
+    }
+    mission = with_overrides(load_mission(args.mission), overrides)
+    strategies = names(args.strategies, list(STRATEGIES), "--strategies")
+    chosen = names(args.references, REFERENCES, "--references")
+    references = tuple(r for r in REFERENCES if r in chosen)
+    if args.workers < 1:
+        raise ConfigError("--workers", "must be >= 1")
+    with tqdm(total=1, desc="simulate", unit="chunk", disable=None, leave=False) as bar:
+        def on_chunk(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        job = run_simulate_job(mission, Path(args.out), strategies, references, args.workers,
+                               on_chunk, figures=not args.no_figures)
+    print(job.table)
+    print("wrote " + ", ".join(str(p) for p in job.files))
+    return 0
