@@ -185,3 +185,30 @@ def test_quiet_streams_start_on_request(port, tmp_path):
         )
         assert client.recv(M.MAVLink_command_ack_message).result == M.MAV_RESULT_ACCEPTED
         client.recv(gpi, timeout_s=2.0)
+
+
+def test_link_outage_window_silences_the_vehicle(port, tmp_path):
+    # At 10x, simulated seconds 10..30 are wall seconds 1..3 after boot.
+    hb = M.MAVLink_heartbeat_message
+    with (
+        mav_client(port) as client,
+        stub_process(
+            tmp_path / "stub.log",
+            "--connect",
+            f"udpout:127.0.0.1:{port}",
+            "--speedup",
+            "10",
+            "--outage",
+            "10,20",
+        ),
+    ):
+        client.wait_vehicle()
+        before = client.recv(M.MAVLink_system_time_message).time_boot_ms
+        assert before < 10_000
+        after = client.recv(
+            M.MAVLink_system_time_message,
+            timeout_s=6.0,
+            condition=lambda m: m.time_boot_ms >= 10_000,
+        ).time_boot_ms
+        assert after >= 30_000  # nothing from inside the window got through
+        client.recv(hb, timeout_s=2.0)
