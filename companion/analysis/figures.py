@@ -1,0 +1,159 @@
+"""PNG figures of a replayed flight, drawn with matplotlib's object API (no pyplot state).
+
+Each ``*_figure`` function returns a :class:`~matplotlib.figure.Figure` whose artists carry
+labels (``trajectory``, ``measurements``, ``truth``, ...) so they can be inspected before
+saving; :func:`write_figures` saves them. Axes are ENU metres about the log's origin.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Ellipse
+from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+from companion.analysis.pathloss import PathLossFit, fit_path_loss
+from companion.analysis.replay import Replay
+from companion.analysis.summary import error_curve
+from companion.analysis.uncertainty import crlb_covariance_m2, ellipse_axes
+from companion.localization import REFERENCES
+from companion.localization.metrics import FloatArray
+
+ELLIPSE_SIGMAS = 2.0
+"""Uncertainty ellipses are drawn at two standard deviations of the CRLB covariance."""
+
+
+def error_figure(replay: Replay) -> Figure:
+    """Error (true, else predicted; metres) against flight distance (metres), one panel per
+    reference, one line per strategy, with theta."""
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    axes = fig.subplots(1, len(REFERENCES), sharey=True)
+    theta = replay.mission.localization.threshold_m
+    source = "truth"
+    for ax, reference in zip(axes, REFERENCES, strict=True):
+        for track in replay.tracks:
+            if track.reference != reference:
+                continue
+            curve, source = error_curve(replay, track)
+            ax.plot(replay.flight_distance_m, curve, label=track.strategy, linewidth=1.2)
+        ax.axhline(theta, color="black", linestyle="--", linewidth=0.8, label="theta")
+        ax.set_yscale("log")
+        ax.set_title(f"{reference}")
+        ax.set_xlabel("flight distance (m)")
+        ax.grid(True, which="both", alpha=0.3)
+    label = "error (m)" if source == "truth" else "predicted error, CRLB (m)"
+    axes[0].set_ylabel(label)
+    axes[-1].legend(fontsize=8, ncols=2)
+    fig.suptitle(f"{replay.log.path.name}: {label} vs flight distance")
+    return fig
+
+
+def _scale_length_m(span_m: float) -> float:
+    """A round scale-bar length (1, 2 or 5 x 10^k metres) near a fifth of ``span_m``."""
+    target = max(span_m / 5, 1e-3)
+    power = 10 ** np.floor(np.log10(target))
+    return float(max(s * power for s in (1, 2, 5) if s * power <= target))
+
+
+def map_figure(replay: Replay) -> Figure:
+    """The flight on ENU axes: trajectory, measurements coloured by RSSI (dBm), the primary
+    estimate over time, every final estimate with its CRLB ellipse, the truth where known, and
+    a scale bar."""
+    fig = Figure(figsize=(8, 7.5), layout="constrained")
+    ax = fig.add_subplot()
+    a = replay.anchors_enu_m
+    ax.plot(a[:, 0], a[:, 1], color="0.6", linewidth=0.8, label="trajectory", zorder=1)
+    points = ax.scatter(a[:, 0], a[:, 1], c=replay.rssi_dbm, cmap="viridis", s=22,
+                        label="measurements", zorder=2)
+    fig.colorbar(points, ax=ax, label="RSSI (dBm)", shrink=0.8)
+    primary = replay.primary
+    track = primary.estimate_enu_m
+    ax.plot(track[:, 0], track[:, 1], color="tab:red", linewidth=0.8, marker=".",
+            markersize=3, label=f"{primary.name} over time", zorder=3)
+    channel = replay.mission.radio.channel()
+    finals = np.array([t.estimate_enu_m[-1] for t in replay.tracks])
+    ax.scatter(finals[:, 0], finals[:, 1], marker="x", color="black", s=30,
+               label="final estimates", zorder=4)
+    for t in replay.tracks:
+        final = t.estimate_enu_m[-1]
+        if not np.isfinite(final).all() or not t.anchor_indices:
+            continue
+        cov = crlb_covariance_m2(a[list(t.anchor_indices)], final, channel.exponent,
+                                 channel.shadowing_sigma_db)
+        if cov is None:
+            continue
+        width, height, angle = ellipse_axes(cov, ELLIPSE_SIGMAS)
+        ax.add_patch(Ellipse((final[0], final[1]), width, height, angle=angle, fill=False,
+                             edgecolor="black", linewidth=0.6, alpha=0.6, gid=t.name))
+    if replay.truth_enu_m is not None:
+        ax.scatter([replay.truth_enu_m[0]], [replay.truth_enu_m[1]], marker="*", s=180,
+                   color="gold", edgecolor="black", label="truth", zorder=5)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    span = float(max(np.ptp(a[:, 0]), np.ptp(a[:, 1]), 1.0))
+    length = _scale_length_m(span)
+    ax.add_artist(AnchoredSizeBar(ax.transData, length, f"{length:g} m", "lower right",
+                                  frameon=True, size_vertical=span / 200))
+    ax.set_title(f"{replay.log.path.name}: map (ENU about the origin, "
+                 f"ellipses {ELLIPSE_SIGMAS:g} sigma CRLB)")
+    return fig
+
+
+def rssi_distances_m(replay: Replay) -> tuple[FloatArray, str]:
+    """Distances (metres) to pair with the RSSI readings: the true ranges where known, else the
+    3D distance to the primary strategy's final estimate; and which one."""
+    true = np.array([np.nan if m.true_range_m is None else m.true_range_m
+                     for m in replay.log.measurements], dtype=float)
+    if np.isfinite(true).any():
+        return true, "true distance"
+    final = replay.primary.estimate_enu_m[-1]
+    return np.linalg.norm(replay.anchors_enu_m - final, axis=1), "distance to final estimate"
+
+
+def path_loss_fit(replay: Replay) -> PathLossFit | None:
+    """Eq. (1) fitted to the flight's readings (see :func:`rssi_distances_m`)."""
+    distance, _ = rssi_distances_m(replay)
+    radio = replay.mission.radio
+    return fit_path_loss(distance, replay.rssi_dbm, radio.tx_power_dbm, radio.path_loss.d0_m)
+
+
+def rssi_figure(replay: Replay) -> Figure:
+    """RSSI (dBm) against distance (metres, log axis) with the fitted path-loss line."""
+    fig = Figure(figsize=(7, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    distance, which = rssi_distances_m(replay)
+    ax.scatter(distance, replay.rssi_dbm, s=14, label="readings")
+    fit = path_loss_fit(replay)
+    if fit is not None:
+        finite = distance[np.isfinite(distance) & (distance > 0)]
+        d = np.geomspace(finite.min(), finite.max(), 100)
+        ax.plot(d, fit.rssi_dbm(d), color="tab:red",
+                label=f"fit: PL0 {fit.pl0_db:.1f} dB, exponent {fit.exponent:.2f}, "
+                      f"sigma {fit.sigma_db:.1f} dB")
+    ax.set_xscale("log")
+    ax.set_xlabel(f"{which} (m)")
+    ax.set_ylabel("RSSI (dBm)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{replay.log.path.name}: RSSI vs distance")
+    return fig
+
+
+FIGURES = {"error_vs_distance": error_figure, "map": map_figure, "rssi_vs_distance": rssi_figure}
+"""Every figure of a flight, by file stem."""
+
+
+def write_figures(replay: Replay, out_dir: Path) -> dict[str, Path]:
+    """Save every figure as ``out_dir/STEM.png``; returns the paths by stem."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for stem, draw in FIGURES.items():
+        path = out_dir / f"{stem}.png"
+        draw(replay).savefig(path, dpi=110)
+        paths[stem] = path
+    return paths
