@@ -109,20 +109,21 @@ def replay_log(field_log: FieldLog) -> Replay:
     mission = log_mission(field_log)
     loc, channel = mission.localization, mission.radio.channel()
     primary_cfg = field_log.header.get("primary") or {}
-    primary = (str(primary_cfg.get("strategy", loc.strategy)),
-               "SRL" if primary_cfg.get("reference", loc.reference) == "SRL" else "DRL")
-    localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES, primary,  # type: ignore[arg-type]
+    reference: Reference = ("SRL" if primary_cfg.get("reference", loc.reference) == "SRL"
+                            else "DRL")
+    primary = (str(primary_cfg.get("strategy", loc.strategy)), reference)
+    localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES, primary,
                               loc.solver(), loc.target_up_m, channel.exponent,
                               channel.shadowing_sigma_db)
     ms = field_log.measurements
     anchors = np.array([[m.east_m, m.north_m, m.up_m] for m in ms], dtype=float)
     truth = log_truth(field_log, mission)
     n = len(ms)
-    est: dict[tuple[str, str], FloatArray] = {}
-    fresh: dict[tuple[str, str], npt.NDArray[np.bool_]] = {}
-    predicted: dict[tuple[str, str], FloatArray] = {}
-    anchors_used: dict[tuple[str, str], tuple[int, ...]] = {}
-    is_primary: dict[tuple[str, str], bool] = {}
+    est: dict[tuple[str, Reference], FloatArray] = {}
+    fresh: dict[tuple[str, Reference], npt.NDArray[np.bool_]] = {}
+    predicted: dict[tuple[str, Reference], FloatArray] = {}
+    anchors_used: dict[tuple[str, Reference], tuple[int, ...]] = {}
+    is_primary: dict[tuple[str, Reference], bool] = {}
     for i, m in enumerate(ms):
         for e in localizer.add((m.east_m, m.north_m, m.up_m), m.range_m):
             key = (e.strategy, e.reference)
@@ -143,7 +144,7 @@ def replay_log(field_log: FieldLog) -> Replay:
     for key, positions in est.items():
         error = (np.linalg.norm(positions - truth, axis=1) if truth is not None
                  else np.full(n, np.nan))
-        tracks.append(EstimatorTrack(key[0], key[1], is_primary[key],  # type: ignore[arg-type]
+        tracks.append(EstimatorTrack(key[0], key[1], is_primary[key],
                                      positions, fresh[key], predicted[key], error,
                                      anchors_used.get(key, ())))
     tracks.sort(key=lambda t: not t.primary)
@@ -156,7 +157,7 @@ def replay_log(field_log: FieldLog) -> Replay:
 
 def _check_against_log(field_log: FieldLog, tracks: list[EstimatorTrack]) -> None:
     """Log a warning where a logged estimate differs from the replay by more than 1 mm."""
-    by_key = {(t.strategy, t.reference): t for t in tracks}
+    by_key: dict[tuple[str, str], EstimatorTrack] = {(t.strategy, t.reference): t for t in tracks}
     worst = 0.0
     for e in field_log.estimates:
         track = by_key.get((e.strategy, e.reference))
