@@ -1,0 +1,99 @@
+"""The self-contained HTML report: every log's summary table, figures inline as base64 PNG,
+damaged lines and events; several logs side by side (one column each)."""
+
+from __future__ import annotations
+
+import base64
+import html
+from collections import Counter
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+from companion.analysis.pathloss import PathLossFit
+from companion.analysis.replay import Replay
+from companion.analysis.summary import SummaryRow
+
+
+@dataclass(frozen=True)
+class LogAnalysis:
+    """What ``companion analyze`` produced for one log: its replay, summary rows, path-loss fit
+    and the files written (figures by stem, exports by kind)."""
+
+    replay: Replay
+    rows: list[SummaryRow]
+    fit: PathLossFit | None
+    figures: dict[str, Path]
+    exports: dict[str, Path]
+
+
+def _cell(value: object) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.2f}"
+    return html.escape(str(value))
+
+
+def summary_table(rows: list[SummaryRow]) -> str:
+    """An HTML table of summary rows (primary rows in bold)."""
+    names = [f.name for f in fields(SummaryRow)]
+    head = "".join(f"<th>{html.escape(n)}</th>" for n in names)
+    body = []
+    for r in rows:
+        cls = ' class="primary"' if r.primary else ""
+        body.append(f"<tr{cls}>" + "".join(f"<td>{_cell(getattr(r, n))}</td>" for n in names)
+                    + "</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _image(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    return f'<img alt="{html.escape(path.stem)}" src="data:image/png;base64,{data}">'
+
+
+def _column(a: LogAnalysis) -> str:
+    log = a.replay.log
+    fit = ("no fit (too few readings)" if a.fit is None else
+           f"PL0 {a.fit.pl0_db:.2f} dB at {a.fit.d0_m:g} m, exponent {a.fit.exponent:.3f}, "
+           f"sigma {a.fit.sigma_db:.2f} dB over {a.fit.count} readings")
+    damaged = (f"{log.damaged_lines} damaged lines skipped (line "
+               f"{', '.join(map(str, log.damaged_line_numbers))})" if log.damaged_lines
+               else "no damaged lines")
+    events = Counter(e.name for e in log.events)
+    event_text = ", ".join(f"{n} x{c}" for n, c in sorted(events.items())) or "none"
+    primary = a.replay.primary.name
+    parts = [f"<h2>{html.escape(log.path.name)}</h2>",
+             f"<p>{len(log.measurements)} measurements; primary {html.escape(primary)}; "
+             f"{html.escape(damaged)}.</p>",
+             f"<p>Fitted path loss: {html.escape(fit)}.</p>",
+             f"<p>Events: {html.escape(event_text)}.</p>",
+             *(_image(p) for p in a.figures.values())]
+    return '<div class="log">' + "".join(parts) + "</div>"
+
+
+STYLE = ("body{font-family:sans-serif;margin:1em}table{border-collapse:collapse;font-size:12px}"
+         "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
+         "tr.primary{font-weight:bold}.logs{display:flex;gap:1em;align-items:flex-start}"
+         ".log{flex:1;min-width:0}img{max-width:100%;display:block;margin:0.5em 0}")
+
+
+def render_report(analyses: list[LogAnalysis], title: str = "companion analyze") -> str:
+    """The whole report as one HTML document (no external resources)."""
+    rows = [r for a in analyses for r in a.rows]
+    return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\">"
+            f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>"
+            f"<h1>{html.escape(title)}</h1>"
+            "<p>Errors in metres: the distance to the true target where the log knows it, else "
+            "the predicted error (CRLB of the fix's anchors). dist: the flight distance after "
+            "which the error stays below theta; gamma: the paper's reliability; no_fix: "
+            "measurements from the third on without a fresh fix.</p>"
+            f"{summary_table(rows)}"
+            f'<div class="logs">{"".join(_column(a) for a in analyses)}</div>'
+            "</body></html>")
+
+
+def write_report(analyses: list[LogAnalysis], path: Path) -> Path:
+    """Write :func:`render_report` to ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(render_report(analyses), encoding="utf-8")
+    return path
