@@ -248,7 +248,7 @@ def check_options(options: Mapping[str, Any], driver: str, known: tuple[str, ...
                           f"{', '.join(sorted({*known, *MeasureSettings.OPTIONS}))})")
 
 
-def missing_package(package: str, module: str, driver: str, error: ImportError) -> ConfigError:
+def missing_package(package: str, module: str, driver: str, error: Exception) -> ConfigError:
     """The ConfigError for an optional library that did not import, naming the package."""
     return ConfigError("radio.driver", f"the {driver} driver needs the {package} package "
                                        f"(import {module} failed: {error})")
