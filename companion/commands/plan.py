@@ -1,0 +1,74 @@
+"""``companion plan``: write the survey as QGroundControl, Mission Planner and GeoJSON files."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from companion.errors import ConfigError
+
+NAME = "plan"
+HELP = "write the survey as a QGroundControl .plan, a QGC WPL 110 .waypoints and GeoJSON"
+
+
+def parse_home(text: str) -> tuple[float, float, float]:
+    """``LAT,LON,ALT`` (degrees, degrees, metres AMSL); ALT defaults to 0."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise ConfigError("--home", f"expected LAT,LON,ALT in degrees and metres, got {text!r}")\
+            from None
+    if len(values) == 2:
+        values.append(0.0)
+    if len(values) != 3 or not (-90 <= values[0] <= 90 and -180 <= values[1] <= 180):
+        raise ConfigError("--home", f"expected LAT,LON,ALT in degrees and metres, got {text!r}")
+    return values[0], values[1], values[2]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mission", help="mission YAML file, e.g. missions/paper.yaml")
+    parser.add_argument("--out", type=Path, default=Path("out/plan"),
+                        help="output directory (default out/plan)")
+    parser.add_argument("--home", help="vehicle home LAT,LON,ALT (default: the mission origin; "
+                                       "required when the origin is the vehicle's home)")
+    parser.add_argument("--firmware", choices=["px4", "ardupilot"], default="px4",
+                        help="firmwareType recorded in the .plan (default px4)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from companion.config import load_mission
+    from companion.flight.runner import plan_waypoints, resolve_origin
+    from companion.flight.vehicle import Home
+    from companion.geo import enu_to_wgs84
+    from companion.mission import area_corners_enu_m, flight_distance_m
+    from companion.mission.export import PlannedMission, write_plan_files
+
+    mission = load_mission(args.mission)
+    o = mission.origin
+    if args.home:
+        lat, lon, alt = parse_home(args.home)
+    elif o.home or o.lat_deg is None or o.lon_deg is None:
+        raise ConfigError("--home", "the mission's origin is the vehicle's home; "
+                                    "give --home LAT,LON,ALT")
+    else:
+        lat, lon, alt = o.lat_deg, o.lon_deg, o.alt_m
+    home = Home(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt)
+    origin = resolve_origin(mission, home)
+    enu, waypoints = plan_waypoints(mission, origin, home)
+    corners = area_corners_enu_m(mission.survey.area())
+    area = enu_to_wgs84(np.column_stack([corners, np.zeros(len(corners))]), origin)[:, :2]
+    plan = PlannedMission(
+        name=mission.name,
+        waypoints=np.array([[w.lat_deg, w.lon_deg, w.alt_rel_m] for w in waypoints]),
+        home=(lat, lon, alt), area=area, speed_m_s=mission.flight.speed_m_s,
+        acceptance_radius_m=mission.flight.acceptance_radius_m, firmware=args.firmware)
+    paths = write_plan_files(plan, args.out)
+    length_m = float(flight_distance_m(enu)[-1])
+    print(f"{len(waypoints)} waypoints, {length_m:.0f} m, about "
+          f"{length_m / mission.flight.speed_m_s / 60:.1f} min at "
+          f"{mission.flight.speed_m_s:g} m/s (survey legs only)")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
