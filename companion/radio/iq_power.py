@@ -203,11 +203,15 @@ class IqSource(Protocol):
 
 @dataclass(frozen=True, kw_only=True)
 class IqCapture:
-    """A reading with the IQ it was measured from (for the recorder)."""
+    """A reading with the IQ it was measured from and the receiver's tuning (for the recorder):
+    sample rate and centre in Hz, gain in dB (None: automatic or unknown)."""
 
     iq: ComplexArray
     power: BandPower
     reading: RadioReading
+    sample_rate_hz: float
+    center_hz: float
+    gain_db: float | None
 
 
 class IqRadio:
@@ -227,7 +231,9 @@ class IqRadio:
         iq = await asyncio.to_thread(self.source.read_iq, n)
         power = self.settings.measure(iq, self.source.sample_rate_hz, self.source.gain_db)
         reading = RadioReading(rssi_dbm=power.rssi_dbm, samples=samples, saturated=power.clipped)
-        return IqCapture(iq=iq, power=power, reading=reading)
+        return IqCapture(iq=iq, power=power, reading=reading,
+                         sample_rate_hz=self.source.sample_rate_hz,
+                         center_hz=self.source.center_hz, gain_db=self.source.gain_db)
 
     async def read(self, position_enu_m: tuple[float, float, float], samples: int,
                    dwell_s: float) -> RadioReading:
