@@ -48,10 +48,6 @@ class SimClock:
         """Simulated seconds since boot."""
         return (self._wall_s() - self._wall0_s) * self.speedup
 
-    def wall_s_for(self, dt_sim_s: float) -> float:
-        """Wall seconds that ``dt_sim_s`` simulated seconds take."""
-        return dt_sim_s / self.speedup
-
     @staticmethod
     def time_boot_ms(t_sim_s: float) -> int:
         """MAVLink ``time_boot_ms`` (uint32, wraps) for simulated time ``t_sim_s``."""

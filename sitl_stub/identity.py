@@ -86,7 +86,6 @@ class AutopilotProfile:
     home_at_seq0: bool  # ArduPilot keeps home as mission item 0
     auto_needs_takeoff_item: bool  # ArduPilot refuses AUTO on the ground without NAV_TAKEOFF
     takeoff_param7_amsl: bool  # PX4 NAV_TAKEOFF param7 is AMSL, ArduPilot's is relative
-    position_target_needs_guided: bool
     reposition_needs_mode_flag: bool  # ArduPilot repositions outside GUIDED only on request
     global_position_before_fix: bool  # ArduPilot sends lat = lon = 0 before its GPS is ready
     request_with_float: bool  # ArduPilot requests upload items with MISSION_REQUEST
@@ -176,7 +175,6 @@ PX4 = AutopilotProfile(
     home_at_seq0=False,
     auto_needs_takeoff_item=False,
     takeoff_param7_amsl=True,
-    position_target_needs_guided=True,  # PX4 follows setpoints only in OFFBOARD: never here
     reposition_needs_mode_flag=False,
     global_position_before_fix=False,
     request_with_float=False,
@@ -258,7 +256,6 @@ ARDUPILOT = AutopilotProfile(
     home_at_seq0=True,
     auto_needs_takeoff_item=True,
     takeoff_param7_amsl=False,
-    position_target_needs_guided=True,
     reposition_needs_mode_flag=True,
     global_position_before_fix=True,
     request_with_float=True,

@@ -163,13 +163,6 @@ class MavlinkLink:
             self._transport.close()
             self._transport = None
 
-    @property
-    def local_port(self) -> int:
-        """The bound local UDP port (useful with ``udpin:...:0``)."""
-        if self._transport is None:
-            raise RuntimeError("link is not open")
-        return int(self._transport.get_extra_info("sockname")[1])
-
     def send(self, msg: mavlink.MAVLink_message) -> None:
         """Encode and send one message (through the transmit-side faults)."""
         self.mav.send(msg)

@@ -250,11 +250,6 @@ class MissionServer:
         """MAVLink message ids this server handles."""
         return frozenset(self._handlers)
 
-    @property
-    def uploading(self) -> bool:
-        """True while an upload is in progress."""
-        return self._upload is not None
-
     def handle(self, msg: mavlink.MAVLink_message) -> None:
         """Process one mission-protocol message addressed to the vehicle."""
         self._final_acks_left = 0  # the client moved on: no more repeated final ACKs

@@ -15,6 +15,8 @@ import asyncio
 import logging
 from dataclasses import dataclass, field
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from .clock import SimClock
 from .link import Endpoint, LinkFaults, MavlinkLink
 from .vehicle import Vehicle, VehicleConfig
@@ -62,7 +64,7 @@ class SitlStub:
         self._task: asyncio.Task[None] | None = None
         self._opened = asyncio.Event()
 
-    def _on_message(self, msg: object) -> None:
+    def _on_message(self, msg: mavlink.MAVLink_message) -> None:
         self.vehicle.handle(msg)
 
     def set_link_faults(self, faults: LinkFaults) -> None:

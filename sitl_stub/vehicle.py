@@ -297,10 +297,8 @@ class Vehicle:
         self._request_mode(mode)
 
     def _on_position_target(self, msg: mavlink.MAVLink_message) -> None:
-        if (
-            self.profile.position_target_needs_guided
-            and self.mode.behaviour is not Behaviour.GUIDED
-        ):
+        # ArduPilot follows setpoints in GUIDED; PX4 only in OFFBOARD, which is not simulated.
+        if self.mode.behaviour is not Behaviour.GUIDED:
             logger.info("SET_POSITION_TARGET_GLOBAL_INT ignored in %s", self.mode.name)
             return
         if msg.type_mask & 0b111:

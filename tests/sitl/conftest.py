@@ -5,13 +5,14 @@ Every test gets its own free UDP port, so tests cannot collide.
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
+from typing import Any
 
 import pytest
 from mavsdk import LogLevel, log_subscribe
 from sitl_helpers import HOME, free_udp_port
 
-from sitl_stub import SitlStub, StubConfig, VehicleConfig
+from sitl_stub import LinkFaults, SitlStub, StubConfig, VehicleConfig
 
 
 def _quiet_mavsdk(level: LogLevel, _msg: str, _file: str, _line: int) -> bool:
@@ -29,7 +30,7 @@ def port() -> int:
 
 
 @pytest.fixture
-async def start_stub() -> AsyncIterator[Callable[..., object]]:
+async def start_stub() -> AsyncIterator[Callable[..., Awaitable[SitlStub]]]:
     """Start in-process stubs: ``await start_stub(port, profile=PX4, speedup=50, ...)``.
 
     Keyword arguments other than ``speedup`` and ``faults`` go to VehicleConfig. All stubs are
@@ -37,13 +38,15 @@ async def start_stub() -> AsyncIterator[Callable[..., object]]:
     """
     stubs: list[SitlStub] = []
 
-    async def start(port: int, *, speedup: float = 50.0, faults=None, **vehicle) -> SitlStub:
+    async def start(
+        port: int, *, speedup: float = 50.0, faults: LinkFaults | None = None, **vehicle: Any
+    ) -> SitlStub:
         vehicle.setdefault("home", HOME)
         config = StubConfig(
             vehicle=VehicleConfig(**vehicle),
             connect=f"udpout:127.0.0.1:{port}",
             speedup=speedup,
-            **({"faults": faults} if faults is not None else {}),
+            faults=faults or LinkFaults(),
         )
         stub = SitlStub(config)
         await stub.start()
