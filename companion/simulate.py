@@ -28,6 +28,7 @@ from companion.localization import (
     Tracker,
     make_strategy,
 )
+from companion.localization.bounds import prefix_crlb_m
 from companion.localization.metrics import rmse_m
 from companion.localization.tracker import reference_matters
 from companion.mission import flight_distance_m
@@ -71,11 +72,13 @@ class StrategyCurves:
 
 @dataclass(frozen=True)
 class SimulationResult:
-    """Curves of every (strategy, reference) of a :class:`SimulationSpec`."""
+    """Curves of every (strategy, reference) of a :class:`SimulationSpec`, and the horizontal
+    CRLB of every flown prefix at every target (T, N), the yardstick any estimator meets."""
 
     spec: SimulationSpec
     distance_m: FloatArray
     curves: dict[Key, StrategyCurves]
+    crlb_m: FloatArray
     missing_readings: int = 0
 
 
@@ -174,4 +177,6 @@ def simulate(
         )
         for k in spec.keys
     }
-    return SimulationResult(spec, flight_distance_m(spec.waypoints_enu_m), curves, missing)
+    crlb = prefix_crlb_m(spec.waypoints_enu_m, spec.targets_enu_m, spec.channel.exponent,
+                         spec.channel.shadowing_sigma_db)
+    return SimulationResult(spec, flight_distance_m(spec.waypoints_enu_m), curves, crlb, missing)

@@ -47,6 +47,8 @@ class SummaryRow:
     rmse_rises: int
     no_fix_fraction: float
     final_coverage: float
+    crlb_m: float
+    crlb_flight_distance_m: float | None
 
 
 def summarize(result: SimulationResult, targets: str, threshold_m: float,
@@ -55,6 +57,9 @@ def summarize(result: SimulationResult, targets: str, threshold_m: float,
     target-averaged RMSE curve. A waypoint counts as below theta only once every trial of every
     target has an estimate; ``final_coverage`` is the fraction that has one at the end."""
     rows = []
+    crlb_curve = result.crlb_m.mean(axis=0)
+    crlb_final = float(crlb_curve[-1])
+    crlb_distance = required_flight_distance_m(crlb_curve, result.distance_m, threshold_m)
     for (strategy, reference), curves in result.curves.items():
         curve = curves.rmse_m.mean(axis=0)
         lt = long_term(curves.rmse_m[:, -1])
@@ -71,6 +76,8 @@ def summarize(result: SimulationResult, targets: str, threshold_m: float,
             rmse_rises=rel.rises,
             no_fix_fraction=curves.no_fix_fraction,
             final_coverage=float(curves.coverage[:, -1].mean()),
+            crlb_m=crlb_final,
+            crlb_flight_distance_m=crlb_distance,
         ))
     return rows
 
@@ -108,6 +115,11 @@ def format_table(rows: list[SummaryRow], threshold_m: float) -> str:
         acc = f"{r.long_term_rmse_m:.3f} ({r.long_term_var_m2:.3f})"
         lines.append(f"{r.targets:8} {r.strategy:8} {r.reference:4} {dist:>15} {acc:>24} "
                      f"{r.reliability:>11.3f} {r.no_fix_fraction:>7.1%} {r.final_coverage:>7.1%}")
+    for targets in dict.fromkeys(r.targets for r in rows):
+        r = next(r for r in rows if r.targets == targets)
+        limit = "-" if r.crlb_flight_distance_m is None else f"{r.crlb_flight_distance_m:,.0f} m"
+        lines.append(f"{targets}: CRLB of all anchors {r.crlb_m:.3f} m; flight-distance limit "
+                     f"(target-averaged CRLB stays below theta) {limit}")
     lines.append(f"flight dist: distance after which the RMSE stays below theta = "
                  f"{threshold_m:g} m ('-': never); no fix: estimates without a fresh fix; "
                  "covered: trials with an estimate at the end")
@@ -158,6 +170,8 @@ def _panels(result: SimulationResult, threshold_m: float, both_references: bool)
                 ax.plot(result.distance_m, curve, color=color,
                         linestyle="--" if ref == "SRL" and both_references else "-",
                         label=f"{strategy} {ref}" if both_references else strategy)
+        ax.plot(result.distance_m, result.crlb_m.mean(axis=0), color="black", linewidth=0.8,
+                linestyle=":", label="CRLB")
         ax.axhline(threshold_m, color="grey", linewidth=0.8, linestyle=":")
         ax.set_yscale("log")
         ax.set_title(title)

@@ -64,7 +64,8 @@ def done_points(out_dir: Path) -> set[str]:
 
 @contextmanager
 def dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
-    """A Dask client on a new LocalCluster (loopback, no dashboard) or a running scheduler."""
+    """A Dask client on a new LocalCluster (loopback only; its HTTP endpoint on a free port) or a
+    running scheduler."""
     from dask.distributed import Client, LocalCluster
 
     if not logging.getLogger().isEnabledFor(logging.DEBUG):
@@ -74,7 +75,7 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
             yield client
         return
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      host="127.0.0.1", dashboard_address=None) as cluster, \
+                      host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster, \
             Client(cluster) as client:
         yield client
 

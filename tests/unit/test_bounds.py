@@ -37,3 +37,19 @@ def test_collinear_anchors_give_an_infinite_bound_and_no_noise_zero() -> None:
     anchors = np.array([[0.0, 0, 20], [30, 0, 20], [60, 0, 20]])
     assert math.isinf(horizontal_crlb_m(anchors, np.array([30.0, 0.0, 0.0]), 2.0, 4.0))
     assert horizontal_crlb_m(anchors, np.array([30.0, 50.0, 0.0]), 2.0, 0.0) == 0.0
+
+
+def test_prefix_bounds_match_the_per_set_bound() -> None:
+    from companion.localization.bounds import prefix_crlb_m
+    from companion.mission import SurveyArea, parallel_track_enu_m
+
+    wp = parallel_track_enu_m(SurveyArea(width_m=300, height_m=300, track_spacing_m=30,
+                                         waypoint_spacing_m=30), 20.0)
+    targets = np.array([[150.0, 150.0, 0.0], [37.0, 201.0, 0.0]])
+    bounds = prefix_crlb_m(wp, targets, 2.0, 4.0)
+    assert bounds.shape == (2, 121)
+    for t, target in enumerate(targets):
+        for n in (12, 40, 121):
+            assert bounds[t, n - 1] == pytest.approx(horizontal_crlb_m(wp[:n], target, 2.0, 4.0),
+                                                     rel=1e-9)
+    assert np.all(np.diff(bounds[:, 11:], axis=1) <= 1e-9)  # more anchors never hurt

@@ -29,7 +29,9 @@ def test_simulate_writes_summary_curves_and_figures(tmp_path: Path) -> None:
     assert {r["targets"] for r in rows} == {"fixed", "grid"}
     assert len(rows) == 2 * 8 * 2
     assert set(rows[0]) >= {"strategy", "reference", "long_term_rmse_m", "long_term_var_m2",
-                            "flight_distance_m", "reliability", "no_fix_fraction"}
+                            "flight_distance_m", "reliability", "no_fix_fraction", "crlb_m",
+                            "crlb_flight_distance_m"}
+    assert "flight-distance limit" in r.stdout
     with (out / "rmse_curves.csv").open() as f:
         curves = list(csv.DictReader(f))
     assert len(curves) == 2 * 8 * 2 * 121
