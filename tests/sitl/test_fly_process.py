@@ -7,6 +7,8 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -38,11 +40,18 @@ def _wait_for_measurements(log_path: Path, count: int, proc: subprocess.Popen[st
     raise AssertionError(f"fewer than {count} measurements after {WAIT_S} s")
 
 
-def test_sigkill_mid_flight_leaves_a_readable_log(tmp_path: Path) -> None:
-    log_path = tmp_path / "killed.jsonl"
+@contextmanager
+def _flying(log_path: Path, measurements: int) -> Iterator[subprocess.Popen[str]]:
+    """A stub and `companion fly` against it, once the log holds ``measurements``."""
     with StubProcess(35.7275, -78.6960, 0.0, speedup=10) as stub, \
             _start_fly(stub.url, log_path) as proc:
-        _wait_for_measurements(log_path, 20, proc)
+        _wait_for_measurements(log_path, measurements, proc)
+        yield proc
+
+
+def test_sigkill_mid_flight_leaves_a_readable_log(tmp_path: Path) -> None:
+    log_path = tmp_path / "killed.jsonl"
+    with _flying(log_path, 20) as proc:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
     log = read_field_log(log_path)
@@ -53,9 +62,7 @@ def test_sigkill_mid_flight_leaves_a_readable_log(tmp_path: Path) -> None:
 
 def test_ctrl_c_stops_cleanly_with_a_final_event(tmp_path: Path) -> None:
     log_path = tmp_path / "stopped.jsonl"
-    with StubProcess(35.7275, -78.6960, 0.0, speedup=10) as stub, \
-            _start_fly(stub.url, log_path) as proc:
-        _wait_for_measurements(log_path, 10, proc)
+    with _flying(log_path, 10) as proc:
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 130
