@@ -65,12 +65,12 @@ DriverFactory = Callable[[dict[str, Any], RadioContext], RadioDriver]
 
 
 def _builtin() -> dict[str, DriverFactory]:
-    from companion.radio import rtlsdr
+    from companion.radio import rtlsdr, soapy
     from companion.radio.sigmf_replay import SigMFReplay
     from companion.radio.simulated import SimulatedRadio
 
     return {"simulated": SimulatedRadio.from_options, "rtlsdr": rtlsdr.from_options,
-            "sigmf": SigMFReplay.from_options}
+            "sigmf": SigMFReplay.from_options, "soapy": soapy.from_options}
 
 
 def _plugins() -> dict[str, DriverFactory]:

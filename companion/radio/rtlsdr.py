@@ -208,9 +208,10 @@ def from_options(options: dict[str, Any], context: RadioContext) -> IqRadio:
 
 
 def status() -> tuple[bool, str]:
-    """Whether a local dongle can be used here, and why (rtl_tcp needs no library)."""
+    """Usable (rtl_tcp needs no library) and whether local dongles are too, with the reason."""
     try:
         import rtlsdr  # noqa: F401
     except LIBRARY_ERRORS as e:
-        return False, f"local dongles need {PACKAGE} ({type(e).__name__}: {e}); rtl_tcp works"
-    return True, "pyrtlsdr and librtlsdr load; rtl_tcp (host) works too"
+        return True, (f"rtl_tcp only: local dongles need {PACKAGE} "
+                      f"({type(e).__name__}: {e})")
+    return True, "local dongles (pyrtlsdr) and rtl_tcp"

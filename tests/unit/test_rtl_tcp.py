@@ -137,8 +137,8 @@ def test_options_are_checked() -> None:
 def test_a_local_dongle_needs_pyrtlsdr_or_a_device() -> None:
     from companion.radio import rtlsdr
 
-    usable, reason = rtlsdr.status()
-    expected = ReceiverError if usable else ConfigError
+    _, reason = rtlsdr.status()
+    expected = ConfigError if reason.startswith("rtl_tcp only") else ReceiverError
     with pytest.raises(expected, match="rtlsdr"):
         make_driver("rtlsdr", {"center_hz": 100e6, "bandwidth_hz": 1e5}, CONTEXT)
     assert "rtl_tcp" in reason

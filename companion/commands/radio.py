@@ -1,0 +1,92 @@
+"""``companion radio measure``: one measurement from a radio driver, as JSON, for bench checks."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+from typing import Any
+
+import yaml
+
+from companion.errors import ConfigError
+
+NAME = "radio"
+HELP = "bench tools for a radio driver (radio measure DRIVER: one reading as JSON)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True)
+    measure = sub.add_parser("measure", help="take one reading and print it as JSON")
+    measure.add_argument("driver", help="driver name (companion radios lists them)")
+    measure.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
+                         help="a radio.options entry (YAML value), e.g. -o center_hz=433.92e6")
+    measure.add_argument("--mission", help="mission YAML: its radio.options (when it names "
+                                           "the same driver) and channel model")
+    measure.add_argument("--samples", type=int, default=1, help="samples per reading")
+    measure.add_argument("--dwell", type=float, default=0.0, help="dwell, seconds")
+
+
+def parse_options(pairs: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs to an options dict: numbers as numbers (``1e5`` too, which YAML 1.1
+    reads as a string), anything else as YAML ('auto', a path, ``{20: -60}``)."""
+    options: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ConfigError("--option", f"{pair!r} is not KEY=VALUE")
+        options[key.strip()] = _value(value)
+    return options
+
+
+def _value(text: str) -> Any:
+    for number in (int, float):
+        try:
+            return number(text)
+        except ValueError:
+            pass
+    return yaml.safe_load(text)
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+async def measure(driver: str, options: dict[str, Any], mission_path: str | None,
+                  samples: int, dwell_s: float) -> dict[str, Any]:
+    """One reading from ``driver`` as a JSON-ready dict (dBFS, dBm, IQ samples, clipping)."""
+    from companion.config import Radio, load_mission
+    from companion.radio import make_driver
+    from companion.radio.driver import RadioContext
+
+    mission = load_mission(mission_path) if mission_path else None
+    radio_cfg = mission.radio if mission is not None else Radio()
+    if mission is not None and mission.radio.driver == driver:
+        options = {**mission.radio.options, **options}
+    context = RadioContext(channel=radio_cfg.channel(),
+                           target_enu_m=radio_cfg.simulated_target_enu_m, seed=0)
+    radio: Any = make_driver(driver, options, context)
+    try:
+        position = (0.0, 0.0, 0.0)
+        if hasattr(radio, "capture"):
+            capture = await radio.capture(position, samples, dwell_s)
+            result = {"driver": driver, **capture.power.as_dict(),
+                      "center_hz": capture.center_hz, "sample_rate_hz": capture.sample_rate_hz,
+                      "gain_db": capture.gain_db, "samples": samples}
+        else:
+            reading = await radio.read(position, samples, dwell_s)
+            result = {"driver": driver, "power_dbfs": None, "rssi_dbm": reading.rssi_dbm,
+                      "samples": reading.samples, "clipped": reading.saturated}
+    finally:
+        await radio.close()
+    return {k: _finite(v) if isinstance(v, float) else v for k, v in result.items()}
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.samples < 1:
+        raise ConfigError("--samples", "must be >= 1")
+    result = asyncio.run(measure(args.driver, parse_options(args.option), args.mission,
+                                 args.samples, args.dwell))
+    print(json.dumps(result))
+    return 0
