@@ -67,6 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the fault and noise generators")
     p.add_argument(
+        "--mission-check-s",
+        type=float,
+        default=0.0,
+        help="after an upload, refuse the mission mode this many simulated s (as PX4 may)",
+    )
+    p.add_argument(
         "--quiet-streams",
         action="store_true",
         help="send only HEARTBEAT until a client sets message intervals (as ArduPilot does)",
@@ -141,6 +147,7 @@ def configs_from_args(args: argparse.Namespace) -> list[StubConfig]:
             param_overrides=params or None,
             seed=args.seed + i,
             stream_rates_hz=QUIET_RATES_HZ if args.quiet_streams else None,
+            mission_check_s=args.mission_check_s,
         )
         connect = str(Endpoint(mode=endpoint.mode, host=endpoint.host, port=endpoint.port + i))
         configs.append(

@@ -65,6 +65,7 @@ class StatusTexts:
     arm_mode: str
     mode_no_position: str
     no_mission: str
+    mission_busy: str
     takeoff_needs_guided: str
     low_battery: str
 
@@ -221,6 +222,7 @@ PX4 = AutopilotProfile(
         arm_mode="Arming denied: not possible in {mode}",
         mode_no_position="Switching to {mode} is currently not available",
         no_mission="Mission rejected: no mission",
+        mission_busy="Switching to Mission is currently not available",
         takeoff_needs_guided="Takeoff denied: not possible in {mode}",
         low_battery="Low battery level! Returning to launch",
     ),
@@ -304,6 +306,7 @@ ARDUPILOT = AutopilotProfile(
         arm_mode="Arm: {mode} mode not armable",
         mode_no_position="Mode change to {mode} failed: requires position",
         no_mission="Mode change to AUTO failed: no mission",
+        mission_busy="Mode change to AUTO failed: mission being checked",
         takeoff_needs_guided="Takeoff: not possible in {mode}, needs GUIDED",
         low_battery="Battery 1 is low {voltage_v:.2f}V",
     ),

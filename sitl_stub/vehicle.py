@@ -41,6 +41,8 @@ class VehicleConfig:
 
     ``stream_rates_hz`` replaces the default telemetry rates (simulated Hz, by message id);
     ``param_overrides`` sets autopilot parameters at boot (e.g. ``{"MPC_XY_CRUISE": 10}``).
+    ``mission_check_s`` reproduces PX4 checking a new mission: for that long after an upload a
+    switch to the mission mode is ACKed but not made, with a STATUSTEXT saying why.
     """
 
     profile: AutopilotProfile
@@ -55,6 +57,7 @@ class VehicleConfig:
     max_stream_wall_hz: float = 250.0
     param_overrides: dict[str, float] | None = None
     seed: int = 0
+    mission_check_s: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -122,6 +125,7 @@ class Vehicle:
         self.mission_complete = False
         self._mission_climb_done = False
         self._hold_until_s: float | None = None
+        self._mission_checked_at_s = 0.0
         self.params = ParamServer(
             profile=self.profile,
             mav=mav,
@@ -513,6 +517,10 @@ class Vehicle:
         if refusal is not None:
             self.status_text(refusal, mavlink.MAV_SEVERITY_CRITICAL)
             return mavlink.MAV_RESULT_DENIED
+        if mode.behaviour is Behaviour.MISSION and self.t_sim_s < self._mission_checked_at_s:
+            # PX4 ACKs the mode command, then refuses it while it checks the new mission.
+            self.status_text(self.profile.texts.mission_busy, mavlink.MAV_SEVERITY_CRITICAL)
+            return mavlink.MAV_RESULT_ACCEPTED
         if mode.name != self.mode.name:
             logger.info("sys %d mode %s -> %s", self.config.system_id, self.mode.name, mode.name)
             self._enter(mode)
@@ -587,6 +595,7 @@ class Vehicle:
         self._hold_until_s = None
 
     def _on_mission_changed(self, _items: tuple[MissionItem, ...]) -> None:
+        self._mission_checked_at_s = self.t_sim_s + self.config.mission_check_s
         self._reset_mission_progress()
         self._speed_m_s = None
         if self.mode.behaviour is Behaviour.MISSION:

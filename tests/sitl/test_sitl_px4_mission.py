@@ -106,3 +106,33 @@ async def test_121_waypoint_survey_uploads_downloads_and_flies(start_stub, port)
     assert wall_s < MISSION_WALL_LIMIT_S
     assert_passed_every_waypoint(waypoints, positions, reached, ACCEPTANCE_RADIUS_M)
     assert stub.vehicle.mission.retransmissions == 0  # a clean link needs no re-requests
+
+
+async def test_mission_check_delay_acks_start_but_stays_in_hold(start_stub, port):
+    stub = await start_stub(port, profile=PX4, speedup=10, mission_check_s=20.0)
+    async with mavsdk_autopilot(port) as system:
+        mission, telemetry = MissionAsync(system), TelemetryAsync(system)
+        await wait_healthy(telemetry)
+        await mission.upload_mission(mission_plan(lawnmower()[:3]))
+
+        async def status_text(needle: str) -> str:
+            async for status in telemetry.subscribe_status_text():
+                if needle in status.text:
+                    return status.text
+            raise AssertionError("status text stream ended")
+
+        async with asyncio.timeout(30):
+            refusal = asyncio.create_task(status_text("currently not available"))
+            await ActionAsync(system).arm()
+            await mission.start_mission()  # ACKed, as PX4 does, but not done
+            await refusal
+            assert stub.vehicle.mode.name == "AUTO.LOITER"
+            checked_at_s = stub.vehicle.t_sim_s + 20.0
+            async for _ in telemetry.subscribe_position():  # retry once the check is over
+                if stub.vehicle.t_sim_s > checked_at_s:
+                    break
+            await ActionAsync(system).arm()  # the preflight auto-disarm may have struck meanwhile
+            await mission.start_mission()
+            async for mode in telemetry.subscribe_flight_mode():
+                if mode.name == "MISSION":
+                    break
