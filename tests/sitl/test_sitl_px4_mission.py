@@ -106,6 +106,7 @@ async def test_121_waypoint_survey_uploads_downloads_and_flies(start_stub, port)
     assert wall_s < MISSION_WALL_LIMIT_S
     assert_passed_every_waypoint(waypoints, positions, reached, ACCEPTANCE_RADIUS_M)
     assert stub.vehicle.mission.retransmissions == 0  # a clean link needs no re-requests
+    assert stub.vehicle.cruise_speed_m_s == 10.0  # the plan's DO_CHANGE_SPEED items took effect
 
 
 async def test_mission_check_delay_acks_start_but_stays_in_hold(start_stub, port):
