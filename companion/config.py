@@ -73,6 +73,8 @@ class Flight(_Section):
     speed_m_s: Annotated[float, Field(gt=0, le=40)] = 10.0
     acceptance_radius_m: Annotated[float, Field(gt=0, le=50)] = 2.0
     max_distance_from_home_m: Positive = 1000.0
+    max_altitude_m: Annotated[float, Field(gt=0, le=500)] = 120.0
+    max_waypoints: Annotated[int, Field(ge=1, le=65_535)] = 1000
 
 
 class PathLoss(_Section):
@@ -96,6 +98,7 @@ class Radio(_Section):
     options: dict[str, Any] = Field(default_factory=dict)
     samples_per_reading: Annotated[int, Field(ge=1, le=10_000)] = 1
     dwell_s: Annotated[float, Field(ge=0, le=60)] = 0.0
+    read_timeout_s: Annotated[float, Field(gt=0, le=600)] = 5.0
     simulated_target_enu_m: tuple[float, float, float] = (150.0, 150.0, 0.0)
 
     def channel(self) -> PathLossModel:

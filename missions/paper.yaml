@@ -21,6 +21,8 @@ flight:
   speed_m_s: 10
   acceptance_radius_m: 2     # a waypoint counts as reached this close
   max_distance_from_home_m: 1000  # geofence: no waypoint farther than this from home
+  max_altitude_m: 120        # refuse to plan above this
+  max_waypoints: 1000        # refuse larger missions (autopilot mission storage)
 radio:
   frequency_hz: 2.4e9
   bandwidth_hz: 20.0e6
@@ -35,6 +37,7 @@ radio:
   options: {}                # driver options (simulated: sample_noise_db)
   samples_per_reading: 1     # readings averaged at each waypoint
   dwell_s: 0                 # seconds spent reading at each waypoint
+  read_timeout_s: 5          # a reading slower than this (plus dwell) is given up
   simulated_target_enu_m: [150, 150, 0]
 localization:
   strategy: CUM

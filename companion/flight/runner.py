@@ -38,7 +38,6 @@ from companion.radio.driver import RadioContext
 log = logging.getLogger(__name__)
 
 LINK_TIMEOUT_S = 3.0
-RADIO_TIMEOUT_S = 5.0
 POSITION_BUFFER = 400
 MISSED_FACTOR = 3.0
 """A waypoint whose closest recorded position is farther than MISSED_FACTOR x the acceptance
@@ -108,7 +107,14 @@ def plan_waypoints(mission: Mission, origin: GeoOrigin,
     geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(len(enu))]), origin)
     home_enu = wgs84_to_enu(home.lat_deg, home.lon_deg, origin.alt_m, origin)
     farthest = float(np.max(np.hypot(*(enu[:, :2] - home_enu[:2]).T)))
-    limit = mission.flight.max_distance_from_home_m
+    flight = mission.flight
+    if flight.altitude_m > flight.max_altitude_m:
+        raise ConfigError("flight.altitude_m", f"{flight.altitude_m:g} m is above the "
+                          f"{flight.max_altitude_m:g} m limit (flight.max_altitude_m)")
+    if len(enu) > flight.max_waypoints:
+        raise ConfigError("survey", f"{len(enu)} waypoints exceed flight.max_waypoints = "
+                          f"{flight.max_waypoints}; widen the spacing or raise the limit")
+    limit = flight.max_distance_from_home_m
     if farthest > limit:
         raise ConfigError("flight.max_distance_from_home_m",
                           f"the survey reaches {farthest:.0f} m from home, beyond the "
@@ -267,7 +273,7 @@ class _Flight:
             return False
         radio = self.mission.radio
         try:
-            async with asyncio.timeout(RADIO_TIMEOUT_S + radio.dwell_s):
+            async with asyncio.timeout(radio.read_timeout_s + radio.dwell_s):
                 reading = await self.radio.read(enu, radio.samples_per_reading, radio.dwell_s)
         except TimeoutError:
             self.event("radio_timeout", waypoint_index=index)

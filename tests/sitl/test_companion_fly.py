@@ -3,6 +3,7 @@ loopback UDP, with the simulated radio, writing a real field log."""
 
 from __future__ import annotations
 
+import asyncio
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from companion.flight.localizer import LiveLocalizer
 from companion.flight.runner import FlightOptions, FlightSummary, fly, radio_for
 from companion.flight.stub_process import StubProcess
 from companion.localization import REFERENCES, STRATEGIES, History, Tracker, make_strategy
+from companion.radio import RadioReading
 from companion.simulate import draw_ranges_m
 from companion.simulate_job import experiments
 
@@ -132,8 +134,10 @@ async def test_mission_outside_geofence_is_refused_before_upload(tmp_path: Path)
     assert not log_path.exists()
 
 
-class EveryFifthReadFails:
-    """A third-party-like driver wrapping the simulated one: every fifth read raises."""
+class FlakyRadio:
+    """A third-party-like driver around the simulated one that fails in every way a receiver
+    can: every 5th read raises, every 7th returns NaN, every 11th is saturated and every 13th
+    hangs past the read timeout."""
 
     knows_truth = True
 
@@ -143,28 +147,48 @@ class EveryFifthReadFails:
 
     async def read(self, position_enu_m, samples, dwell_s):  # type: ignore[no-untyped-def]
         self.reads += 1
+        reading = await self._inner.read(position_enu_m, samples, dwell_s)
         if self.reads % 5 == 0:
             raise OSError("USB transfer failed")
-        return await self._inner.read(position_enu_m, samples, dwell_s)
+        if self.reads % 7 == 0:
+            return RadioReading(rssi_dbm=float("nan"), samples=samples)
+        if self.reads % 11 == 0:
+            return RadioReading(rssi_dbm=-20.0, samples=samples, saturated=True)
+        if self.reads % 13 == 0:
+            await asyncio.sleep(5.0)
+        return reading
 
     async def close(self) -> None:
         await self._inner.close()
 
 
+def _every(k: int, exclude: tuple[int, ...] = ()) -> set[int]:
+    """Waypoint indices whose (1-based) read number is a multiple of k and of none before."""
+    return {i for i in range(121) if (i + 1) % k == 0 and all((i + 1) % e for e in exclude)}
+
+
 async def test_a_failing_radio_loses_only_its_readings(tmp_path: Path) -> None:
-    mission = paper_mission()
+    mission = paper_mission(**{"radio.read_timeout_s": 0.3})
     log_path = tmp_path / "flight.jsonl"
-    radio = EveryFifthReadFails(mission)
-    summary = await fly_stub(mission, log_path, radio=radio)
+    summary = await fly_stub(mission, log_path, radio=FlakyRadio(mission))
     log = read_field_log(log_path)
+
+    def waypoints(name: str) -> set[int]:
+        return {e.detail["waypoint_index"] for e in log.events if e.name == name}
+
     errors = [e for e in log.events if e.name == "radio_error"]
-    assert len(errors) == 121 // 5
-    assert all("USB transfer failed" in e.detail["error"] for e in errors)
-    failed = {e.detail["waypoint_index"] for e in errors}
-    assert failed == {i for i in range(121) if (i + 1) % 5 == 0}
+    assert all("OSError: USB transfer failed" in e.detail["error"] for e in errors)
+    assert waypoints("radio_error") == _every(5)
+    no_reading = [e for e in log.events if e.name == "no_reading"]
+    assert {e.detail["waypoint_index"] for e in no_reading if not e.detail["saturated"]} == (
+        _every(7, (5,)))
+    assert {e.detail["waypoint_index"] for e in no_reading if e.detail["saturated"]} == (
+        _every(11, (5, 7)))
+    assert waypoints("radio_timeout") == _every(13, (5, 7, 11))
+    lost = waypoints("radio_error") | waypoints("no_reading") | waypoints("radio_timeout")
     assert [m.waypoint_index for m in log.measurements] == [i for i in range(121)
-                                                            if i not in failed]
-    assert summary.measurements == 121 - len(failed)
+                                                            if i not in lost]
+    assert summary.measurements == 121 - len(lost)
     assert log.events[-1].name == "return_to_launch"
 
 
@@ -211,7 +235,7 @@ async def test_guided_control_flies_gotos(tmp_path: Path, autopilot: str) -> Non
     assert summary.measurements == 12
 
 
-class RealLikeRadio(EveryFifthReadFails):
+class RealLikeRadio(FlakyRadio):
     """The simulated channel behind a driver that, like a real receiver, knows no truth."""
 
     knows_truth = False
@@ -272,3 +296,20 @@ async def test_a_long_outage_is_logged_and_the_survey_completes(tmp_path: Path) 
     assert sorted(measured + missed) == list(range(121))
     assert len(set(measured)) == len(measured)  # duplicates did not double a measurement
     assert names[-2:] == ["survey_complete", "return_to_launch"]
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"flight.altitude_m": 150.0}, r"flight\.altitude_m: 150 m is above the 120 m limit"),
+        ({"survey.waypoint_spacing_m": 3.0, "survey.track_spacing_m": 3.0,
+          "flight.max_distance_from_home_m": 5000.0},
+         r"survey: 10201 waypoints exceed flight\.max_waypoints = 1000"),
+    ],
+)
+async def test_unsafe_plans_are_refused_before_upload(tmp_path: Path, overrides: dict,
+                                                      message: str) -> None:
+    log_path = tmp_path / "flight.jsonl"
+    with pytest.raises(ConfigError, match=message):
+        await fly_stub(paper_mission(**overrides), log_path, stub={"speedup": 20})
+    assert not log_path.exists()
