@@ -6,6 +6,7 @@ message that reaches it; it sends through the ``send`` function it is given.
 
 from __future__ import annotations
 
+import enum
 import functools
 import logging
 import math
@@ -33,6 +34,14 @@ _REQUESTED_BY_COMMAND = {
     mavlink.MAV_CMD_GET_HOME_POSITION: mavlink.MAVLINK_MSG_ID_HOME_POSITION,
 }
 _REQUESTS = frozenset({mavlink.MAV_CMD_REQUEST_MESSAGE, *_REQUESTED_BY_COMMAND})
+
+
+class RtlPhase(enum.Enum):
+    """Return-to-launch: climb to the return altitude, fly home, land."""
+
+    CLIMB = "climb"
+    RETURN = "return"
+    LAND = "land"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -118,7 +127,7 @@ class Vehicle:
         self._flew_since_arming = False
         self._touchdown_at_s: float | None = None
         self._battery_failsafe_done = False
-        self._rtl_phase = "climb"
+        self._rtl_phase = RtlPhase.CLIMB
         self._rtl_return_up_m = 0.0
         self.mission_current = 0
         self.mission_reached = -1
@@ -554,7 +563,7 @@ class Vehicle:
         if mode.behaviour in (Behaviour.HOLD, Behaviour.GUIDED):
             self._target = here if self.in_air else None
         elif mode.behaviour is Behaviour.RTL:
-            self._rtl_phase = "climb"
+            self._rtl_phase = RtlPhase.CLIMB
         elif mode.behaviour is Behaviour.MISSION:
             if self.mission_complete or self.mission_current >= len(self.mission.items):
                 self._reset_mission_progress()
@@ -676,6 +685,7 @@ class Vehicle:
         self._send(self._mav.mission_item_reached_encode(item.seq))
         self.mission_reached = item.seq
         self._hold_until_s = None
+        self._rtl_phase = RtlPhase.CLIMB  # a NAV_RETURN_TO_LAUNCH item starts from the top
         if item.seq + 1 < len(self.mission.items):
             self.mission_current = item.seq + 1
             self.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
@@ -803,13 +813,13 @@ class Vehicle:
             if self.home is None
             else self.frame.to_enu(self.home.lat_deg, self.home.lon_deg, self.home.alt_amsl_m)
         )
-        if self._rtl_phase == "climb":
+        if self._rtl_phase is RtlPhase.CLIMB:
             if not self.in_air:
                 return None
             if self.body.up_m >= rtl_up - ALT_ACCEPT_M or (
                 self.body.horizontal_distance_m(home_e, home_n) < self.limits.acceptance_radius_m
             ):
-                self._rtl_phase = "return"
+                self._rtl_phase = RtlPhase.RETURN
                 self._rtl_return_up_m = self.body.up_m  # PX4 returns at or above RTL_RETURN_ALT
             else:
                 return Setpoint(
@@ -818,7 +828,7 @@ class Vehicle:
                     up_m=rtl_up,
                     speed_m_s=self.cruise_speed_m_s,
                 )
-        if self._rtl_phase == "return":
+        if self._rtl_phase is RtlPhase.RETURN:
             if self.body.horizontal_distance_m(home_e, home_n) > 0.5:
                 return Setpoint(
                     east_m=home_e,
@@ -826,7 +836,7 @@ class Vehicle:
                     up_m=self._rtl_return_up_m,
                     speed_m_s=self.cruise_speed_m_s,
                 )
-            self._rtl_phase = "land"
+            self._rtl_phase = RtlPhase.LAND
         if not self.in_air:
             return None
         return self._descend_setpoint()

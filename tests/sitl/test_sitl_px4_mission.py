@@ -9,7 +9,7 @@ import pytest
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-from sitl_helpers import distance_m, lawnmower, mavsdk_autopilot, mission_plan, wait_healthy
+from sitl_helpers import HOME, distance_m, lawnmower, mavsdk_autopilot, mission_plan, wait_healthy
 
 from sitl_stub import PX4
 
@@ -137,3 +137,25 @@ async def test_mission_check_delay_acks_start_but_stays_in_hold(start_stub, port
             async for mode in telemetry.subscribe_flight_mode():
                 if mode.name == "MISSION":
                     break
+
+
+async def test_return_to_launch_after_mission_lands_at_home(start_stub, port):
+    stub = await start_stub(port, profile=PX4, speedup=50)
+    async with mavsdk_autopilot(port) as system:
+        mission, telemetry = MissionAsync(system), TelemetryAsync(system)
+        await wait_healthy(telemetry)
+        await mission.set_return_to_launch_after_mission(True)  # MAVSDK appends an RTL item
+        await mission.upload_mission(mission_plan(lawnmower()[:4]))
+        async with asyncio.timeout(30):
+            await ActionAsync(system).arm()
+            await mission.start_mission()
+            async for in_air in telemetry.subscribe_in_air():
+                if in_air:
+                    break
+            async for armed in telemetry.subscribe_armed():
+                if not armed:
+                    break
+        assert await mission.is_mission_finished()
+    truth = stub.vehicle.snapshot()
+    assert truth.alt_rel_m == 0.0
+    assert distance_m(HOME.lat_deg, HOME.lon_deg, truth.lat_deg, truth.lon_deg) < 1.0
