@@ -27,7 +27,7 @@ def write_sweep_figures(results_csv: Path, out_dir: Path) -> list[Path]:
     """The figures the axes allow (sigma needed; altitude adds the best-altitude figure).
 
     Each strategy's curve takes, at every sigma, its best value over the other axes (DRL rows,
-    grid targets where present)."""
+    grid targets where present); the dotted line is the CRLB limit (issue 7's yardstick)."""
     rows = [r for r in _read(results_csv) if r["reference"] == "DRL"]
     if not rows or SIGMA not in rows[0]:
         return []
@@ -48,6 +48,12 @@ def write_sweep_figures(results_csv: Path, out_dir: Path) -> list[Path]:
         for strategy, by_sigma in best.items():
             xs = sorted(by_sigma)
             ax.plot(xs, [by_sigma[x] for x in xs], marker="o", label=strategy)
+        limit = _best_limit(rows, "crlb_m" if column == "long_term_rmse_m"
+                            else "crlb_flight_distance_m")
+        if limit:
+            xs = sorted(limit)
+            ax.plot(xs, [limit[x] for x in xs], color="black", linestyle=":",
+                    label="CRLB limit")
         ax.set_xlabel("shadowing sigma (dB)")
         ax.set_ylabel(label)
         if column == "long_term_rmse_m":
@@ -61,6 +67,17 @@ def write_sweep_figures(results_csv: Path, out_dir: Path) -> list[Path]:
     if ALTITUDE in rows[0]:
         written.append(_best_altitude(rows, out_dir / "sweep_best_altitude.png"))
     return written
+
+
+def _best_limit(rows: list[dict[str, str]], column: str) -> dict[float, float]:
+    """The CRLB limit at each sigma, the lowest over the other axes (absent in older tables)."""
+    limit: dict[float, float] = {}
+    for r in rows:
+        value = _value(r.get(column, ""))
+        sigma = float(r[SIGMA])
+        if not math.isnan(value) and value < limit.get(sigma, math.inf):
+            limit[sigma] = value
+    return limit
 
 
 def _best_altitude(rows: list[dict[str, str]], path: Path) -> Path:
