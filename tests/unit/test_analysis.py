@@ -50,7 +50,7 @@ def write_synthetic_log(path: Path, mission: Mission | None = None, *, seed: int
     true_range = np.linalg.norm(enu - target, axis=1)
     channel = mission.radio.channel()
     rssi = channel.sample_rssi_dbm(true_range, np.random.default_rng(seed))
-    geo = enu_to_wgs84(enu, origin)
+    geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(len(enu))]), origin)  # as fly
     header = {"tool_version": "test", "started_utc": "2026-01-01T00:00:00+00:00",
               "mission": mission.model_dump(mode="json"),
               "origin": {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg,

@@ -1,0 +1,208 @@
+"""Field logs from other tools' logs: the adapter for a CSV of readings, PX4 ULog (pyulog) and
+ArduPilot telemetry/DataFlash logs (pymavlink), the last two joined by time with an RSSI CSV.
+
+Every importer returns a :class:`~companion.fieldlog.FieldLog` whose header carries the mission
+(path loss and localization settings come from it) and whose measurements carry WGS84 and ENU
+positions about ``origin``, the RSSI (dBm) and the range of eq. (1) inverted (metres). The
+truth is unknown (``true_range_m`` null), so analysis scores the predicted error.
+``flight_distance_m`` is the flown path length (3D, metres) from the first reading.
+
+Altitudes: ``alt`` in a readings CSV and the autopilot logs' altitudes are metres AMSL, on the
+datum of ``origin.alt_m``. Times: seconds; the RSSI CSV's ``time`` must be on the autopilot
+log's clock: seconds since boot for ULog and DataFlash ``.bin`` (``TimeUS / 1e6``), Unix seconds
+for a ``.tlog`` (the time the ground station received each message).
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import struct
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from companion.config import Mission
+from companion.errors import FieldLogError
+from companion.fieldlog import SCHEMA_VERSION, FieldLog, Measurement
+from companion.geo import GeoOrigin, wgs84_to_enu
+
+log = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+
+_ALIASES = {"time": ("time", "time_s", "t_s"), "lat": ("lat", "lat_deg"),
+            "lon": ("lon", "lon_deg"), "alt": ("alt", "alt_m"), "rssi_dbm": ("rssi_dbm",)}
+
+
+def _read_columns(path: Path, wanted: tuple[str, ...]) -> dict[str, FloatArray]:
+    """Numeric columns of a CSV by canonical name (aliases in ``_ALIASES``); rows with a
+    non-numeric cell are skipped and logged."""
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as e:
+        raise FieldLogError(f"{path}: cannot read ({e.strerror})") from None
+    if not rows:
+        raise FieldLogError(f"{path}: no rows")
+    names = {k.strip().lower(): k for k in rows[0] if k is not None}
+    columns: dict[str, str] = {}
+    for want in wanted:
+        found = next((names[a] for a in _ALIASES[want] if a in names), None)
+        if found is None:
+            raise FieldLogError(f"{path}: no column {want!r} (columns: {', '.join(names)})")
+        columns[want] = found
+    values: dict[str, list[float]] = {w: [] for w in wanted}
+    skipped = 0
+    for row in rows:
+        try:
+            parsed = {w: float(row[c]) for w, c in columns.items()}
+        except (TypeError, ValueError):
+            skipped += 1
+            continue
+        for w, v in parsed.items():
+            values[w].append(v)
+    if skipped:
+        log.warning("%s: %d rows with a non-numeric cell skipped", path, skipped)
+    return {w: np.asarray(v, dtype=float) for w, v in values.items()}
+
+
+def _header(mission: Mission, origin: GeoOrigin, source: str) -> dict[str, Any]:
+    return {"schema_version": SCHEMA_VERSION, "tool_version": "import", "source": source,
+            "mission": mission.model_dump(mode="json"),
+            "origin": {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg,
+                       "alt_m": origin.alt_m},
+            "primary": {"strategy": mission.localization.strategy,
+                        "reference": mission.localization.reference}}
+
+
+def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatArray,
+                 lat_deg: FloatArray, lon_deg: FloatArray, alt_m: FloatArray,
+                 rssi_dbm: FloatArray, source: str) -> FieldLog:
+    """A FieldLog of readings at WGS84 positions (altitude AMSL, metres), RSSI in dBm."""
+    keep = np.isfinite(rssi_dbm)
+    if not keep.all():
+        log.warning("%s: %d readings without RSSI skipped", path, int(np.sum(~keep)))
+    time_s, lat_deg, lon_deg = time_s[keep], lat_deg[keep], lon_deg[keep]
+    alt_m, rssi_dbm = alt_m[keep], rssi_dbm[keep]
+    # as the live loop: east, north on the origin's level; up is the height above the origin
+    enu = wgs84_to_enu(lat_deg, lon_deg, np.full_like(alt_m, origin.alt_m), origin).reshape(-1, 3)
+    enu[:, 2] = alt_m - origin.alt_m
+    flown = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(enu, axis=0), axis=1))])
+    channel = mission.radio.channel()
+    ranges = channel.distance_m(rssi_dbm)
+    measurements = [
+        Measurement(waypoint_index=i, t_mono_s=float(time_s[i]), t_utc="",
+                    lat_deg=float(lat_deg[i]), lon_deg=float(lon_deg[i]),
+                    alt_rel_m=float(alt_m[i] - origin.alt_m), east_m=float(enu[i, 0]),
+                    north_m=float(enu[i, 1]), up_m=float(enu[i, 2]),
+                    rssi_dbm=float(rssi_dbm[i]), range_m=float(ranges[i]), samples=1,
+                    flight_distance_m=float(flown[i]))
+        for i in range(len(time_s))]
+    return FieldLog(path, _header(mission, origin, source), measurements, [], [], 0, ())
+
+
+def import_readings_csv(path: Path, mission: Mission, origin: GeoOrigin) -> FieldLog:
+    """A CSV with columns ``time, lat, lon, alt, rssi_dbm`` (seconds, degrees, metres AMSL,
+    dBm), one reading per row."""
+    c = _read_columns(path, ("time", "lat", "lon", "alt", "rssi_dbm"))
+    return readings_log(path, mission, origin, c["time"], c["lat"], c["lon"], c["alt"],
+                        c["rssi_dbm"], "csv")
+
+
+Track = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
+"""Positions over time: time_s, lat_deg, lon_deg, alt_m (AMSL)."""
+
+
+def ulog_track(path: Path) -> Track:
+    """Positions of a PX4 ULog: ``vehicle_global_position`` (or ``sensor_gps``)."""
+    from pyulog import ULog
+    from pyulog.exceptions import ULogException
+
+    try:
+        ulog = ULog(str(path), ["vehicle_global_position", "sensor_gps"])
+    except (ULogException, struct.error) as e:
+        raise FieldLogError(f"{path}: not a readable ULog ({e})") from None
+    by_name = {d.name: d.data for d in ulog.data_list}
+    if "vehicle_global_position" in by_name:
+        d = by_name["vehicle_global_position"]
+        lat, lon, alt = d["lat"], d["lon"], d["alt"]
+    elif "sensor_gps" in by_name:
+        d = by_name["sensor_gps"]
+        lat, lon, alt = d["latitude_deg"], d["longitude_deg"], d["altitude_msl_m"]
+    else:
+        raise FieldLogError(f"{path}: no vehicle_global_position or sensor_gps messages")
+    return (np.asarray(d["timestamp"], dtype=float) / 1e6, np.asarray(lat, dtype=float),
+            np.asarray(lon, dtype=float), np.asarray(alt, dtype=float))
+
+
+def mavlink_track(path: Path) -> Track:
+    """Positions of an ArduPilot log: GLOBAL_POSITION_INT of a ``.tlog`` (Unix seconds) or
+    POS of a DataFlash ``.bin`` (seconds since boot)."""
+    from pymavlink import mavutil
+
+    dataflash = path.suffix.lower() == ".bin"
+    try:
+        conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
+    except OSError as e:
+        raise FieldLogError(f"{path}: cannot read ({e.strerror})") from None
+    rows: list[tuple[float, float, float, float]] = []
+    try:
+        while (msg := conn.recv_match(type="POS" if dataflash else "GLOBAL_POSITION_INT")):
+            if dataflash:
+                rows.append((msg.TimeUS / 1e6, msg.Lat, msg.Lng, msg.Alt))
+            else:
+                rows.append((msg._timestamp, msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3))
+    finally:
+        conn.close()
+    if not rows:
+        raise FieldLogError(f"{path}: no {'POS' if dataflash else 'GLOBAL_POSITION_INT'} "
+                            f"messages")
+    a = np.asarray(rows, dtype=float)
+    return a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+
+
+TRACK_READERS: dict[str, Callable[[Path], Track]] = {
+    ".ulg": ulog_track, ".tlog": mavlink_track, ".bin": mavlink_track}
+"""Autopilot log readers by file suffix."""
+
+
+def join_rssi(path: Path, track: Track, rssi_csv: Path, mission: Mission,
+              origin: GeoOrigin) -> FieldLog:
+    """Readings of ``rssi_csv`` (columns ``time, rssi_dbm``) placed at the track's position at
+    their time (linear interpolation); readings outside the track's time span are dropped."""
+    t, lat, lon, alt = track
+    order = np.argsort(t, kind="stable")
+    t, lat, lon, alt = t[order], lat[order], lon[order], alt[order]
+    c = _read_columns(rssi_csv, ("time", "rssi_dbm"))
+    inside = (c["time"] >= t[0]) & (c["time"] <= t[-1])
+    if not inside.any():
+        raise FieldLogError(f"{rssi_csv}: no RSSI time within {path}'s positions "
+                            f"({t[0]:.1f} to {t[-1]:.1f} s); check the clocks")
+    if not inside.all():
+        log.warning("%s: %d readings outside the position track dropped", rssi_csv,
+                    int(np.sum(~inside)))
+    rt = c["time"][inside]
+    return readings_log(path, mission, origin, rt, np.interp(rt, t, lat),
+                        np.interp(rt, t, lon), np.interp(rt, t, alt), c["rssi_dbm"][inside],
+                        path.suffix.lower().lstrip("."))
+
+
+def import_log(path: Path, mission: Mission, origin: GeoOrigin,
+               rssi_csv: Path | None = None) -> FieldLog:
+    """A readings CSV, or an autopilot log (``.ulg``, ``.tlog``, ``.bin``) with ``rssi_csv``."""
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        return import_readings_csv(path, mission, origin)
+    reader = TRACK_READERS.get(suffix)
+    if reader is None:
+        raise FieldLogError(f"{path}: unknown log type {suffix!r} (.jsonl, .csv, "
+                            f"{', '.join(TRACK_READERS)})")
+    if rssi_csv is None:
+        raise FieldLogError(f"{path}: an autopilot log needs --rssi RSSI.csv (time, rssi_dbm)")
+    if not path.is_file():
+        raise FieldLogError(f"{path}: cannot read (No such file or directory)")
+    return join_rssi(path, reader(path), rssi_csv, mission, origin)
