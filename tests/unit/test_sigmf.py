@@ -25,7 +25,7 @@ from companion.radio.simulated import SimulatedRadio
 
 FS_HZ = 1.0e6
 BW_HZ = 200e3
-CAL_DB = -60.0
+CAL_DB = -10.0
 TONE_HZ = 37e3
 MISSIONS = Path(__file__).parents[2] / "missions"
 
@@ -117,7 +117,9 @@ async def test_replay_of_channel_model_iq_gives_the_simulated_ranges(tmp_path: P
 
     replay = make_driver("sigmf", {"path": str(tmp_path / "model"), "bandwidth_hz": BW_HZ,
                                    "calibration_db": CAL_DB}, context())
-    replayed = [(await replay.read((0.0, 0.0, 0.0), 1, 0.0)).rssi_dbm for _ in finite]
+    readings = [await replay.read((0.0, 0.0, 0.0), 1, 0.0) for _ in finite]
+    assert all(r.usable for r in readings)
+    replayed = [r.rssi_dbm for r in readings]
     channel = mission.radio.channel()
     np.testing.assert_allclose(channel.distance_m(replayed), channel.distance_m(finite), atol=0.5)
 
