@@ -1,5 +1,5 @@
 """A stub flight replaying SigMF IQ made from the channel model gives the estimates of the same
-flight with the simulated driver."""
+flight with the simulated driver, and its IQ recorded on the way (``--record-iq``) replays."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from test_companion_fly import fly_stub, paper_mission
 from companion.fieldlog import read_field_log
 from companion.radio import make_driver
 from companion.radio.driver import RadioContext
+from companion.radio.recorder import IqRecorder
 
 pytestmark = pytest.mark.sitl
 
@@ -52,16 +53,22 @@ async def test_sigmf_replay_flight_matches_the_simulated_flight(tmp_path: Path) 
     write_tones(tmp_path / "flight", [m.rssi_dbm - CAL_DB for m in simulated.measurements])
 
     radio = mission.radio
+    context = RadioContext(channel=radio.channel(), target_enu_m=radio.simulated_target_enu_m,
+                           seed=0)
     replay = make_driver("sigmf", {"path": str(tmp_path / "flight"), "bandwidth_hz": 200e3,
-                                   "calibration_db": CAL_DB},
-                         RadioContext(channel=radio.channel(),
-                                      target_enu_m=radio.simulated_target_enu_m, seed=0))
-    await fly_stub(mission, tmp_path / "replayed.jsonl", radio=replay)
+                                   "calibration_db": CAL_DB}, context)
+    recorder = IqRecorder(replay, tmp_path / "iq", "replayed")  # what --record-iq does
+    await fly_stub(mission, tmp_path / "replayed.jsonl", radio=recorder)
     replayed = read_field_log(tmp_path / "replayed.jsonl")
     np.testing.assert_allclose([m.range_m for m in replayed.measurements],
                                [m.range_m for m in simulated.measurements], atol=0.5)
     expected, got = final_estimates(tmp_path / "simulated.jsonl"), final_estimates(
         tmp_path / "replayed.jsonl")
+    # the flight's IQ recording replays to the logged readings
+    again = make_driver("sigmf", {"path": str(tmp_path / "iq" / "replayed")}, context)
+    logged = [m.rssi_dbm for m in replayed.measurements]
+    assert [(await again.read((0, 0, 0), 1, 0.0)).rssi_dbm for _ in logged] == pytest.approx(
+        logged, abs=1e-6)
     # Two stub flights pass each waypoint up to ~2.5 m apart, which moves the estimators that
     # use a few anchors (FMLM, CHLM, CLS) by metres whatever the radio; CUM uses every reading.
     for key in (("CUM", "DRL"), ("CUM", "SRL")):
