@@ -143,7 +143,22 @@ class MavsdkVehicle:
         self.mission = MissionAsync(system)
         self.mission_raw = MissionRawAsync(system)
         log.info("connected to %s autopilot on %s", self.autopilot.value, self.url)
+        if self.autopilot is Autopilot.ARDUPILOT:
+            await self._request_streams()
         return self
+
+    async def _request_streams(self) -> None:
+        """ArduPilot streams nothing on a new link until asked (SET_MESSAGE_INTERVAL); MAVSDK
+        asks only for a few, so health would never come good. Rates in Hz."""
+        rates = {"position": 10.0, "health": 2.0, "home": 1.0, "landed_state": 2.0,
+                 "in_air": 2.0, "gps_info": 1.0, "battery": 1.0}
+        for name, hz in rates.items():
+            setter = getattr(self.telemetry, f"set_rate_{name}")
+            try:
+                await self._call(f"set {name} rate", setter(hz))
+            except VehicleError as e:  # MAVSDK answers UNSUPPORTED for some on ArduPilot
+                level = logging.INFO if "UNSUPPORTED" in str(e) else logging.WARNING
+                log.log(level, "%s; that telemetry may be missing", e)
 
     async def __aexit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                         tb: TracebackType | None) -> None:

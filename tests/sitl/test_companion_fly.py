@@ -70,8 +70,10 @@ async def test_fly_the_paper_survey(tmp_path: Path, autopilot: str) -> None:
     mission = paper_mission()
     lines: list[str] = []
     log_path = tmp_path / "flight.jsonl"
-    summary = await fly_stub(mission, log_path, stub={"speedup": 40, "autopilot": autopilot},
-                             console=lines.append)
+    # ArduPilot streams nothing until asked (--quiet-streams): the companion must ask
+    quiet = ("--quiet-streams",) if autopilot == "ardupilot" else ()
+    summary = await fly_stub(mission, log_path, console=lines.append,
+                             stub={"speedup": 40, "autopilot": autopilot, "extra_args": quiet})
     log = read_field_log(log_path)
     assert log.damaged_lines == 0
     assert log.header["autopilot"] == autopilot
