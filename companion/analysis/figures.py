@@ -144,6 +144,26 @@ def rssi_figure(replay: Replay) -> Figure:
     return fig
 
 
+def comparison_figure(replays: list[Replay]) -> Figure:
+    """Several logs side by side: each log's primary error (true, else predicted; metres)
+    against flight distance (metres), with theta."""
+    fig = Figure(figsize=(9, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    for replay in replays:
+        curve, source = error_curve(replay, replay.primary)
+        ax.plot(replay.flight_distance_m, curve, linewidth=1.2,
+                label=f"{replay.log.path.name} {replay.primary.name} ({source})")
+    theta = replays[0].mission.localization.threshold_m
+    ax.axhline(theta, color="black", linestyle="--", linewidth=0.8, label="theta")
+    ax.set_yscale("log")
+    ax.set_xlabel("flight distance (m)")
+    ax.set_ylabel("error (m)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("logs compared: primary strategy error vs flight distance")
+    return fig
+
+
 FIGURES = {"error_vs_distance": error_figure, "map": map_figure, "rssi_vs_distance": rssi_figure}
 """Every figure of a flight, by file stem."""
 

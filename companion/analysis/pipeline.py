@@ -1,7 +1,8 @@
 """``companion analyze`` as a function: read logs, replay, score, draw, export, report.
 
 Each log gets ``OUT/<log stem>/`` (figures and exports); ``OUT/report.html`` and
-``OUT/summary.csv`` cover every log. A log that cannot be analysed (missing, no header,
+``OUT/summary.csv`` cover every log, and with several logs ``OUT/comparison.png`` draws their
+primary errors together. A log that cannot be analysed (missing, no header,
 unknown schema, no measurements) or that had damaged lines is recorded as a problem while the
 others (and the valid part of a damaged log) are still analysed; the caller decides what a
 problem means (the command exits non-zero with them).
@@ -16,7 +17,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from companion.analysis.exports import write_exports
-from companion.analysis.figures import path_loss_fit, write_figures
+from companion.analysis.figures import comparison_figure, path_loss_fit, write_figures
 from companion.analysis.replay import replay_log
 from companion.analysis.report import LogAnalysis, write_report
 from companion.analysis.summary import SummaryRow, summarize
@@ -30,10 +31,12 @@ LogReader = Callable[[Path], FieldLog]
 
 @dataclass
 class AnalyzeResult:
-    """Every log analysed, the report and summary written, and one line per problem."""
+    """Every log analysed, the report, summary and (with several logs) comparison figure
+    written, and one line per problem."""
 
     analyses: list[LogAnalysis] = field(default_factory=list)
     report: Path | None = None
+    comparison: Path | None = None
     summary_csv: Path | None = None
     problems: list[str] = field(default_factory=list)
 
@@ -75,8 +78,13 @@ def analyze_logs(paths: list[Path], out_dir: Path,
         result.analyses.append(LogAnalysis(replay, summarize(replay), path_loss_fit(replay),
                                            write_figures(replay, log_dir),
                                            write_exports(replay, log_dir)))
+    if len(result.analyses) > 1:
+        result.comparison = out_dir / "comparison.png"
+        comparison_figure([a.replay for a in result.analyses]).savefig(result.comparison,
+                                                                       dpi=110)
     if result.analyses:
-        result.report = write_report(result.analyses, out_dir / "report.html")
+        result.report = write_report(result.analyses, out_dir / "report.html",
+                                     result.comparison)
         result.summary_csv = out_dir / "summary.csv"
         with result.summary_csv.open("w", newline="", encoding="utf-8") as f:
             writer = csv.DictWriter(f, [fl.name for fl in fields(SummaryRow)])

@@ -77,8 +77,10 @@ STYLE = ("body{font-family:sans-serif;margin:1em}table{border-collapse:collapse;
          ".log{flex:1;min-width:0}img{max-width:100%;display:block;margin:0.5em 0}")
 
 
-def render_report(analyses: list[LogAnalysis], title: str = "companion analyze") -> str:
-    """The whole report as one HTML document (no external resources)."""
+def render_report(analyses: list[LogAnalysis], comparison: Path | None = None,
+                  title: str = "companion analyze") -> str:
+    """The whole report as one HTML document (no external resources); ``comparison`` is the
+    figure of several logs together, shown above their columns."""
     rows = [r for a in analyses for r in a.rows]
     return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\">"
             f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>"
@@ -88,12 +90,14 @@ def render_report(analyses: list[LogAnalysis], title: str = "companion analyze")
             "which the error stays below theta; gamma: the paper's reliability; no_fix: "
             "measurements from the third on without a fresh fix.</p>"
             f"{summary_table(rows)}"
+            f"{'' if comparison is None else _image(comparison)}"
             f'<div class="logs">{"".join(_column(a) for a in analyses)}</div>'
             "</body></html>")
 
 
-def write_report(analyses: list[LogAnalysis], path: Path) -> Path:
+def write_report(analyses: list[LogAnalysis], path: Path,
+                 comparison: Path | None = None) -> Path:
     """Write :func:`render_report` to ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(render_report(analyses), encoding="utf-8")
+    path.write_text(render_report(analyses, comparison), encoding="utf-8")
     return path

@@ -11,6 +11,7 @@ import pytest
 from matplotlib.image import imread
 from test_companion_fly import fly_stub, paper_mission
 
+from companion.analysis.figures import map_figure
 from companion.analysis.pipeline import analyze_logs
 from companion.cli import main
 from companion.fieldlog import read_field_log
@@ -71,6 +72,13 @@ async def test_analyze_a_stub_flight(tmp_path: Path, capsys: pytest.CaptureFixtu
               if f["properties"]["kind"] == "measurement"]
     np.testing.assert_allclose([[p[1], p[0]] for p in points],
                                [[m.lat_deg, m.lon_deg] for m in logged], atol=1e-7)
+    ax = map_figure(analysis.replay).axes[0]
+    flown = np.array([[m.east_m, m.north_m] for m in logged])
+    (trajectory,) = [line for line in ax.lines if line.get_label() == "trajectory"]
+    np.testing.assert_array_equal(trajectory.get_xydata(), flown)
+    (measured,) = [c for c in ax.collections if c.get_label() == "measurements"]
+    np.testing.assert_array_equal(measured.get_offsets(), flown)
+    np.testing.assert_array_equal(measured.get_array(), [m.rssi_dbm for m in logged])
     # and through the CLI, with the same numbers on the console
     assert main(["analyze", str(log_path), "--out", str(tmp_path / "cli")]) == 0
     out = capsys.readouterr().out

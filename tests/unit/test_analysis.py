@@ -241,7 +241,9 @@ def test_several_logs_side_by_side(tmp_path: Path) -> None:
     assert result.report is not None
     html = result.report.read_text()
     assert html.count('<div class="log">') == 2
-    assert html.count("data:image/png;base64,") == 2 * len(FIGURES)
+    assert html.count("data:image/png;base64,") == 2 * len(FIGURES) + 1  # + comparison
+    assert result.comparison is not None
+    assert float(imread(result.comparison)[..., :3].var()) > 1e-3
     assert "src=\"http" not in html
     assert "<link" not in html
     assert result.summary_csv is not None
