@@ -156,7 +156,10 @@ def replay_log(field_log: FieldLog) -> Replay:
 
 
 def _check_against_log(field_log: FieldLog, tracks: list[EstimatorTrack]) -> None:
-    """Log a warning where a logged estimate differs from the replay by more than 1 mm."""
+    """Log a warning where a logged estimate differs from the replay by more than 1 mm (not
+    checked after damaged lines: a lost measurement shifts the logged indices)."""
+    if field_log.damaged_lines:
+        return
     by_key: dict[tuple[str, str], EstimatorTrack] = {(t.strategy, t.reference): t for t in tracks}
     worst = 0.0
     for e in field_log.estimates:
