@@ -18,7 +18,7 @@ from companion.analysis.pathloss import PathLossFit, fit_path_loss
 from companion.analysis.replay import Replay
 from companion.analysis.summary import error_curve
 from companion.analysis.uncertainty import crlb_covariance_m2, ellipse_axes
-from companion.localization import REFERENCES
+from companion.localization import REFERENCES, STRATEGIES
 from companion.localization.metrics import FloatArray
 
 ELLIPSE_SIGMAS = 2.0
@@ -27,7 +27,7 @@ ELLIPSE_SIGMAS = 2.0
 
 def error_figure(replay: Replay) -> Figure:
     """Error (true, else predicted; metres) against flight distance (metres), one panel per
-    reference, one line per strategy, with theta."""
+    reference, one line (and colour) per strategy, with theta."""
     fig = Figure(figsize=(11, 4.5), layout="constrained")
     axes = fig.subplots(1, len(REFERENCES), sharey=True)
     theta = replay.mission.localization.threshold_m
@@ -37,7 +37,8 @@ def error_figure(replay: Replay) -> Figure:
             if track.reference != reference:
                 continue
             curve, source = error_curve(replay, track)
-            ax.plot(replay.flight_distance_m, curve, label=track.strategy, linewidth=1.2)
+            ax.plot(replay.flight_distance_m, curve, label=track.strategy, linewidth=1.2,
+                    color=f"C{list(STRATEGIES).index(track.strategy) % 10}")
         ax.axhline(theta, color="black", linestyle="--", linewidth=0.8, label="theta")
         ax.set_yscale("log")
         ax.set_title(f"{reference}")

@@ -16,7 +16,7 @@ from matplotlib.image import imread
 
 from companion.analysis import replay_log, summarize
 from companion.analysis.exports import write_exports
-from companion.analysis.figures import FIGURES, map_figure, write_figures
+from companion.analysis.figures import FIGURES, error_figure, map_figure, write_figures
 from companion.analysis.pathloss import fit_path_loss
 from companion.analysis.pipeline import analyze_logs
 from companion.analysis.uncertainty import crlb_covariance_m2
@@ -249,3 +249,12 @@ def test_several_logs_side_by_side(tmp_path: Path) -> None:
     assert result.summary_csv is not None
     with result.summary_csv.open() as f:
         assert len(list(csv.DictReader(f))) == 2 * len(STRATEGIES) * len(REFERENCES)
+
+
+def test_error_figure_has_one_colour_per_strategy_in_both_panels(flight_log: Path) -> None:
+    fig = error_figure(replay_log(read_field_log(flight_log)))
+    colours = [{line.get_label(): line.get_color() for line in ax.lines} for ax in fig.axes
+               if ax.lines]
+    assert len(colours) == len(REFERENCES)
+    assert colours[0] == colours[1]
+    assert len({c for k, c in colours[0].items() if k != "theta"}) == len(STRATEGIES)
