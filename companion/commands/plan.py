@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from companion.config import load_mission
     from companion.flight.runner import plan_waypoints, resolve_origin
     from companion.flight.vehicle import Home
-    from companion.geo import enu_to_wgs84
+    from companion.geo import enu_to_wgs84, wgs84_to_enu
     from companion.mission import area_corners_enu_m, flight_distance_m
     from companion.mission.export import PlannedMission, write_plan_files
 
@@ -67,8 +67,11 @@ def run(args: argparse.Namespace) -> int:
         acceptance_radius_m=mission.flight.acceptance_radius_m, firmware=args.firmware)
     paths = write_plan_files(plan, args.out)
     length_m = float(flight_distance_m(enu)[-1])
-    print(f"{len(waypoints)} waypoints, {length_m:.0f} m, about "
-          f"{length_m / mission.flight.speed_m_s / 60:.1f} min at "
-          f"{mission.flight.speed_m_s:g} m/s (survey legs only)")
+    home_enu = wgs84_to_enu(lat, lon, origin.alt_m, origin)[:2]
+    transit_m = float(np.hypot(*(enu[0, :2] - home_enu)) + np.hypot(*(enu[-1, :2] - home_enu)))
+    speed = mission.flight.speed_m_s
+    print(f"{len(waypoints)} waypoints, survey {length_m:.0f} m + transit {transit_m:.0f} m "
+          f"from and to home, about {(length_m + transit_m) / speed / 60:.1f} min at "
+          f"{speed:g} m/s (climb, turns and landing not included)")
     print("wrote " + ", ".join(str(p) for p in paths.values()))
     return 0

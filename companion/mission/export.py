@@ -6,7 +6,8 @@
 - ``QGC WPL 110`` ``.waypoints`` (Mission Planner): tab-separated rows ``seq current frame command
   p1 p2 p3 p4 lat lon alt autocontinue``; row 0 is home (MAV_FRAME_GLOBAL, altitude AMSL), then
   the takeoff and the waypoints as in the ``.plan``.
-- GeoJSON of the survey area (a Polygon) and the waypoints (Points, ``index``).
+- GeoJSON of the survey area (a Polygon), the route, home and the waypoints (Points,
+  ``index``).
 
 Positions are WGS84 degrees; altitudes metres (above home unless stated).
 """
@@ -99,8 +100,8 @@ def wpl_110(plan: PlannedMission) -> str:
 
 
 def plan_geojson(plan: PlannedMission) -> dict[str, Any]:
-    """GeoJSON FeatureCollection: the survey area (Polygon) and the waypoints (Points,
-    ``[lon_deg, lat_deg, alt_rel_m]``), in flight order."""
+    """GeoJSON FeatureCollection: the survey area (Polygon), the route (LineString), home
+    (AMSL) and the waypoints (Points, ``[lon_deg, lat_deg, alt_rel_m]``), in flight order."""
     ring = [[float(lon), float(lat)] for lat, lon in plan.area]
     ring.append(ring[0])
     features: list[dict[str, Any]] = [
@@ -110,7 +111,11 @@ def plan_geojson(plan: PlannedMission) -> dict[str, Any]:
          "geometry": {"type": "LineString",
                       "coordinates": [[float(w[1]), float(w[0]), float(w[2])]
                                       for w in plan.waypoints]},
-         "properties": {"kind": "route"}}]
+         "properties": {"kind": "route"}},
+        {"type": "Feature",
+         "geometry": {"type": "Point", "coordinates": [plan.home[1], plan.home[0],
+                                                       plan.home[2]]},
+         "properties": {"kind": "home", "alt_amsl_m": plan.home[2]}}]
     for index, (lat, lon, alt) in enumerate(plan.waypoints):
         features.append({"type": "Feature",
                          "geometry": {"type": "Point",

@@ -44,8 +44,10 @@ def planned(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> tuple[Path, s
 
 def test_prints_count_length_and_time(planned: tuple[Path, str]) -> None:
     _, out = planned
-    assert out.splitlines()[0] == ("121 waypoints, 3600 m, about 6.0 min at 10 m/s "
-                                   "(survey legs only)")
+    # home is the first waypoint's corner; back from (300, 300) m is 424 m
+    assert out.splitlines()[0] == ("121 waypoints, survey 3600 m + transit 424 m from and to "
+                                   "home, about 6.7 min at 10 m/s (climb, turns and landing "
+                                   "not included)")
 
 
 def test_waypoints_file_reads_back_with_pymavlink(planned: tuple[Path, str]) -> None:
@@ -82,6 +84,8 @@ def test_geojson_has_area_and_waypoints(planned: tuple[Path, str]) -> None:
     area = [f for f in doc["features"] if f["properties"]["kind"] == "survey_area"]
     ring = area[0]["geometry"]["coordinates"][0]
     assert len(ring) == 5
+    (home,) = [f for f in doc["features"] if f["properties"]["kind"] == "home"]
+    assert home["geometry"]["coordinates"] == [-78.696, 35.7275, 0.0]
     assert ring[0] == ring[-1]
     points = [f for f in doc["features"] if f["properties"]["kind"] == "waypoint"]
     got = np.array([[p["geometry"]["coordinates"][1], p["geometry"]["coordinates"][0],
@@ -103,7 +107,7 @@ def test_home_origin_needs_home(tmp_path: Path, capsys: pytest.CaptureFixture[st
                    "give --home LAT,LON,ALT\n")
     code, out, err = plan(capsys, mission, "--out", tmp_path, "--home", "47.39,8.54,488")
     assert (code, err) == (0, "")
-    assert out.startswith("6 waypoints, 150 m")  # 60 + 30 + 60
+    assert out.startswith("6 waypoints, survey 150 m + transit 30 m")  # 60 + 30 + 60; 0 + 30
     loader = mavwp.MAVWPLoader()
     loader.load(str(tmp_path / "h.waypoints"))
     assert (loader.wp(0).x, loader.wp(0).y, loader.wp(0).z) == pytest.approx((47.39, 8.54, 488))
