@@ -136,14 +136,19 @@ class RtlTcpSource:
         return bytes(buf)
 
     def _discard_queued(self) -> None:
+        """Drop what the socket holds (at most one receive buffer: a fast stream never runs
+        dry), so a reading starts with fresh samples."""
+        limit = self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        dropped = 0
         self._sock.setblocking(False)
         try:
-            while chunk := self._sock.recv(1 << 16):
-                self._stream_bytes += len(chunk)
+            while dropped < limit and (chunk := self._sock.recv(1 << 16)):
+                dropped += len(chunk)
         except BlockingIOError:
             pass
         finally:
             self._sock.settimeout(READ_TIMEOUT_S)
+            self._stream_bytes += dropped
 
     def read_iq(self, n: int) -> ComplexArray:
         """``n`` fresh complex samples."""

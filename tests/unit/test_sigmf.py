@@ -142,3 +142,8 @@ def test_bad_recordings_name_the_field(tmp_path: Path) -> None:
     (tmp_path / "x.sigmf-meta").write_text(json.dumps({"global": {}}))
     with pytest.raises(ConfigError, match=r"radio\.options\.match"):
         make_driver("sigmf", {"path": str(tmp_path / "x"), "match": "later"}, context())
+
+
+def test_recorder_refuses_a_driver_without_iq(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="no IQ"):
+        IqRecorder(SimulatedRadio(context()), tmp_path, "flight")
