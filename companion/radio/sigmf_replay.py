@@ -3,7 +3,9 @@
 Each capture segment of the recording is one reading. ``match: waypoint`` (the default) gives
 the k-th reading the k-th capture, as the recorder (:mod:`companion.radio.recorder`) writes
 them; ``match: time`` gives a reading the latest capture whose ``core:datetime`` is no later than
-the time since the first reading (monotonic seconds) after the first capture's datetime.
+the time since the first reading (monotonic seconds) after the first capture's datetime;
+``match: position`` the capture recorded nearest the antenna (``companion:position_enu_m``, so
+a replayed flight that misses a waypoint stays in step).
 
 Options: ``path`` (required: the recording, with or without the ``.sigmf-meta`` /
 ``.sigmf-data`` suffix), ``match``, and the measurement options of
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -40,7 +43,7 @@ from companion.radio.iq_power import (
 
 log = logging.getLogger(__name__)
 
-MATCHES = ("waypoint", "time")
+MATCHES = ("waypoint", "time", "position")
 SUFFIXES = (".sigmf-meta", ".sigmf-data")
 
 
@@ -48,13 +51,15 @@ SUFFIXES = (".sigmf-meta", ".sigmf-data")
 class Segment:
     """One capture of the recording: where its samples are, its centre (Hz), its start
     (seconds after the first capture, None without ``core:datetime``), the recorded
-    calibration offset and gain (dB, None when not recorded)."""
+    calibration offset and gain (dB) and antenna position (ENU metres), None when not
+    recorded."""
 
     index: int
     center_hz: float
     t_offset_s: float | None
     calibration_db: float | None
     gain_db: float | None
+    position_enu_m: tuple[float, float, float] | None
 
 
 def recording_base(path: str | Path) -> Path:
@@ -91,6 +96,12 @@ def open_recording(path: str | Path) -> Any:
                                                 f"({type(e).__name__}: {e})") from e
 
 
+def _position(value: Any) -> tuple[float, float, float] | None:
+    if isinstance(value, list) and len(value) == 3:
+        return float(value[0]), float(value[1]), float(value[2])
+    return None
+
+
 class SigMFReplay:
     """A RadioDriver reading its IQ from a SigMF recording; the position is ignored."""
 
@@ -109,6 +120,9 @@ class SigMFReplay:
         if match == "time" and any(s.t_offset_s is None for s in self.segments):
             raise ConfigError("radio.options.match", "'time' needs core:datetime in "
                                                      "every capture; use 'waypoint'")
+        if match == "position" and any(s.position_enu_m is None for s in self.segments):
+            raise ConfigError("radio.options.match", "'position' needs "
+                                                     "companion:position_enu_m in every capture")
         self._readings = 0
         self._t0_s: float | None = None
 
@@ -122,7 +136,8 @@ class SigMFReplay:
                         t_offset_s=None if t is None or first is None
                         else (t - first).total_seconds(),
                         calibration_db=c.get("companion:calibration_db"),
-                        gain_db=c.get("companion:gain_db"))
+                        gain_db=c.get("companion:gain_db"),
+                        position_enu_m=_position(c.get("companion:position_enu_m")))
                 for i, (c, t) in enumerate(zip(captures, times, strict=True))]
 
     @staticmethod
@@ -142,8 +157,12 @@ class SigMFReplay:
             {k: v for k, v in merged.items() if k in MeasureSettings.OPTIONS})
         return SigMFReplay(recording, settings, match, "calibration_db" in options)
 
-    def segment_for_next_reading(self) -> Segment:
-        """The capture the next reading replays; ReceiverError past the end."""
+    def segment_for_reading(self, position_enu_m: tuple[float, float, float]) -> Segment:
+        """The capture the next reading (at ``position_enu_m``) replays; ReceiverError past
+        the end of a ``waypoint`` replay."""
+        if self.match == "position":
+            return min(self.segments, key=lambda s: math.dist(s.position_enu_m or (0, 0, 0),
+                                                              position_enu_m))
         if self.match == "waypoint":
             if self._readings >= len(self.segments):
                 raise ReceiverError(f"the recording has {len(self.segments)} captures; "
@@ -161,7 +180,7 @@ class SigMFReplay:
     async def capture(self, position_enu_m: tuple[float, float, float], samples: int,
                       dwell_s: float) -> IqCapture:
         """Measure the next capture's IQ (read in a worker thread)."""
-        segment = self.segment_for_next_reading()
+        segment = self.segment_for_reading(position_enu_m)
         self._readings += 1
         iq = await asyncio.to_thread(self._samples, segment)
         settings = self.settings

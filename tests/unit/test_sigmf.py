@@ -89,6 +89,11 @@ async def test_recorder_output_round_trips_through_sigmf(tmp_path: Path) -> None
     with pytest.raises(ReceiverError, match="2 captures"):
         await replay.read(positions[0], 1, 0.0)
 
+    by_position = make_driver("sigmf", {"path": str(tmp_path / "flight"), "match": "position"},
+                              context())
+    near_second = await by_position.read((5.5, 6.0, 29.0), 1, 0.0)
+    assert near_second.rssi_dbm == pytest.approx(readings[1].rssi_dbm)
+
 
 def write_recording(path: Path, powers_dbfs: list[float], seconds_apart: float) -> None:
     """A recording written with the sigmf package itself, one capture per power."""
