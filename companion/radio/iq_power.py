@@ -162,6 +162,14 @@ class MeasureSettings:
                                calibration=Calibration.from_option(
                                    options.get("calibration_db", 0.0)))
 
+    def check_band(self, sample_rate_hz: float) -> None:
+        """ConfigError unless the band lies inside +-``sample_rate_hz`` / 2 (checked before a
+        flight, not at every reading)."""
+        if abs(self.offset_hz) + self.bandwidth_hz / 2 > sample_rate_hz / 2:
+            raise ConfigError("radio.options.bandwidth_hz",
+                              f"the band {self.offset_hz:+g} Hz +- {self.bandwidth_hz / 2:g} Hz "
+                              f"does not fit in the sample rate {sample_rate_hz:g} Hz")
+
     def iq_samples(self, samples: int, dwell_s: float, sample_rate_hz: float) -> int:
         """IQ samples for one reading: ``samples`` x ``blocks`` FFT blocks, or ``dwell_s`` of
         signal if that is longer, in whole blocks."""

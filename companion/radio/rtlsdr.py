@@ -199,6 +199,7 @@ def from_options(options: dict[str, Any], context: RadioContext) -> IqRadio:
     check_options(options, "rtlsdr", OPTIONS)
     settings = MeasureSettings.from_options(options)
     tuner = TunerSettings.from_options(options)
+    settings.check_band(tuner.sample_rate_hz)
     if "host" in options:
         port = options.get("port", DEFAULT_RTL_TCP_PORT)
         if not isinstance(port, int) or not 0 < port < 65536:

@@ -155,7 +155,9 @@ class SigMFReplay:
         merged = {**{k: v for k, v in recorded.items() if v is not None}, **options}
         settings = MeasureSettings.from_options(
             {k: v for k, v in merged.items() if k in MeasureSettings.OPTIONS})
-        return SigMFReplay(recording, settings, match, "calibration_db" in options)
+        replay = SigMFReplay(recording, settings, match, "calibration_db" in options)
+        settings.check_band(replay.sample_rate_hz)
+        return replay
 
     def segment_for_reading(self, position_enu_m: tuple[float, float, float]) -> Segment:
         """The capture the next reading (at ``position_enu_m``) replays; ReceiverError past

@@ -100,6 +100,7 @@ def from_options(options: dict[str, Any], context: RadioContext) -> IqRadio:
     check_options(options, "soapy", OPTIONS)
     settings = MeasureSettings.from_options(options)
     tuner = TunerSettings.from_options(options)
+    settings.check_band(tuner.sample_rate_hz)
     channel = options.get("channel", 0)
     if not isinstance(channel, int) or channel < 0:
         raise ConfigError("radio.options.channel", "must be an integer >= 0")

@@ -130,6 +130,8 @@ def test_nothing_listening_is_a_receiver_error() -> None:
 def test_options_are_checked() -> None:
     with pytest.raises(ConfigError, match="center_hz"):
         make_driver("rtlsdr", {"host": "127.0.0.1", "bandwidth_hz": 1e5}, CONTEXT)
+    with pytest.raises(ConfigError, match="does not fit in the sample rate"):
+        make_driver("rtlsdr", options(1234, bandwidth_hz=2e6), CONTEXT)
     with pytest.raises(ConfigError, match=r"radio\.options\.gian_db"):
         make_driver("rtlsdr", options(1234, gian_db=3), CONTEXT)
 
