@@ -14,10 +14,11 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
-from companion.analysis.pathloss import PathLossFit, fit_path_loss
 from companion.analysis.replay import Replay
 from companion.analysis.summary import error_curve
 from companion.analysis.uncertainty import crlb_covariance_m2, ellipse_axes
+from companion.calibrate import PathLossFit, fit_path_loss
+from companion.errors import ConfigError
 from companion.localization import REFERENCES, STRATEGIES
 from companion.localization.metrics import FloatArray
 
@@ -117,10 +118,20 @@ def rssi_distances_m(replay: Replay) -> tuple[FloatArray, str]:
 
 
 def path_loss_fit(replay: Replay) -> PathLossFit | None:
-    """Eq. (1) fitted to the flight's readings (see :func:`rssi_distances_m`)."""
+    """Eq. (1) fitted to the flight's readings (see :func:`rssi_distances_m`) by
+    ``companion calibrate``'s least squares; None with too few readings or distances."""
     distance, _ = rssi_distances_m(replay)
     radio = replay.mission.radio
-    return fit_path_loss(distance, replay.rssi_dbm, radio.tx_power_dbm, radio.path_loss.d0_m)
+    try:
+        return fit_path_loss(distance, replay.rssi_dbm, tx_power_dbm=radio.tx_power_dbm,
+                             d0_m=radio.path_loss.d0_m)
+    except ConfigError:
+        return None
+
+
+def fitted_rssi_dbm(fit: PathLossFit, distance_m: FloatArray) -> FloatArray:
+    """The fitted median RSSI (dBm) at ``distance_m`` (metres): Ptx - PL0 - 10 alpha log10(d/d0)."""
+    return fit.tx_power_dbm - fit.pl0_db - 10 * fit.exponent * np.log10(distance_m / fit.d0_m)
 
 
 def rssi_figure(replay: Replay) -> Figure:
@@ -133,7 +144,7 @@ def rssi_figure(replay: Replay) -> Figure:
     if fit is not None:
         finite = distance[np.isfinite(distance) & (distance > 0)]
         d = np.geomspace(finite.min(), finite.max(), 100)
-        ax.plot(d, fit.rssi_dbm(d), color="tab:red",
+        ax.plot(d, fitted_rssi_dbm(fit, d), color="tab:red",
                 label=f"fit: PL0 {fit.pl0_db:.1f} dB, exponent {fit.exponent:.2f}, "
                       f"sigma {fit.sigma_db:.1f} dB")
     ax.set_xscale("log")

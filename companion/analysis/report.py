@@ -9,9 +9,9 @@ from collections import Counter
 from dataclasses import dataclass, fields
 from pathlib import Path
 
-from companion.analysis.pathloss import PathLossFit
 from companion.analysis.replay import Replay
 from companion.analysis.summary import SummaryRow
+from companion.calibrate import PathLossFit
 
 
 @dataclass(frozen=True)
@@ -51,11 +51,17 @@ def _image(path: Path) -> str:
     return f'<img alt="{html.escape(path.stem)}" src="data:image/png;base64,{data}">'
 
 
+def _interval(ci: tuple[float, float] | None) -> str:
+    return "" if ci is None else f"[{ci[0]:.2f}, {ci[1]:.2f}]"
+
+
 def _column(a: LogAnalysis) -> str:
     log = a.replay.log
     fit = ("no fit (too few readings)" if a.fit is None else
-           f"PL0 {a.fit.pl0_db:.2f} dB at {a.fit.d0_m:g} m, exponent {a.fit.exponent:.3f}, "
-           f"sigma {a.fit.sigma_db:.2f} dB over {a.fit.count} readings")
+           f"over {a.fit.readings} readings, {100 * a.fit.confidence:g} % intervals: "
+           f"PL0 {a.fit.pl0_db:.2f} dB at {a.fit.d0_m:g} m {_interval(a.fit.pl0_ci)}, "
+           f"exponent {a.fit.exponent:.3f} {_interval(a.fit.exponent_ci)}, "
+           f"sigma {a.fit.sigma_db:.2f} dB {_interval(a.fit.sigma_ci)}")
     damaged = (f"{log.damaged_lines} damaged lines skipped (line "
                f"{', '.join(map(str, log.damaged_line_numbers))})" if log.damaged_lines
                else "no damaged lines")

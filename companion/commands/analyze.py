@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             if fit is not None:
                 print(f"{a.replay.log.path.name}: path loss fit PL0 {fit.pl0_db:.2f} dB, "
                       f"exponent {fit.exponent:.3f}, sigma {fit.sigma_db:.2f} dB "
-                      f"({fit.count} readings)")
+                      f"({fit.readings} readings)")
         print(f"wrote {result.report}, {result.summary_csv} and "
               f"{', '.join(str(a.figures['map'].parent) for a in result.analyses)}/")
     if result.problems:

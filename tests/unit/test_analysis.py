@@ -16,8 +16,14 @@ from matplotlib.image import imread
 
 from companion.analysis import replay_log, summarize
 from companion.analysis.exports import write_exports
-from companion.analysis.figures import FIGURES, error_figure, map_figure, write_figures
-from companion.analysis.pathloss import fit_path_loss
+from companion.analysis.figures import (
+    FIGURES,
+    error_figure,
+    map_figure,
+    path_loss_fit,
+    rssi_figure,
+    write_figures,
+)
 from companion.analysis.pipeline import analyze_logs
 from companion.analysis.uncertainty import crlb_covariance_m2
 from companion.config import Mission, load_mission, with_overrides
@@ -182,19 +188,27 @@ def test_the_crlb_ellipse_matches_the_scalar_bound(lawnmower: np.ndarray) -> Non
     assert crlb_covariance_m2(lawnmower[:5], [200.0, 0.0, 0.0], 2.0, 3.0) is None
 
 
-def test_path_loss_fit_recovers_eq1() -> None:
-    rng = np.random.default_rng(11)
-    d = rng.uniform(5, 400, 4000)
-    rssi = 20 - 40.05 - 10 * 2.7 * np.log10(d) + rng.normal(0, 3.0, d.size)
-    fit = fit_path_loss(d, rssi, 20.0)
+def test_rssi_figure_draws_the_fitted_path_loss(tmp_path: Path) -> None:
+    mission = paper_mission(**{"radio.shadowing_sigma_db": 3.0,
+                               "radio.path_loss.exponent": 2.7})
+    replay = replay_log(read_field_log(write_synthetic_log(tmp_path / "f.jsonl", mission)))
+    fit = path_loss_fit(replay)
     assert fit is not None
-    assert fit.pl0_db == pytest.approx(40.05, abs=0.5)
-    assert fit.exponent == pytest.approx(2.7, abs=0.03)
-    assert fit.sigma_db == pytest.approx(3.0, abs=0.1)
-    # ordinary least squares: the same line as numpy's polyfit
-    slope, intercept = np.polyfit(10 * np.log10(d), rssi - 20, 1)
-    assert (fit.exponent, fit.pl0_db) == pytest.approx((-slope, -intercept))
-    assert fit_path_loss([10, 10, 10], [-50, -51, -52], 20.0) is None
+    assert fit.readings == 121
+    channel = mission.radio.channel()
+    # the readings' own least squares (numpy's polyfit) on the true distances
+    true = np.array([m.true_range_m for m in replay.log.measurements])
+    slope, intercept = np.polyfit(np.log10(true), replay.rssi_dbm, 1)
+    assert fit.exponent == pytest.approx(-slope / 10)
+    assert fit.pl0_db == pytest.approx(20.0 - intercept)
+    assert fit.exponent == pytest.approx(2.7, abs=0.3)
+    assert fit.pl0_db == pytest.approx(channel.pl0_db, abs=5.0)
+    assert fit.sigma_db == pytest.approx(3.0, abs=0.6)
+    ax = rssi_figure(replay).axes[0]
+    (line,) = [ln for ln in ax.lines if ln.get_label().startswith("fit: ")]
+    d, rssi = line.get_xydata().T
+    np.testing.assert_allclose(rssi, intercept + slope * np.log10(d), atol=1e-9)
+    assert f"exponent {fit.exponent:.2f}" in line.get_label()
 
 
 def test_exports_parse_with_the_standard_library(flight_log: Path, tmp_path: Path) -> None:
