@@ -11,7 +11,6 @@ measurement; the flight goes on.
 from __future__ import annotations
 
 import asyncio
-import collections
 import logging
 import math
 import time
@@ -28,6 +27,7 @@ from companion.config import Mission
 from companion.errors import ConfigError, VehicleError
 from companion.fieldlog import Estimate, Event, FieldLogWriter, Measurement
 from companion.flight.localizer import LiveEstimate, LiveLocalizer
+from companion.flight.track import PositionTrack
 from companion.flight.vehicle import Home, MavsdkVehicle, Position, Waypoint
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
 from companion.localization import REFERENCES, STRATEGIES, Reference
@@ -38,7 +38,6 @@ from companion.radio.driver import RadioContext
 log = logging.getLogger(__name__)
 
 LINK_TIMEOUT_S = 3.0
-POSITION_BUFFER = 400
 MISSED_FACTOR = 3.0
 """A waypoint whose closest recorded position is farther than MISSED_FACTOR x the acceptance
 radius (at least MISSED_MIN_M) was passed without telemetry: reported, not measured."""
@@ -142,7 +141,7 @@ class _Flight:
                                        channel.shadowing_sigma_db)
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
                       if getattr(radio, "knows_truth", False) else None)
-        self.positions: collections.deque[Position] = collections.deque(maxlen=POSITION_BUFFER)
+        self.positions = PositionTrack()
         self.arrivals: asyncio.Queue[tuple[int, float]] = asyncio.Queue()
         self._position_seen = asyncio.Event()
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
@@ -162,7 +161,7 @@ class _Flight:
     async def read_positions(self) -> None:
         """Keep the recent position track."""
         async for p in self.vehicle.positions():
-            self.positions.append(p)
+            self.positions.append(p, self.to_enu(p))
             self._position_seen.set()
 
     async def watch_link(self) -> None:
@@ -247,11 +246,11 @@ class _Flight:
             if math.dist(self.to_enu(p), target) <= radius:
                 return
 
-    def closest_position(self, index: int) -> Position:
-        """The buffered position nearest (in 3D) to waypoint ``index``: on a survey that starts
-        above home, the climb passes under the first waypoint and must not count as there."""
-        target = tuple(self.enu[index])
-        return min(self.positions, key=lambda p: math.dist(self.to_enu(p), target))
+    def closest_position(self, index: int) -> tuple[Position, tuple[float, float, float]]:
+        """The recorded position nearest (in 3D) to waypoint ``index``, and its ENU: on a
+        survey that starts above home, the climb passes under the first waypoint and must not
+        count as there."""
+        return self.positions.nearest(tuple(self.enu[index]))
 
     async def measure(self) -> None:
         """Consume one arrival per waypoint: read, localize, log, print."""
@@ -265,8 +264,7 @@ class _Flight:
         if not self.positions:
             self.event("no_position", waypoint_index=index)
             return False
-        pos = self.closest_position(index)
-        enu = self.to_enu(pos)
+        pos, enu = self.closest_position(index)
         off_m = math.dist(enu, tuple(self.enu[index]))
         if off_m > max(MISSED_FACTOR * self.mission.flight.acceptance_radius_m, MISSED_MIN_M):
             self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m)

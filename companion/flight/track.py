@@ -1,0 +1,46 @@
+"""The recent position track of a flight: a ring buffer of position reports with their ENU
+coordinates computed once on arrival, searched with numpy.
+
+Its capacity is counted in reports, so how much time it covers depends on the telemetry rate:
+65,536 reports hold over a minute even at 1 kHz (a stub at 100x), which is how far the
+measurement consumer may lag behind the vehicle without losing where a waypoint was passed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.flight.vehicle import Position
+
+CAPACITY = 65_536
+
+
+class PositionTrack:
+    """Append position reports with their ENU metres; find the one nearest a point."""
+
+    def __init__(self, capacity: int = CAPACITY) -> None:
+        self._enu = np.full((capacity, 3), np.nan)
+        self._reports: list[Position | None] = [None] * capacity
+        self._next = 0
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def append(self, report: Position, enu_m: tuple[float, float, float]) -> None:
+        """Add a report and its ENU position (metres); the oldest goes when full."""
+        self._enu[self._next] = enu_m
+        self._reports[self._next] = report
+        self._next = (self._next + 1) % len(self._reports)
+        self._count = min(self._count + 1, len(self._reports))
+
+    def nearest(self, point_enu_m: tuple[float, float, float]) -> tuple[Position, tuple[float,
+                                                                                      float,
+                                                                                      float]]:
+        """The report nearest (3D) to ``point_enu_m`` and its ENU position; the track must not
+        be empty."""
+        enu = self._enu[: self._count] if self._count < len(self._reports) else self._enu
+        i = int(np.argmin(np.sum((enu - np.asarray(point_enu_m)) ** 2, axis=1)))
+        report = self._reports[i]
+        assert report is not None
+        return report, (float(enu[i, 0]), float(enu[i, 1]), float(enu[i, 2]))

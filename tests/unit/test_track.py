@@ -1,0 +1,24 @@
+"""The position ring buffer of a flight."""
+
+from __future__ import annotations
+
+from companion.flight.track import PositionTrack
+from companion.flight.vehicle import Position
+
+
+def _report(i: int) -> Position:
+    return Position(lat_deg=0.0, lon_deg=float(i), alt_amsl_m=0.0, alt_rel_m=0.0,
+                    t_mono_s=float(i))
+
+
+def test_nearest_and_wraparound() -> None:
+    track = PositionTrack(capacity=4)
+    assert len(track) == 0
+    for i in range(6):  # 0 and 1 are overwritten by 4 and 5
+        track.append(_report(i), (10.0 * i, 0.0, 20.0))
+    assert len(track) == 4
+    report, enu = track.nearest((1.0, 0.0, 20.0))
+    assert report.t_mono_s == 2.0  # the oldest kept, not the overwritten 0
+    assert enu == (20.0, 0.0, 20.0)
+    report, _ = track.nearest((49.0, 0.0, 20.0))
+    assert report.t_mono_s == 5.0
