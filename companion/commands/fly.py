@@ -31,6 +31,8 @@ def add_arguments(fly: argparse.ArgumentParser) -> None:
     fly.add_argument("--reference", help="SRL or DRL (default: the mission's)")
     fly.add_argument("--radio", help="radio driver (default: the mission's)")
     fly.add_argument("--log", help="field log path (default out/flights/NAME-TIME.jsonl)")
+    fly.add_argument("--record-iq", metavar="DIR",
+                     help="store each reading's IQ as SigMF in DIR (SDR and sigmf drivers)")
     fly.add_argument("--control", choices=["mission", "guided", "observe"], default="mission",
                      help="mission: upload and start the survey; guided: goto each waypoint; "
                           "observe: never command, measure as the pilot flies")
@@ -52,6 +54,13 @@ def run(args: argparse.Namespace) -> int:
     log_path = Path(args.log) if args.log else Path("out") / "flights" / (
         f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
 
+    radio = None
+    if args.record_iq:
+        from companion.flight.runner import radio_for
+        from companion.radio.recorder import IqRecorder
+
+        radio = IqRecorder(radio_for(mission), args.record_iq, log_path.stem)
+
     def options(url: str) -> FlightOptions:
         return FlightOptions(url=url, log_path=log_path, strategy=strategy[0],
                              reference="SRL" if reference[0] == "SRL" else "DRL",
@@ -63,9 +72,9 @@ def run(args: argparse.Namespace) -> int:
             home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
                     else (o.lat_deg, o.lon_deg, o.alt_m))
             with StubProcess(*home, speedup=args.speedup) as stub:
-                summary = await fly(mission, options(stub.url), print)
+                summary = await fly(mission, options(stub.url), print, radio)
         else:
-            summary = await fly(mission, options(args.connect), print)
+            summary = await fly(mission, options(args.connect), print, radio)
         print(format_flight_summary(summary))
         return 0
 

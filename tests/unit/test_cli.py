@@ -73,3 +73,12 @@ def test_bad_option_is_one_line_exit_2(tmp_path: Path, args: list[str], expected
     assert r.returncode == 2
     assert expected in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_record_iq_needs_a_driver_with_iq(tmp_path: Path) -> None:
+    r = companion("fly", "missions/paper.yaml", "--record-iq", str(tmp_path / "iq"),
+                  "--log", str(tmp_path / "f.jsonl"))
+    assert r.returncode == 2
+    assert "ConfigError: --record-iq: the SimulatedRadio driver has no IQ" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "f.jsonl").exists()
