@@ -8,7 +8,8 @@ the one place that catches it, prints ``TypeName: message`` on one line and exit
     CompanionError
     ├── ConfigError            a mission/sweep file or a command-line value is invalid (exit 2)
     ├── FieldLogError          a field log cannot be written or read
-    └── VehicleError           the vehicle cannot be reached or refused a step (MAVSDK's reason)
+    ├── VehicleError           the vehicle cannot be reached or refused a step (MAVSDK's reason)
+    └── ReceiverError          an SDR cannot be opened, configured or read (the device's reason)
 """
 
 from __future__ import annotations
@@ -39,3 +40,8 @@ class VehicleError(CompanionError):
     """The vehicle link or a vehicle command failed; the message carries the vehicle's reason."""
 
     exit_code = 3
+
+
+class ReceiverError(CompanionError):
+    """An SDR could not be opened, configured or read; the message carries the device's reason.
+    The flight loop logs it as ``radio_error`` and flies on."""

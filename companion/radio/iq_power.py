@@ -25,21 +25,13 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from companion.errors import CompanionError, ConfigError
+from companion.errors import ConfigError
 from companion.radio.driver import RadioReading
 
 CLIP_LEVEL = 0.995
 """|I| or |Q| at or above this fraction of full scale counts as clipped (8-bit: codes 0, 255)."""
 
 ComplexArray = npt.NDArray[np.complex64]
-
-
-class ReceiverError(CompanionError):
-    """An SDR could not be opened, configured or read; the message carries the device's reason.
-
-    (A :class:`~companion.errors.CompanionError`; the flight loop logs it as ``radio_error``.)
-    """
-
 
 @dataclass(frozen=True, kw_only=True)
 class Calibration:

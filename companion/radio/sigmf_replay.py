@@ -29,14 +29,13 @@ from typing import Any
 
 import numpy as np
 
-from companion.errors import ConfigError
+from companion.errors import ConfigError, ReceiverError
 from companion.radio.driver import RadioContext, RadioReading
 from companion.radio.iq_power import (
     Calibration,
     ComplexArray,
     IqCapture,
     MeasureSettings,
-    ReceiverError,
     check_options,
     missing_package,
 )

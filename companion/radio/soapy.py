@@ -21,13 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from companion.errors import ConfigError
+from companion.errors import ConfigError, ReceiverError
 from companion.radio.driver import RadioContext
 from companion.radio.iq_power import (
     ComplexArray,
     IqRadio,
     MeasureSettings,
-    ReceiverError,
     check_options,
     missing_package,
 )

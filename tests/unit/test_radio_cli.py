@@ -13,10 +13,9 @@ from sigmf.sigmffile import SigMFFile
 from companion.channel import PathLossModel
 from companion.cli import main
 from companion.commands.radios import driver_status
-from companion.errors import ConfigError
+from companion.errors import ConfigError, ReceiverError
 from companion.radio import driver_names, make_driver
 from companion.radio.driver import RadioContext
-from companion.radio.iq_power import ReceiverError
 from companion.radio.soapy import status as soapy_status
 
 CONTEXT = RadioContext(channel=PathLossModel(tx_power_dbm=0, pl0_db=40), target_enu_m=(0, 0, 0),

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from companion.channel import PathLossModel
-from companion.errors import ConfigError
+from companion.errors import ConfigError, ReceiverError
 from companion.radio import make_driver
 from companion.radio.driver import RadioContext
-from companion.radio.iq_power import IqRadio, ReceiverError
+from companion.radio.iq_power import IqRadio
 
 FS_HZ = 1.024e6
 TONE_HZ = 40e3

@@ -14,11 +14,11 @@ from sigmf import sigmffile
 from sigmf.sigmffile import SigMFFile
 
 from companion.config import load_mission
-from companion.errors import ConfigError
+from companion.errors import ConfigError, ReceiverError
 from companion.mission.pattern import parallel_track_enu_m
 from companion.radio import make_driver
 from companion.radio.driver import RadioContext
-from companion.radio.iq_power import IqRadio, MeasureSettings, ReceiverError
+from companion.radio.iq_power import IqRadio, MeasureSettings
 from companion.radio.recorder import IqRecorder
 from companion.radio.sigmf_replay import SigMFReplay, open_recording
 from companion.radio.simulated import SimulatedRadio
