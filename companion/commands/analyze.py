@@ -37,24 +37,15 @@ def _reader(args: argparse.Namespace) -> Callable[[Path], FieldLog]:
     if all(p.suffix.lower() == ".jsonl" for p in args.logs):
         return read_field_log
     from companion.analysis.importers import import_log
-    from companion.commands.plan import parse_home
+    from companion.commands._common import mission_home
     from companion.config import load_mission
     from companion.flight.runner import resolve_origin
-    from companion.flight.vehicle import Home
 
     if args.mission is None:
         raise ConfigError("--mission", "logs that are not field logs (.jsonl) need the "
                                        "mission file they were flown with")
     mission = load_mission(args.mission)
-    o = mission.origin
-    if args.home:
-        lat, lon, alt = parse_home(args.home)
-    elif o.home or o.lat_deg is None or o.lon_deg is None:
-        raise ConfigError("--home", "the mission's origin is the vehicle's home; "
-                                    "give --home LAT,LON,ALT")
-    else:
-        lat, lon, alt = o.lat_deg, o.lon_deg, o.alt_m
-    origin = resolve_origin(mission, Home(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt))
+    origin = resolve_origin(mission, mission_home(mission, args.home))
 
     def read(path: Path) -> FieldLog:
         if path.suffix.lower() == ".jsonl":

@@ -5,25 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from companion.errors import ConfigError
+from companion.commands._common import mission_home
 
 NAME = "plan"
 HELP = "write the survey as a QGroundControl .plan, a QGC WPL 110 .waypoints and GeoJSON"
-
-
-def parse_home(text: str) -> tuple[float, float, float]:
-    """``LAT,LON,ALT`` (degrees, degrees, metres AMSL); ALT defaults to 0."""
-    parts = [p.strip() for p in text.split(",")]
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        raise ConfigError("--home", f"expected LAT,LON,ALT in degrees and metres, got {text!r}")\
-            from None
-    if len(values) == 2:
-        values.append(0.0)
-    if len(values) != 3 or not (-90 <= values[0] <= 90 and -180 <= values[1] <= 180):
-        raise ConfigError("--home", f"expected LAT,LON,ALT in degrees and metres, got {text!r}")
-    return values[0], values[1], values[2]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,21 +26,12 @@ def run(args: argparse.Namespace) -> int:
 
     from companion.config import load_mission
     from companion.flight.runner import plan_waypoints, resolve_origin
-    from companion.flight.vehicle import Home
     from companion.geo import enu_to_wgs84, wgs84_to_enu
     from companion.mission import area_corners_enu_m, flight_distance_m
     from companion.mission.export import PlannedMission, write_plan_files
 
     mission = load_mission(args.mission)
-    o = mission.origin
-    if args.home:
-        lat, lon, alt = parse_home(args.home)
-    elif o.home or o.lat_deg is None or o.lon_deg is None:
-        raise ConfigError("--home", "the mission's origin is the vehicle's home; "
-                                    "give --home LAT,LON,ALT")
-    else:
-        lat, lon, alt = o.lat_deg, o.lon_deg, o.alt_m
-    home = Home(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt)
+    home = mission_home(mission, args.home)
     origin = resolve_origin(mission, home)
     enu, waypoints = plan_waypoints(mission, origin, home)
     corners = area_corners_enu_m(mission.survey.area())
@@ -63,11 +39,12 @@ def run(args: argparse.Namespace) -> int:
     plan = PlannedMission(
         name=mission.name,
         waypoints=np.array([[w.lat_deg, w.lon_deg, w.alt_rel_m] for w in waypoints]),
-        home=(lat, lon, alt), area=area, speed_m_s=mission.flight.speed_m_s,
+        home=(home.lat_deg, home.lon_deg, home.alt_amsl_m), area=area,
+        speed_m_s=mission.flight.speed_m_s,
         acceptance_radius_m=mission.flight.acceptance_radius_m, firmware=args.firmware)
     paths = write_plan_files(plan, args.out)
     length_m = float(flight_distance_m(enu)[-1])
-    home_enu = wgs84_to_enu(lat, lon, origin.alt_m, origin)[:2]
+    home_enu = wgs84_to_enu(home.lat_deg, home.lon_deg, origin.alt_m, origin)[:2]
     transit_m = float(np.hypot(*(enu[0, :2] - home_enu)) + np.hypot(*(enu[-1, :2] - home_enu)))
     speed = mission.flight.speed_m_s
     print(f"{len(waypoints)} waypoints, survey {length_m:.0f} m + transit {transit_m:.0f} m "
