@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 from companion.config import Mission
 from companion.errors import ConfigError
-from companion.flight.vehicle import Home
+from companion.flight.types import Home
 
 
 def names(value: str, known: Sequence[str], flag: str) -> tuple[str, ...]:

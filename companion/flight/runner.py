@@ -28,7 +28,8 @@ from companion.errors import ConfigError, VehicleError
 from companion.fieldlog import Estimate, Event, FieldLogWriter, Measurement
 from companion.flight.localizer import LiveEstimate, LiveLocalizer
 from companion.flight.track import PositionTrack
-from companion.flight.vehicle import Home, MavsdkVehicle, Position, Waypoint
+from companion.flight.types import Home, Position, Waypoint
+from companion.flight.vehicle import MavsdkVehicle
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
 from companion.localization import REFERENCES, STRATEGIES, Reference
 from companion.mission import flight_distance_m, parallel_track_enu_m

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.flight.vehicle import Position
+from companion.flight.types import Position
 
 CAPACITY = 65_536
 

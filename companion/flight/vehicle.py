@@ -19,7 +19,6 @@ import math
 import time
 from collections.abc import AsyncIterator, Sequence
 from contextlib import AsyncExitStack
-from dataclasses import dataclass
 from types import TracebackType
 
 from mavsdk import LogLevel, log_subscribe
@@ -31,6 +30,7 @@ from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from companion.errors import VehicleError
+from companion.flight.types import Home, MissionState, Position, Waypoint
 
 log = logging.getLogger(__name__)
 
@@ -55,44 +55,6 @@ class Autopilot(enum.Enum):
     PX4 = "px4"
     ARDUPILOT = "ardupilot"
     OTHER = "other"
-
-
-@dataclass(frozen=True, kw_only=True)
-class Waypoint:
-    """A planned waypoint: WGS84 degrees, altitude in metres above home."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_rel_m: float
-
-
-@dataclass(frozen=True, kw_only=True)
-class Position:
-    """A position report: WGS84 degrees, altitude AMSL and above home (metres), and the
-    companion's monotonic time of arrival (seconds)."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
-    alt_rel_m: float
-    t_mono_s: float
-
-
-@dataclass(frozen=True, kw_only=True)
-class Home:
-    """The vehicle's home: WGS84 degrees and altitude AMSL (metres)."""
-
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
-
-
-@dataclass(frozen=True, kw_only=True)
-class MissionState:
-    """Survey progress: ``reached`` waypoints of ``total`` are behind the vehicle."""
-
-    reached: int
-    total: int
 
 
 _MAVSDK_LEVELS = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.DEBUG,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from companion.flight.track import PositionTrack
-from companion.flight.vehicle import Position
+from companion.flight.types import Position
 
 
 def _report(i: int) -> Position:
