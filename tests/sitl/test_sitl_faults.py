@@ -24,6 +24,12 @@ async def fly_mission(system, mission, timeout_s: float) -> None:
         async for progress in mission.subscribe_mission_progress():
             if progress.total and progress.current == progress.total:
                 break
+    # MAVSDK's "finished" follows MISSION_CURRENT's mission state, which latency and jitter can
+    # deliver a little after the last progress update: give it a moment (bounded)
+    for _ in range(40):
+        if await mission.is_mission_finished():
+            break
+        await asyncio.sleep(0.05)
     assert await mission.is_mission_finished()
 
 
