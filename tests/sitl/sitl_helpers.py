@@ -210,3 +210,13 @@ def mav_client(port: int) -> Iterator[MavClient]:
         yield client
     finally:
         client.close()
+
+
+async def mission_finished(plugin: object) -> bool:
+    """MAVSDK's is_mission_finished, given a moment (at most 2 s): it follows MISSION_CURRENT's
+    mission state, which can arrive a little after the last progress update."""
+    for _ in range(40):
+        if await plugin.is_mission_finished():  # type: ignore[attr-defined]
+            return True
+        await asyncio.sleep(0.05)
+    return bool(await plugin.is_mission_finished())  # type: ignore[attr-defined]

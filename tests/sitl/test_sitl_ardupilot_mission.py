@@ -14,7 +14,14 @@ from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync, MissionRawError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from sitl_helpers import HOME, distance_m, lawnmower, mavsdk_autopilot, wait_healthy
+from sitl_helpers import (
+    HOME,
+    distance_m,
+    lawnmower,
+    mavsdk_autopilot,
+    mission_finished,
+    wait_healthy,
+)
 
 from sitl_stub import ARDUPILOT, GpsConfig
 
@@ -133,7 +140,7 @@ async def test_ardupilot_121_waypoint_survey_through_mission_raw(start_stub, por
             await progress_task
             pos_task.cancel()
         wall_s = time.monotonic() - t0
-        assert await raw.is_mission_finished()
+        assert await mission_finished(raw)
     assert wall_s < 60.0
     # Raw progress counts MAVLink seqs: home (0) is skipped, takeoff (1) and waypoints follow.
     assert [c for c, _ in reached][-len(waypoints) :] == list(range(3, len(items) + 1))

@@ -9,7 +9,15 @@ import pytest
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
-from sitl_helpers import HOME, distance_m, lawnmower, mavsdk_autopilot, mission_plan, wait_healthy
+from sitl_helpers import (
+    HOME,
+    distance_m,
+    lawnmower,
+    mavsdk_autopilot,
+    mission_finished,
+    mission_plan,
+    wait_healthy,
+)
 
 from sitl_stub import PX4, BatteryConfig, GpsConfig, LinkFaults
 
@@ -24,13 +32,7 @@ async def fly_mission(system, mission, timeout_s: float) -> None:
         async for progress in mission.subscribe_mission_progress():
             if progress.total and progress.current == progress.total:
                 break
-    # MAVSDK's "finished" follows MISSION_CURRENT's mission state, which latency and jitter can
-    # deliver a little after the last progress update: give it a moment (bounded)
-    for _ in range(40):
-        if await mission.is_mission_finished():
-            break
-        await asyncio.sleep(0.05)
-    assert await mission.is_mission_finished()
+    assert await mission_finished(mission)
 
 
 async def test_ten_percent_loss_upload_recovers_and_mission_completes(start_stub, port):

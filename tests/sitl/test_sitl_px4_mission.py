@@ -9,7 +9,15 @@ import pytest
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-from sitl_helpers import HOME, distance_m, lawnmower, mavsdk_autopilot, mission_plan, wait_healthy
+from sitl_helpers import (
+    HOME,
+    distance_m,
+    lawnmower,
+    mavsdk_autopilot,
+    mission_finished,
+    mission_plan,
+    wait_healthy,
+)
 
 from sitl_stub import PX4
 
@@ -102,7 +110,7 @@ async def test_121_waypoint_survey_uploads_downloads_and_flies(start_stub, port)
             system, mission, telemetry, waypoints, MISSION_WALL_LIMIT_S
         )
         wall_s = time.monotonic() - t0
-        assert await mission.is_mission_finished()
+        assert await mission_finished(mission)
     assert wall_s < MISSION_WALL_LIMIT_S
     assert_passed_every_waypoint(waypoints, positions, reached, ACCEPTANCE_RADIUS_M)
     assert stub.vehicle.mission.retransmissions == 0  # a clean link needs no re-requests
