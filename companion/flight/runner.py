@@ -145,6 +145,7 @@ class _Flight:
         self.positions = PositionTrack()
         self.arrivals: asyncio.Queue[tuple[int, float]] = asyncio.Queue()
         self._position_seen = asyncio.Event()
+        self._announced = 0  # survey waypoints whose arrival is queued (mission control)
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
 
     def event(self, name: str, **detail: Any) -> None:
@@ -206,15 +207,35 @@ class _Flight:
 
     async def read_progress(self) -> None:
         """Turn mission progress into one arrival per survey waypoint passed."""
-        announced = 0
         async for state in self.vehicle.mission_states():
-            if state.reached - announced > 1:
-                self.event("progress_jump", from_reached=announced, to_reached=state.reached)
-            while announced < min(state.reached, len(self.enu)):
-                await self.arrivals.put((announced, time.monotonic()))
-                announced += 1
-            if announced >= len(self.enu):
+            if state.reached - self._announced > 1:
+                self.event("progress_jump", from_reached=self._announced,
+                           to_reached=state.reached)
+            await self._announce_up_to(state.reached)
+            if self._announced >= len(self.enu):
                 return
+
+    async def arrivals_by_position(self) -> None:
+        """The same arrivals from the position track, for when progress messages are lost:
+        within the acceptance radius of a waypoint not yet announced, every waypoint up to it
+        has been passed (the mission flies them in order)."""
+        radius = self.mission.flight.acceptance_radius_m
+        lookahead = 3
+        async for p in self.vehicle.positions():
+            here = self.to_enu(p)
+            upper = min(self._announced + lookahead, len(self.enu))
+            for index in range(self._announced, upper):
+                if math.dist(here, tuple(self.enu[index])) <= radius:
+                    await self._announce_up_to(index + 1)
+                    break
+            if self._announced >= len(self.enu):
+                return
+
+    async def _announce_up_to(self, reached: int) -> None:
+        """Queue arrivals for every waypoint below ``reached`` not announced yet."""
+        while self._announced < min(reached, len(self.enu)):
+            await self.arrivals.put((self._announced, time.monotonic()))
+            self._announced += 1
 
     async def fly_guided(self, waypoints: list[Waypoint]) -> None:
         """Guided control: a goto per waypoint, the next once the vehicle is within the
@@ -343,21 +364,28 @@ class _Flight:
                      f"{est}{err}{bound}")
 
     async def run(self, waypoints: list[Waypoint]) -> None:
-        """The TaskGroup: position reader, the arrival source of the control mode, consumer."""
+        """The TaskGroup: position reader, the arrival source of the control mode, consumer.
+
+        A failure inside is re-raised as itself, not as an ExceptionGroup, so the CLI can turn
+        it into one line; the timeout covers the whole group."""
         control = self.options.control
-        async with asyncio.TaskGroup() as tg:
-            readers = [tg.create_task(self.read_positions()), tg.create_task(self.watch_link()),
-                       tg.create_task(self.watch_state())]
-            if control == "mission":
-                readers.append(tg.create_task(self.read_progress()))
-            elif control == "guided":
-                readers.append(tg.create_task(self.fly_guided(waypoints)))
-            else:
-                readers.append(tg.create_task(self.observe()))
-            async with asyncio.timeout(self.options.mission_timeout_s):
+        try:
+            async with asyncio.timeout(self.options.mission_timeout_s), \
+                    asyncio.TaskGroup() as tg:
+                readers = [tg.create_task(self.read_positions()),
+                           tg.create_task(self.watch_link()), tg.create_task(self.watch_state())]
+                if control == "mission":
+                    readers += [tg.create_task(self.read_progress()),
+                                tg.create_task(self.arrivals_by_position())]
+                elif control == "guided":
+                    readers.append(tg.create_task(self.fly_guided(waypoints)))
+                else:
+                    readers.append(tg.create_task(self.observe()))
                 await self.measure()
-            for task in readers:
-                task.cancel()
+                for task in readers:
+                    task.cancel()
+        except ExceptionGroup as group:
+            raise group.exceptions[0] from group
 
 
 def radio_for(mission: Mission) -> RadioDriver:
