@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from companion.config import Mission, load_mission, with_overrides
-from companion.errors import ConfigError
+from companion.errors import ConfigError, VehicleError
 from companion.fieldlog import read_field_log
 from companion.flight.localizer import LiveLocalizer
 from companion.flight.runner import FlightOptions, FlightSummary, fly, radio_for
@@ -315,3 +315,12 @@ async def test_unsafe_plans_are_refused_before_upload(tmp_path: Path, overrides:
     with pytest.raises(ConfigError, match=message):
         await fly_stub(paper_mission(**overrides), log_path, stub={"speedup": 20})
     assert not log_path.exists()
+
+
+async def test_a_survey_past_its_timeout_is_one_vehicle_error(tmp_path: Path) -> None:
+    log_path = tmp_path / "flight.jsonl"
+    with pytest.raises(VehicleError, match=r"the survey did not finish within 2 s"):
+        await fly_stub(paper_mission(), log_path, stub={"speedup": 5}, mission_timeout_s=2.0)
+    log = read_field_log(log_path)
+    assert log.events[-1].name == "error"
+    assert log.damaged_lines == 0
