@@ -133,6 +133,12 @@ def _simulate_chunk(spec: SimulationSpec, targets: list[int]) -> _ChunkSums:
     return sums
 
 
+def target_chunks(n_targets: int) -> list[list[int]]:
+    """Target indices in the chunks that run as one task each (TARGETS_PER_CHUNK at most)."""
+    return [list(range(i, min(i + TARGETS_PER_CHUNK, n_targets)))
+            for i in range(0, n_targets, TARGETS_PER_CHUNK)]
+
+
 def simulate(
     spec: SimulationSpec,
     workers: int = 1,
@@ -140,8 +146,7 @@ def simulate(
 ) -> SimulationResult:
     """Run the experiment on ``workers`` processes; ``on_chunk(done, total)`` reports progress."""
     n_targets, n_wp = len(spec.targets_enu_m), len(spec.waypoints_enu_m)
-    chunks = [list(range(i, min(i + TARGETS_PER_CHUNK, n_targets)))
-              for i in range(0, n_targets, TARGETS_PER_CHUNK)]
+    chunks = target_chunks(n_targets)
     squared = {k: np.zeros((n_targets, n_wp)) for k in spec.keys}
     estimates = {k: np.zeros((n_targets, n_wp), dtype=np.int64) for k in spec.keys}
     no_fix = dict.fromkeys(spec.keys, 0)

@@ -13,7 +13,7 @@ import numpy as np
 from companion.config import Mission
 from companion.localization import REFERENCES, Reference
 from companion.mission import parallel_track_enu_m, target_grid_enu_m
-from companion.simulate import SimulationResult, SimulationSpec, simulate
+from companion.simulate import SimulationResult, SimulationSpec, simulate, target_chunks
 from companion.simulate_output import (
     SummaryRow,
     format_table,
@@ -76,7 +76,7 @@ def run_simulate_job(
     """Run the mission's experiments and write every output into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = experiments(mission, strategies, references)
-    total = sum(-(-len(s.targets_enu_m) // 8) for s in specs.values())
+    total = sum(len(target_chunks(len(s.targets_enu_m))) for s in specs.values())
     done = 0
 
     def progress(_: int, __: int) -> None:
