@@ -1,12 +1,17 @@
 """Cramer-Rao lower bound of RSS localization under log-normal shadowing (Patwari et al. 2003).
 
-With RSSI in dB following eq. (1), the Fisher information about the horizontal target position
-(target altitude known) from anchors i is
+With RSSI in dB following eq. (1), rssi_i = P0 - 10 alpha log10(d_i) + n_i, n_i ~ N(0, sigma^2),
+the derivative of the mean with respect to the target position is
+-(10 alpha / ln 10) g_i / d_i^2, with g_i the offset from anchor i to the target and d_i the 3D
+range. The Fisher information about the position is therefore
 
     F = (10 alpha / (sigma ln 10))^2 * sum_i g_i g_i^T / d_i^4
 
-with g_i the horizontal offset from anchor i to the target and d_i the 3D range. The bound on
-the RMS horizontal error of any unbiased estimator is sqrt(trace(F^-1)), in metres.
+over the (east, north) components of g_i when the target altitude is known (the default, as the
+flat-trajectory solve assumes) or all three components for the 3D bound. When the transmit power
+(P0, equivalently PL0) is unknown and estimated jointly, its row of the information matrix
+(derivative 1 per anchor) is eliminated by the Schur complement, which can only raise the bound.
+The bound on the RMS position error of any unbiased estimator is sqrt(trace(F^-1)), in metres.
 """
 
 from __future__ import annotations
@@ -18,22 +23,64 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
+SINGULAR_RATIO = 1e-12
+"""F counts as singular where det(F) < SINGULAR_RATIO * trace(F)^k (k = 2 or 3)."""
+
+
+def fisher_information(anchors_enu_m: FloatArray, target_enu_m: npt.ArrayLike, exponent: float,
+                       sigma_db: float, *, dims: int = 2, unknown_pl0: bool = False,
+                       weights: FloatArray | None = None) -> FloatArray:
+    """F about the target position (..., dims, dims), 1/m^2, for anchors (..., S, 3) and a target
+    (..., 3) broadcast over leading batch axes.
+
+    ``dims`` 2 is (east, north) with the altitude known, 3 adds up. ``weights`` (..., S) of 0 or 1
+    leave anchors out (anchors not flown in a batch of varied trajectories). Needs sigma > 0.
+    """
+    anchors = np.asarray(anchors_enu_m, dtype=float)
+    target = np.asarray(target_enu_m, dtype=float)
+    offsets = target[..., None, :] - anchors  # (..., S, 3)
+    d2 = np.maximum(np.einsum("...sd,...sd->...s", offsets, offsets), 1e-12)
+    k = 10.0 * exponent / (sigma_db * math.log(10.0))
+    w = np.ones(d2.shape) if weights is None else np.broadcast_to(weights, d2.shape)
+    jac = k * offsets[..., :dims] / d2[..., None]  # d(mean rssi)/d(position) / sigma, sign dropped
+    fisher = np.einsum("...s,...sd,...se->...de", w, jac, jac)
+    if unknown_pl0:
+        # P0's derivative is 1/sigma per anchor (same sign convention): Schur complement
+        cross = np.einsum("...s,...sd->...d", w, jac) / sigma_db
+        own = np.maximum(w.sum(axis=-1), 1e-300) / sigma_db**2
+        fisher = fisher - cross[..., :, None] * cross[..., None, :] / own[..., None, None]
+    return np.asarray(fisher)
+
+
+def covariance_bound_m2(fisher: FloatArray) -> FloatArray:
+    """F^-1 (..., k, k), m^2; NaN where F is singular (too few independent directions)."""
+    k = fisher.shape[-1]
+    trace = np.trace(fisher, axis1=-2, axis2=-1)
+    det = np.linalg.det(fisher)
+    ok = np.isfinite(det) & (det > SINGULAR_RATIO * np.maximum(trace, 1e-300) ** k)
+    safe = np.where(ok[..., None, None], fisher, np.eye(k))
+    return np.where(ok[..., None, None], np.linalg.inv(safe), np.nan)
+
+
+def crlb_m(anchors_enu_m: FloatArray, target_enu_m: npt.ArrayLike, exponent: float,
+           sigma_db: float, *, dims: int = 2, unknown_pl0: bool = False,
+           weights: FloatArray | None = None) -> FloatArray:
+    """sqrt(trace(F^-1)) (...), metres: inf where F is singular, 0 without shadowing."""
+    target = np.asarray(target_enu_m, dtype=float)
+    if sigma_db == 0:
+        batch = np.broadcast_shapes(target.shape[:-1], np.shape(anchors_enu_m)[:-2])
+        return np.zeros(batch)
+    cov = covariance_bound_m2(fisher_information(anchors_enu_m, target, exponent, sigma_db,
+                                                 dims=dims, unknown_pl0=unknown_pl0,
+                                                 weights=weights))
+    bound = np.sqrt(np.abs(np.trace(cov, axis1=-2, axis2=-1)))
+    return np.where(np.isnan(bound), np.inf, bound)
+
 
 def horizontal_crlb_m(anchors_enu_m: FloatArray, target_enu_m: npt.ArrayLike, exponent: float,
                       sigma_db: float) -> float:
-    """sqrt(trace(F^-1)) for anchors (S, 3) and a target (3,), metres; inf if F is singular,
-    0 without shadowing."""
-    if sigma_db == 0:
-        return 0.0
-    offsets = np.asarray(target_enu_m, dtype=float) - anchors_enu_m
-    d2 = np.maximum(np.einsum("sd,sd->s", offsets, offsets), 1e-12)
-    g = offsets[:, :2]
-    scale = (10.0 * exponent / (sigma_db * math.log(10.0))) ** 2
-    fisher = scale * np.einsum("s,sd,se->de", 1.0 / d2**2, g, g)
-    det = float(np.linalg.det(fisher))
-    if not math.isfinite(det) or det <= 1e-300 * max(float(np.trace(fisher)), 1e-300) ** 2:
-        return math.inf
-    return math.sqrt(float(np.trace(np.linalg.inv(fisher))))
+    """The horizontal bound (altitude, PL0 known), anchors (S, 3), a target (3,); metres."""
+    return float(crlb_m(anchors_enu_m, target_enu_m, exponent, sigma_db))
 
 
 def prefix_crlb_m(anchors_enu_m: FloatArray, targets_enu_m: FloatArray, exponent: float,
@@ -53,6 +100,6 @@ def prefix_crlb_m(anchors_enu_m: FloatArray, targets_enu_m: FloatArray, exponent
     b = scale * np.cumsum(gx * gy / d4, axis=1)
     c = scale * np.cumsum(gy * gy / d4, axis=1)
     det = a * c - b * b
-    ok = det > 1e-12 * np.maximum(a + c, 1e-300) ** 2
+    ok = det > SINGULAR_RATIO * np.maximum(a + c, 1e-300) ** 2
     # trace of the 2x2 inverse: (a + c) / det
     return np.where(ok, np.sqrt(np.abs(a + c) / np.where(ok, det, 1.0)), np.inf)
