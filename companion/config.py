@@ -19,7 +19,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from companion.channel import PathLossModel, free_space_path_loss_db, noise_floor_dbm
 from companion.errors import ConfigError
 from companion.localization import STRATEGIES, SolverOptions
-from companion.mission import StartCorner, SurveyArea
+from companion.localization.area import AreaBox
+from companion.mission import StartCorner, SurveyArea, area_corners_enu_m
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -126,6 +127,8 @@ class Localization(_Section):
     target_up_m: float = 0.0
     min_anchor_spread_m: Positive = 2.0
     degenerate: Literal["no_fix", "min_norm"] = "no_fix"
+    area_constraint: bool = True
+    """The target lies inside the survey area (used by WLLS, ML, ML-PL0 and HYBRID only)."""
 
     @model_validator(mode="after")
     def _known_strategy(self) -> Localization:
@@ -133,10 +136,13 @@ class Localization(_Section):
             raise ValueError(f"strategy: unknown {self.strategy!r}; one of {', '.join(STRATEGIES)}")
         return self
 
-    def solver(self) -> SolverOptions:
-        """The LLS solver options these settings describe."""
+    def solver(self, survey: Survey) -> SolverOptions:
+        """The solver options these settings describe, with ``survey``'s rectangle as the area
+        constraint when ``area_constraint`` is on."""
+        area = AreaBox.from_corners(area_corners_enu_m(survey.area()))
         return SolverOptions(min_anchor_spread_m=self.min_anchor_spread_m,
-                             degenerate=self.degenerate)
+                             degenerate=self.degenerate,
+                             area=area if self.area_constraint else None)
 
 
 class Simulation(_Section):

@@ -56,7 +56,7 @@ def experiments(mission: Mission, strategies: tuple[str, ...],
             trials=sim.trials,
             strategies=strategies,
             references=references,
-            solver=mission.localization.solver(),
+            solver=mission.localization.solver(mission.survey),
             seed=sim.seed,
             stream=STREAMS[label],
         )

@@ -113,7 +113,7 @@ def replay_log(field_log: FieldLog) -> Replay:
                             else "DRL")
     primary = (str(primary_cfg.get("strategy", loc.strategy)), reference)
     localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES, primary,
-                              loc.solver(), loc.target_up_m, channel.exponent,
+                              loc.solver(mission.survey), loc.target_up_m, channel.exponent,
                               channel.shadowing_sigma_db)
     ms = field_log.measurements
     anchors = np.array([[m.east_m, m.north_m, m.up_m] for m in ms], dtype=float)

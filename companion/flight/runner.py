@@ -137,8 +137,9 @@ class _Flight:
         loc = mission.localization
         channel = mission.radio.channel()
         self.localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES,
-                                       (options.strategy, options.reference), loc.solver(),
-                                       loc.target_up_m, channel.exponent,
+                                       (options.strategy, options.reference),
+                                       loc.solver(mission.survey), loc.target_up_m,
+                                       channel.exponent,
                                        channel.shadowing_sigma_db)
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
                       if getattr(radio, "knows_truth", False) else None)

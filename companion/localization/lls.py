@@ -39,6 +39,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 
+from companion.localization.area import AreaBox
+
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 Columns = list[FloatArray]
@@ -66,10 +68,14 @@ class SolverOptions:
 
     ``min_anchor_spread_m``: sets spreading less than this from a line (metres) are collinear.
     ``degenerate``: ``"no_fix"`` (default) or ``"min_norm"`` (paper-literal pseudo-inverse).
+    ``area``: the survey rectangle the target is known to lie in, or None. The LLS strategies
+    ignore it; the estimators of :mod:`companion.localization.estimators` clip to it and use it
+    to pick the side of a straight row of anchors.
     """
 
     min_anchor_spread_m: float = 2.0
     degenerate: Degenerate = "no_fix"
+    area: AreaBox | None = None
 
 
 @dataclass(frozen=True)

@@ -57,7 +57,8 @@ def predicted_threshold_waypoint(mission: Mission) -> int | None:
     spec = experiments(mission, ("CUM",), ("DRL",))["fixed"]
     ranges = draw_ranges_m(spec, 0)[0]
     truth = spec.targets_enu_m[0]
-    tracker = Tracker(make_strategy("CUM"), "DRL", mission.localization.solver(), (), truth[2])
+    tracker = Tracker(make_strategy("CUM"), "DRL", mission.localization.solver(mission.survey),
+                      (), truth[2])
     for n in range(1, len(ranges) + 1):
         step = tracker.update(History(spec.waypoints_enu_m[:n], ranges[:n]))
         if np.linalg.norm(step.estimate_enu_m - truth) < mission.localization.threshold_m:
@@ -109,7 +110,7 @@ async def test_logged_estimates_replay_exactly(tmp_path: Path) -> None:
         tuple(STRATEGIES),
         REFERENCES,
         ("CHLM", "SRL"),
-        mission.localization.solver(),
+        mission.localization.solver(mission.survey),
         mission.localization.target_up_m,
     )
     by_measurement: dict[int, list] = {}

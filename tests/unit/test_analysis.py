@@ -93,7 +93,7 @@ def oracle_rows(path: Path) -> dict[tuple[str, str], dict[str, float | int | Non
     out: dict[tuple[str, str], dict[str, float | int | None]] = {}
     for s in STRATEGIES:
         for r in REFERENCES:
-            tracker = Tracker(make_strategy(s), r, loc.solver(), (), loc.target_up_m)
+            tracker = Tracker(make_strategy(s), r, loc.solver(mission.survey), (), loc.target_up_m)
             errors, fresh = [], []
             for n in range(1, len(ms) + 1):
                 step = tracker.update(History(positions[:n], ranges[:n]))
