@@ -21,6 +21,7 @@ from companion.errors import ConfigError
 from companion.localization import STRATEGIES, SolverOptions
 from companion.localization.area import AreaBox
 from companion.mission import StartCorner, SurveyArea, area_corners_enu_m
+from companion.search import ActiveSearch
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -154,6 +155,25 @@ class Simulation(_Section):
     seed: Annotated[int, Field(ge=0)] = 1
 
 
+class Search(_Section):
+    """What the flight does once the survey has an estimate: ``lawnmower`` flies the whole
+    survey; ``active`` re-plans to a short pattern around the estimate when its predicted error
+    is below ``trigger_error_m`` (metres). The other keys size that pattern (metres; see
+    docs/search.md); ``min_half_leg_m`` null means the flight altitude above the target."""
+
+    mode: Literal["lawnmower", "active"] = "lawnmower"
+    trigger_error_m: Positive = 30.0
+    leg_points: Annotated[int, Field(ge=2, le=100)] = 5
+    uncertainty_sigmas: Positive = 3.0
+    min_half_leg_m: NonNegative | None = None
+    max_half_leg_m: Positive = 150.0
+    fallback_factor: Annotated[float, Field(ge=1)] = 2.0
+
+    def active(self) -> ActiveSearch:
+        """The planner's parameters (companion.search.ActiveSearch)."""
+        return ActiveSearch(**self.model_dump(exclude={"mode"}))
+
+
 class Mission(_Section):
     """A whole mission file."""
 
@@ -164,6 +184,7 @@ class Mission(_Section):
     radio: Radio = Radio()
     localization: Localization = Localization()
     simulation: Simulation = Simulation()
+    search: Search = Search()
 
 
 def parse_mission(data: Any, source: str = "mission") -> Mission:

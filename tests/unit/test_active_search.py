@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from companion.config import parse_mission
+from companion.errors import ConfigError
 from companion.localization.area import AreaBox
 from companion.mission import SurveyArea, area_corners_enu_m
 from companion.search import ActiveSearch, left_pattern, plan_pattern, should_replan
@@ -223,3 +225,16 @@ def test_parameters_are_checked() -> None:
         ActiveSearch(leg_points=1)
     with pytest.raises(ValueError, match="max_half_leg_m"):
         ActiveSearch(max_half_leg_m=0.0)
+
+
+def test_mission_search_section() -> None:
+    origin = {"lat_deg": 35.7275, "lon_deg": -78.696}
+    mission = parse_mission({"origin": origin, "search": {"mode": "active", "leg_points": 7,
+                                                          "min_half_leg_m": 25}})
+    assert mission.search.mode == "active"
+    assert mission.search.active() == ActiveSearch(leg_points=7, min_half_leg_m=25.0)
+    assert parse_mission({"origin": origin}).search.mode == "lawnmower"
+    with pytest.raises(ConfigError, match=r"^search\.leg_points: must be >= 2, got 1$"):
+        parse_mission({"origin": origin, "search": {"leg_points": 1}})
+    with pytest.raises(ConfigError, match=r"^search\.mode: must be one of"):
+        parse_mission({"origin": origin, "search": {"mode": "spiral"}})
