@@ -36,6 +36,10 @@ def add_arguments(fly: argparse.ArgumentParser) -> None:
     fly.add_argument("--control", choices=["mission", "guided", "observe"], default="mission",
                      help="mission: upload and start the survey; guided: goto each waypoint; "
                           "observe: never command, measure as the pilot flies")
+    fly.add_argument("--search", choices=["lawnmower", "active"],
+                     help="lawnmower: fly the whole survey; active: re-plan to a pattern "
+                          "around the estimate once it is good enough (default: the "
+                          "mission's search.mode; docs/search.md)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,6 +55,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--strategy", "name one primary strategy and one reference")
     if args.radio:
         mission = with_overrides(mission, {"radio.driver": args.radio})
+    if args.search:
+        mission = with_overrides(mission, {"search.mode": args.search})
     log_path = Path(args.log) if args.log else Path("out") / "flights" / (
         f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
 

@@ -20,21 +20,28 @@ from companion.localization import (
     TrackerStep,
     make_strategy,
 )
-from companion.localization.bounds import horizontal_crlb_m
+from companion.localization.bounds import (
+    covariance_bound_m2,
+    fisher_information,
+    horizontal_crlb_m,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class LiveEstimate:
-    """One strategy x reference after the newest anchor; ``step`` is the tracker's result and
-    ``predicted_error_m`` the CRLB of the anchors its fix used, at the estimate (metres)."""
+    """One strategy x reference after the newest anchor; ``step`` is the tracker's result,
+    ``predicted_error_m`` the CRLB of the anchors its fix used, at the estimate (metres), and
+    ``covariance_m2`` the (east, north) CRLB covariance (2, 2) of the same (m^2; zeros without
+    shadowing, NaN where singular). Both are of the last fix while a fix is held."""
 
     strategy: str
     reference: Reference
     primary: bool
     step: TrackerStep
     predicted_error_m: float | None
+    covariance_m2: FloatArray | None = None
 
     @property
     def no_fix_reason(self) -> str | None:
@@ -51,6 +58,7 @@ class LiveLocalizer:
         self.primary = primary
         self._exponent, self._sigma_db = exponent, sigma_db
         self._predicted: dict[tuple[str, Reference], float | None] = {}
+        self._covariance: dict[tuple[str, Reference], FloatArray] = {}
         self._trackers = {(s, r): Tracker(make_strategy(s), r, solver, (), target_up_m)
                           for s in strategies for r in references}
         self._positions = np.zeros((64, 3))
@@ -71,16 +79,18 @@ class LiveLocalizer:
         for key, tracker in self._trackers.items():
             step = tracker.update(history)
             if bool(step.fix.ok):
-                self._predicted[key] = self._bound(history, step)
+                self._predicted[key], self._covariance[key] = self._bound(history, step)
             out.append(LiveEstimate(key[0], key[1], key == self.primary, step,
-                                    self._predicted.get(key)))
+                                    self._predicted.get(key), self._covariance.get(key)))
         return sorted(out, key=lambda e: not e.primary)
 
-    def _bound(self, history: History, step: TrackerStep) -> float | None:
-        """CRLB of the anchors of a fresh fix, evaluated at the fix."""
+    def _bound(self, history: History, step: TrackerStep) -> tuple[float | None, FloatArray]:
+        """CRLB (metres) and its covariance (m^2) of the anchors of a fresh fix, at the fix."""
         indices = None if step.selection is None else step.selection.indices
         anchors = history.positions_enu_m if indices is None else history.positions_enu_m[
             np.asarray(indices).reshape(-1)]
-        bound = horizontal_crlb_m(anchors, step.fix.position_enu_m, self._exponent,
-                                  self._sigma_db)
-        return bound if np.isfinite(bound) else None
+        fix = step.fix.position_enu_m
+        bound = horizontal_crlb_m(anchors, fix, self._exponent, self._sigma_db)
+        covariance = (np.zeros((2, 2)) if self._sigma_db == 0 else covariance_bound_m2(
+            fisher_information(anchors, fix, self._exponent, self._sigma_db)))
+        return (bound if np.isfinite(bound) else None), covariance

@@ -1,11 +1,14 @@
 """The live loop: telemetry -> waypoint arrival -> RSSI -> every strategy -> field log.
 
 One ``asyncio.TaskGroup`` owns the position reader, the mission-progress reader and the
-measurement consumer. An arrival is a survey waypoint the mission progress has passed; its
-measurement is taken at the recorded position closest to that waypoint (so an arrival noticed
-late, after a telemetry gap or a progress jump, is still placed where the vehicle was). A radio
-that raises, times out or returns NaN or a saturated value gives a logged event and no
-measurement; the flight goes on.
+measurement consumer. An arrival is a waypoint of the current segment (companion.flight.search)
+the mission progress has passed; its measurement is taken at the recorded position closest to
+that waypoint since the segment began (so an arrival noticed late, after a telemetry gap or a
+progress jump, is still placed where the vehicle was). A radio that raises, times out or
+returns NaN or a saturated value gives a logged event and no measurement; the flight goes on.
+In active search (``search.mode: active``) a measurement can replace the segment: the pattern
+around the estimate, or after a fallback the rest of the lawnmower; mission control uploads it
+mid-flight, guided control flies it as gotos.
 """
 
 from __future__ import annotations
@@ -27,12 +30,14 @@ from companion.config import Mission
 from companion.errors import ConfigError, VehicleError
 from companion.fieldlog import Estimate, Event, FieldLogWriter, Measurement
 from companion.flight.localizer import LiveEstimate, LiveLocalizer
+from companion.flight.search import Change, SearchPlan, Segment
 from companion.flight.track import PositionTrack
 from companion.flight.types import Home, Position, Waypoint
 from companion.flight.vehicle import MavsdkVehicle
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
 from companion.localization import REFERENCES, STRATEGIES, Reference
-from companion.mission import flight_distance_m, parallel_track_enu_m
+from companion.localization.area import AreaBox
+from companion.mission import area_corners_enu_m, parallel_track_enu_m
 from companion.radio import RadioDriver, make_driver
 from companion.radio.driver import RadioContext
 
@@ -104,7 +109,6 @@ def plan_waypoints(mission: Mission, origin: GeoOrigin,
                    home: Home) -> tuple[np.ndarray, list[Waypoint]]:
     """The survey in ENU (N, 3) and WGS84, checked against the geofence before any upload."""
     enu = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
-    geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(len(enu))]), origin)
     home_enu = wgs84_to_enu(home.lat_deg, home.lon_deg, origin.alt_m, origin)
     farthest = float(np.max(np.hypot(*(enu[:, :2] - home_enu[:2]).T)))
     flight = mission.flight
@@ -119,9 +123,14 @@ def plan_waypoints(mission: Mission, origin: GeoOrigin,
         raise ConfigError("flight.max_distance_from_home_m",
                           f"the survey reaches {farthest:.0f} m from home, beyond the "
                           f"{limit:g} m geofence; move the survey or raise the limit")
-    waypoints = [Waypoint(lat_deg=float(g[0]), lon_deg=float(g[1]),
-                          alt_rel_m=mission.flight.altitude_m) for g in geo]
-    return enu, waypoints
+    return enu, to_waypoints(enu, origin, mission.flight.altitude_m)
+
+
+def to_waypoints(enu_m: np.ndarray, origin: GeoOrigin, alt_rel_m: float) -> list[Waypoint]:
+    """ENU points (M, 3) as WGS84 waypoints at ``alt_rel_m`` above home."""
+    geo = enu_to_wgs84(np.column_stack([enu_m[:, :2], np.zeros(len(enu_m))]), origin)
+    return [Waypoint(lat_deg=float(g[0]), lon_deg=float(g[1]), alt_rel_m=alt_rel_m)
+            for g in geo]
 
 
 class _Flight:
@@ -133,7 +142,13 @@ class _Flight:
         self.mission, self.options, self.vehicle = mission, options, vehicle
         self.radio, self.writer, self.console = radio, writer, console
         self.enu, self.home, self.origin = enu, home, origin
-        self.distance_m = flight_distance_m(enu)
+        search = mission.search
+        self.plan = SearchPlan(
+            enu, search.active() if search.mode == "active" else None,
+            AreaBox.from_corners(area_corners_enu_m(mission.survey.area())),
+            mission.flight.altitude_m,
+            wgs84_to_enu(home.lat_deg, home.lon_deg, origin.alt_m, origin),
+            mission.flight.max_distance_from_home_m, origin, time.monotonic())
         loc = mission.localization
         channel = mission.radio.channel()
         self.localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES,
@@ -144,9 +159,8 @@ class _Flight:
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
                       if getattr(radio, "knows_truth", False) else None)
         self.positions = PositionTrack()
-        self.arrivals: asyncio.Queue[tuple[int, float]] = asyncio.Queue()
+        self.arrivals: asyncio.Queue[tuple[Segment, int, float]] = asyncio.Queue()
         self._position_seen = asyncio.Event()
-        self._announced = 0  # survey waypoints whose arrival is queued (mission control)
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
 
     def event(self, name: str, **detail: Any) -> None:
@@ -207,14 +221,19 @@ class _Flight:
             tg.create_task(battery())
 
     async def read_progress(self) -> None:
-        """Turn mission progress into one arrival per survey waypoint passed."""
+        """Turn mission progress into one arrival per waypoint of the segment passed. After a
+        mid-flight upload, progress counts only once it reports the new mission from its start
+        (a report of the replaced mission still in flight would announce the new one done)."""
         async for state in self.vehicle.mission_states():
-            if state.reached - self._announced > 1:
-                self.event("progress_jump", from_reached=self._announced,
+            seg = self.plan.segment
+            if not seg.synced:
+                if state.reached != 0 or state.total != len(seg):
+                    continue
+                seg.synced = True
+            if state.reached - seg.announced > 1:
+                self.event("progress_jump", from_reached=seg.announced,
                            to_reached=state.reached)
-            await self._announce_up_to(state.reached)
-            if self._announced >= len(self.enu):
-                return
+            await self._announce_up_to(seg, state.reached)
 
     async def arrivals_by_position(self) -> None:
         """The same arrivals from the position track, for when progress messages are lost:
@@ -223,72 +242,90 @@ class _Flight:
         radius = self.mission.flight.acceptance_radius_m
         lookahead = 3
         async for p in self.vehicle.positions():
+            seg = self.plan.segment
+            if p.t_mono_s < seg.since_s:
+                continue
             here = self.to_enu(p)
-            upper = min(self._announced + lookahead, len(self.enu))
-            for index in range(self._announced, upper):
-                if math.dist(here, tuple(self.enu[index])) <= radius:
-                    await self._announce_up_to(index + 1)
+            for position in range(seg.announced, min(seg.announced + lookahead, len(seg))):
+                if math.dist(here, tuple(seg.enu_m[position])) <= radius:
+                    await self._announce_up_to(seg, position + 1)
                     break
-            if self._announced >= len(self.enu):
-                return
 
-    async def _announce_up_to(self, reached: int) -> None:
-        """Queue arrivals for every waypoint below ``reached`` not announced yet."""
-        while self._announced < min(reached, len(self.enu)):
-            await self.arrivals.put((self._announced, time.monotonic()))
-            self._announced += 1
+    async def _announce_up_to(self, seg: Segment, reached: int) -> None:
+        """Queue arrivals for every waypoint of ``seg`` below ``reached`` not announced yet."""
+        while seg.announced < min(reached, len(seg)):
+            await self.arrivals.put((seg, seg.announced, time.monotonic()))
+            seg.announced += 1
 
-    async def fly_guided(self, waypoints: list[Waypoint]) -> None:
-        """Guided control: a goto per waypoint, the next once the vehicle is within the
-        acceptance radius of the current one."""
+    async def fly_guided(self) -> None:
+        """Guided control: a goto per waypoint of the segment, the next once the vehicle is
+        within the acceptance radius of the current one; a new segment is taken up at once."""
         await self.vehicle.take_off(self.mission.flight.altitude_m)
         self.event("took_off", alt_rel_m=self.mission.flight.altitude_m)
-        for index, waypoint in enumerate(waypoints):
-            await self.vehicle.goto(waypoint, self.home)
-            await self._until_within(index)
-            await self.arrivals.put((index, time.monotonic()))
+        while True:
+            seg = self.plan.segment
+            waypoints = to_waypoints(seg.enu_m, self.origin, self.mission.flight.altitude_m)
+            for position in range(seg.announced, len(seg)):
+                await self.vehicle.goto(waypoints[position], self.home)
+                if not await self._until_within(seg, position):
+                    break  # replaced
+                await self._announce_up_to(seg, position + 1)
+            else:
+                await self._until_within(seg, None)  # hold until a new segment
 
     async def observe(self) -> None:
         """Observe control: an arrival whenever the vehicle is within the acceptance radius of a
-        waypoint not yet measured (the pilot chooses the order)."""
-        pending = set(range(len(self.enu)))
+        waypoint not yet measured (the pilot chooses the order; the plan never changes)."""
+        seg = self.plan.segment
+        pending = set(range(len(seg)))
         radius = self.mission.flight.acceptance_radius_m
         async for p in self.vehicle.positions():
             here = self.to_enu(p)
-            near = [i for i in pending if math.dist(here, tuple(self.enu[i])) <= radius]
-            for index in sorted(near):
-                pending.discard(index)
-                await self.arrivals.put((index, p.t_mono_s))
+            near = [i for i in pending if math.dist(here, tuple(seg.enu_m[i])) <= radius]
+            for position in sorted(near):
+                pending.discard(position)
+                await self.arrivals.put((seg, position, p.t_mono_s))
             if not pending:
                 return
 
-    async def _until_within(self, index: int) -> None:
+    async def _until_within(self, seg: Segment, position: int | None) -> bool:
+        """Wait for the vehicle within the acceptance radius of waypoint ``position`` of
+        ``seg`` (True), or for ``seg`` to be replaced (False); None waits only for that."""
         radius = self.mission.flight.acceptance_radius_m
-        target = tuple(self.enu[index])
         async for p in self.vehicle.positions():
-            if math.dist(self.to_enu(p), target) <= radius:
-                return
-
-    def closest_position(self, index: int) -> tuple[Position, tuple[float, float, float]]:
-        """The recorded position nearest (in 3D) to waypoint ``index``, and its ENU: on a
-        survey that starts above home, the climb passes under the first waypoint and must not
-        count as there."""
-        return self.positions.nearest(tuple(self.enu[index]))
+            if self.plan.segment is not seg:
+                return False
+            if position is not None and math.dist(
+                    self.to_enu(p), tuple(seg.enu_m[position])) <= radius:
+                return True
+        return False
 
     async def measure(self) -> None:
-        """Consume one arrival per waypoint: read, localize, log, print."""
-        for _ in range(len(self.enu)):
-            index, noticed_s = await self.arrivals.get()
-            if await self.measure_at(index):
+        """Consume arrivals until the last waypoint of the last segment: read, localize, log,
+        print. Arrivals of a segment already replaced are dropped (the rules of the search
+        name the waypoints measured, so that the simulation can reproduce them)."""
+        while len(self.plan.segment):
+            seg, position, noticed_s = await self.arrivals.get()
+            if seg is not self.plan.segment:
+                continue
+            if await self.measure_at(seg, position):
                 self.summary.latencies_s.append(time.monotonic() - noticed_s)
+            if self.plan.segment is seg and position == len(seg) - 1:
+                return
 
-    async def measure_at(self, index: int) -> bool:
-        """One waypoint's measurement and every strategy's estimate; False if none was taken."""
-        if not self.positions:
+    async def measure_at(self, seg: Segment, position: int) -> bool:
+        """One waypoint's measurement and every strategy's estimate; False if none was taken.
+
+        The position is the recorded one nearest (in 3D) to the waypoint since the segment
+        began: on a survey that starts above home, the climb passes under the first waypoint
+        and must not count as there, nor an earlier pass near a pattern waypoint."""
+        index = seg.indices[position]
+        closest = self.positions.nearest(tuple(seg.enu_m[position]), seg.since_s)
+        if closest is None:
             self.event("no_position", waypoint_index=index)
             return False
-        pos, enu = self.closest_position(index)
-        off_m = math.dist(enu, tuple(self.enu[index]))
+        pos, enu = closest
+        off_m = math.dist(enu, tuple(seg.enu_m[position]))
         if off_m > max(MISSED_FACTOR * self.mission.flight.acceptance_radius_m, MISSED_MIN_M):
             self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m)
             return False
@@ -310,18 +347,39 @@ class _Flight:
         true_range = (None if self.truth is None else float(np.linalg.norm(np.asarray(enu) -
                                                                            self.truth)))
         measurement_index = self.summary.measurements
+        distance_m = float(seg.distance_m[position])
         self.writer.write(Measurement(
             waypoint_index=index, t_mono_s=pos.t_mono_s, t_utc=utc_now(), lat_deg=pos.lat_deg,
             lon_deg=pos.lon_deg, alt_rel_m=pos.alt_rel_m, east_m=enu[0], north_m=enu[1],
             up_m=enu[2], rssi_dbm=reading.rssi_dbm, range_m=range_m, samples=reading.samples,
-            flight_distance_m=float(self.distance_m[index]), true_range_m=true_range))
+            flight_distance_m=distance_m, true_range_m=true_range))
         self.summary.measurements += 1
         estimates = self.localizer.add(enu, range_m)
         for est in estimates:
             self.writer.write(self._estimate_record(measurement_index, est))
         self.summary.final = estimates
-        self._report(index, measurement_index, reading.rssi_dbm, estimates[0])
+        self._report(index, measurement_index, distance_m, reading.rssi_dbm, estimates[0])
+        change = self.plan.after_measurement(position, estimates[0], measurement_index,
+                                             time.monotonic())
+        if change is not None:
+            await self.fly_segment(change)
         return True
+
+    async def fly_segment(self, change: Change) -> None:
+        """Log a re-plan or fallback and fly the new segment: uploaded mid-flight in mission
+        control, taken up by the goto loop in guided control."""
+        self.plan.change(change.segment)
+        self.event(change.event, **change.detail)
+        self.console(change.console)
+        if self.options.control != "mission" or not len(change.segment):
+            return
+        flight = self.mission.flight
+        await self.vehicle.replace_mission(
+            to_waypoints(change.segment.enu_m, self.origin, flight.altitude_m), self.home,
+            flight.speed_m_s, flight.acceptance_radius_m)
+        self.event("uploaded", waypoints=len(change.segment),
+                   first_waypoint_index=change.segment.indices[0])
+        self.event("mission_started")
 
     def _estimate_record(self, measurement_index: int, est: LiveEstimate) -> Estimate:
         position = est.step.estimate_enu_m
@@ -340,7 +398,7 @@ class _Flight:
             predicted_error_m=est.predicted_error_m if has else None,
             true_error_m=true_error)
 
-    def _report(self, index: int, measurement_index: int, rssi_dbm: float,
+    def _report(self, index: int, measurement_index: int, distance_m: float, rssi_dbm: float,
                 primary: LiveEstimate) -> None:
         position = primary.step.estimate_enu_m
         has = bool(np.isfinite(position).all())
@@ -355,16 +413,16 @@ class _Flight:
             self.summary.threshold_measurement = measurement_index
             self.event("threshold_reached", waypoint_index=index,
                        measurement_index=measurement_index, error_m=error, threshold_m=threshold,
-                       source=source, flight_distance_m=float(self.distance_m[index]))
+                       source=source, flight_distance_m=distance_m)
         est = f"({position[0]:7.1f}, {position[1]:7.1f})" if has else "no fix yet"
         err = "" if true_error is None else f" err {true_error:6.1f} m"
         bound = ("" if primary.predicted_error_m is None
                  else f" crlb {primary.predicted_error_m:5.1f} m")
-        self.console(f"wp {index + 1:4d}/{len(self.enu)} {self.distance_m[index]:7.0f} m  "
+        self.console(f"wp {index + 1:4d}/{self.plan.planned_waypoints} {distance_m:7.0f} m  "
                      f"RSSI {rssi_dbm:6.1f} dBm  {primary.strategy}/{primary.reference} "
                      f"{est}{err}{bound}")
 
-    async def run(self, waypoints: list[Waypoint]) -> None:
+    async def run(self) -> None:
         """The TaskGroup: position reader, the arrival source of the control mode, consumer.
 
         A failure inside is re-raised as itself, not as an ExceptionGroup, so the CLI can turn
@@ -379,7 +437,7 @@ class _Flight:
                     readers += [tg.create_task(self.read_progress()),
                                 tg.create_task(self.arrivals_by_position())]
                 elif control == "guided":
-                    readers.append(tg.create_task(self.fly_guided(waypoints)))
+                    readers.append(tg.create_task(self.fly_guided()))
                 else:
                     readers.append(tg.create_task(self.observe()))
                 await self.measure()
@@ -404,6 +462,9 @@ async def fly(mission: Mission, options: FlightOptions,
     """Plan, upload, fly the mission and localize live; writes the field log.
 
     ``radio`` overrides the mission's driver (an instance already built)."""
+    if mission.search.mode == "active" and options.control == "observe":
+        raise ConfigError("search.mode", "active search re-plans the flight, which observe "
+                                         "control cannot; use --control mission or guided")
     radio = radio or radio_for(mission)
     try:
         async with MavsdkVehicle(options.url) as vehicle:
@@ -431,8 +492,10 @@ async def fly(mission: Mission, options: FlightOptions,
                         flight.event("uploaded", waypoints=len(waypoints))
                         await vehicle.arm_and_start()
                         flight.event("mission_started")
-                    await flight.run(waypoints)
-                    flight.event("survey_complete", measurements=flight.summary.measurements)
+                    await flight.run()
+                    flight.summary.waypoints = flight.plan.planned_waypoints
+                    flight.event("survey_complete", measurements=flight.summary.measurements,
+                                 search=flight.plan.phase)
                     if options.control != "observe":  # the pilot flies; we never command
                         await vehicle.return_to_launch()
                         flight.event("return_to_launch")

@@ -20,6 +20,7 @@ class PositionTrack:
 
     def __init__(self, capacity: int = CAPACITY) -> None:
         self._enu = np.full((capacity, 3), np.nan)
+        self._t_mono_s = np.full(capacity, np.nan)
         self._reports: list[Position | None] = [None] * capacity
         self._next = 0
         self._count = 0
@@ -30,17 +31,22 @@ class PositionTrack:
     def append(self, report: Position, enu_m: tuple[float, float, float]) -> None:
         """Add a report and its ENU position (metres); the oldest goes when full."""
         self._enu[self._next] = enu_m
+        self._t_mono_s[self._next] = report.t_mono_s
         self._reports[self._next] = report
         self._next = (self._next + 1) % len(self._reports)
         self._count = min(self._count + 1, len(self._reports))
 
-    def nearest(self, point_enu_m: tuple[float, float, float]) -> tuple[Position, tuple[float,
-                                                                                      float,
-                                                                                      float]]:
-        """The report nearest (3D) to ``point_enu_m`` and its ENU position; the track must not
-        be empty."""
-        enu = self._enu[: self._count] if self._count < len(self._reports) else self._enu
-        i = int(np.argmin(np.sum((enu - np.asarray(point_enu_m)) ** 2, axis=1)))
+    def nearest(self, point_enu_m: tuple[float, float, float], since_s: float = -np.inf,
+                ) -> tuple[Position, tuple[float, float, float]] | None:
+        """The report nearest (3D) to ``point_enu_m`` among those received at or after
+        ``since_s`` (monotonic seconds), and its ENU position; None if there is none."""
+        n = self._count
+        enu, t = self._enu[:n], self._t_mono_s[:n]
+        gap = np.where(t >= since_s, np.sum((enu - np.asarray(point_enu_m)) ** 2, axis=1),
+                       np.inf)
+        if not np.isfinite(np.min(gap, initial=np.inf)):
+            return None
+        i = int(np.argmin(gap))
         report = self._reports[i]
         assert report is not None
         return report, (float(enu[i, 0]), float(enu[i, 1]), float(enu[i, 2]))

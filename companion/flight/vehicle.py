@@ -198,6 +198,29 @@ class MavsdkVehicle:
         await self._call("arm", self.action.arm())
         if self.autopilot is Autopilot.ARDUPILOT:
             await self._call("takeoff", self.action.takeoff())
+        await self._start_mission()
+
+    async def replace_mission(self, waypoints: Sequence[Waypoint], home: Home, speed_m_s: float,
+                              acceptance_radius_m: float) -> None:
+        """In the air: hold, upload a new mission (verified as :meth:`upload` does) and fly it
+        from its first waypoint.
+
+        The hold comes first so the vehicle does not fly on toward the old mission's next item
+        during the transfer (ArduPilot keeps executing the current command of a mission
+        replaced in AUTO; QGroundControl pauses for the same reason). An upload resets the
+        current item (PX4: to seq 0; ArduPilot: to seq 1, the takeoff item, which is skipped
+        here by setting seq 2 current). Mission mode is then entered again, retried while PX4
+        refuses it as it checks the new mission."""
+        pause = (self.mission_raw.pause_mission if self.autopilot is Autopilot.ARDUPILOT
+                 else self.mission.pause_mission)
+        await self._call("mission pause", pause())
+        await self.upload(waypoints, home, speed_m_s, acceptance_radius_m)
+        if self.autopilot is Autopilot.ARDUPILOT:
+            await self._call("set current mission item",
+                             self.mission_raw.set_current_mission_item(self._raw_offset))
+        await self._start_mission()
+
+    async def _start_mission(self) -> None:
         start = self.mission_raw.start_mission if self.autopilot is Autopilot.ARDUPILOT else (
             self.mission.start_mission)
         for attempt in range(1, START_ATTEMPTS + 1):

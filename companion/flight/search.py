@@ -1,0 +1,168 @@
+"""The flight side of the search: which waypoints the vehicle is asked to fly, and when to change.
+
+A :class:`Segment` is the list of waypoints the vehicle flies now (the uploaded mission in
+mission control, the gotos in guided control). :class:`SearchPlan` starts with the whole
+lawnmower and, in active search, follows the rules of :mod:`companion.search.active` after each
+measurement: it may return a new segment (the pattern, or the rest of the lawnmower after a
+fallback) with the event to log. Positions are local ENU metres about the mission origin.
+
+Field-log waypoint indices: lawnmower waypoints keep 0..N-1, pattern waypoints are N..N+K-1,
+so every index names one planned point. ``flight_distance_m`` is the length of the planned
+sequence actually taken (lawnmower prefix, transit, pattern, transit, lawnmower rest), metres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from companion.flight.localizer import LiveEstimate
+from companion.geo import GeoOrigin, enu_to_wgs84
+from companion.localization.area import AreaBox
+from companion.search import ActiveSearch, Pattern, left_pattern, plan_pattern, should_replan
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(eq=False)
+class Segment:
+    """Waypoints to fly in order: their field-log ``indices``, ``enu_m`` (M, 3) and the planned
+    ``distance_m`` (M,) along the whole sequence flown so far. ``since_s`` (monotonic seconds):
+    positions recorded before it cannot be this segment's arrivals. ``announced``: arrivals
+    queued so far. ``synced``: the vehicle's mission progress describes this segment (false
+    between a mid-flight upload and the first progress report of the new mission)."""
+
+    indices: list[int]
+    enu_m: FloatArray
+    distance_m: FloatArray
+    since_s: float
+    announced: int = 0
+    synced: bool = True
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+
+def segment(indices: list[int], enu_m: FloatArray, from_enu_m: FloatArray | None,
+            from_distance_m: float, since_s: float, synced: bool = True) -> Segment:
+    """A segment whose planned distance continues from ``from_enu_m`` (None: it is the start)."""
+    points = enu_m if from_enu_m is None else np.vstack([from_enu_m[None, :], enu_m])
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    distance = np.concatenate([[0.0], np.cumsum(steps)]) if from_enu_m is None else np.cumsum(
+        steps)
+    return Segment(indices=indices, enu_m=enu_m, distance_m=from_distance_m + distance,
+                   since_s=since_s, synced=synced)
+
+
+@dataclass(frozen=True)
+class Change:
+    """A new segment to fly and the event that explains it."""
+
+    segment: Segment
+    event: str
+    detail: dict[str, Any]
+    console: str
+
+
+class SearchPlan:
+    """The state machine of one flight: survey, then (active search) pattern, maybe fallback.
+
+    ``params`` None is the plain lawnmower: no change ever.
+    """
+
+    def __init__(self, lawnmower_enu_m: FloatArray, params: ActiveSearch | None, area: AreaBox,
+                 altitude_m: float, home_enu_m: FloatArray, geofence_m: float,
+                 origin: GeoOrigin, now_s: float) -> None:
+        self.lawnmower_enu_m = lawnmower_enu_m
+        self.params, self.area, self.altitude_m = params, area, altitude_m
+        self.home_enu_m, self.geofence_m, self.origin = home_enu_m, geofence_m, origin
+        self.phase = "survey"
+        self.pattern: Pattern | None = None
+        self._trigger_index = -1  # the lawnmower waypoint of the re-plan
+        self.segment = segment(list(range(len(lawnmower_enu_m))), lawnmower_enu_m, None, 0.0,
+                               now_s)
+
+    @property
+    def planned_waypoints(self) -> int:
+        """Field-log waypoint indices in use: N, or N + K once a pattern is planned."""
+        extra = 0 if self.pattern is None else len(self.pattern.waypoints_enu_m)
+        return len(self.lawnmower_enu_m) + extra
+
+    def after_measurement(self, position: int, primary: LiveEstimate, measurement_index: int,
+                          now_s: float) -> Change | None:
+        """Apply the rules after the measurement at ``position`` of the current segment."""
+        if self.params is None:
+            return None
+        estimate = primary.step.estimate_enu_m
+        index = self.segment.indices[position]
+        distance = float(self.segment.distance_m[position])
+        here = self.segment.enu_m[position]
+        if self.phase == "survey":
+            if not bool(should_replan(primary.predicted_error_m, self.params,
+                                      estimate_enu_m=estimate, area=self.area)):
+                return None
+            return self._replan(position, estimate, primary, measurement_index, now_s)
+        if self.phase == "pattern" and self.pattern is not None and bool(
+                left_pattern(estimate, self.pattern, self.area, self.params)):
+            self.phase = "fallback"
+            rest = list(range(self._trigger_index + 1, len(self.lawnmower_enu_m)))
+            new = segment(rest, self.lawnmower_enu_m[rest], here, distance, now_s, synced=False)
+            gap = float(np.hypot(*(estimate[:2] - self.pattern.centre_enu_m[:2])))
+            detail = {"measurement_index": measurement_index, "waypoint_index": index,
+                      "estimate_enu_m": _floats(estimate), "distance_from_centre_m": gap,
+                      "inside_area": bool(self.area.contains(estimate)),
+                      "resume_waypoint_index": rest[0] if rest else None,
+                      "waypoints_left": len(rest), "flight_distance_m": distance}
+            line = (f"search: estimate left the pattern ({gap:.0f} m from its centre); "
+                    f"flying the rest of the lawnmower ({len(rest)} waypoints)")
+            return Change(new, "search_fallback", detail, line)
+        return None
+
+    def _replan(self, position: int, estimate: FloatArray, primary: LiveEstimate,
+                measurement_index: int, now_s: float) -> Change:
+        assert self.params is not None
+        covariance = (np.full((2, 2), np.nan) if primary.covariance_m2 is None
+                      else primary.covariance_m2)
+        here = self.segment.enu_m[position]
+        pattern = plan_pattern(estimate, covariance, here, self.altitude_m, self.area,
+                               self.params, self.home_enu_m, self.geofence_m)
+        self.pattern, self.phase = pattern, "pattern"
+        self._trigger_index = self.segment.indices[position]
+        distance = float(self.segment.distance_m[position])
+        first = len(self.lawnmower_enu_m)
+        wp = pattern.waypoints_enu_m
+        indices = list(range(first, first + len(wp)))
+        new = segment(indices, wp, here, distance, now_s, synced=False)
+        geo = enu_to_wgs84(np.column_stack([wp[:, :2], np.zeros(len(wp))]), self.origin)
+        detail = {
+            "measurement_index": measurement_index, "waypoint_index": self._trigger_index,
+            "predicted_error_m": primary.predicted_error_m,
+            "trigger_error_m": self.params.trigger_error_m,
+            "estimate_enu_m": _floats(estimate),
+            "covariance_m2": [_floats(row) for row in covariance],
+            "axes_enu": [_floats(a) for a in pattern.axes_enu],
+            "sigmas_m": _floats(pattern.sigmas_m), "half_legs_m": _floats(pattern.half_legs_m),
+            "first_waypoint_index": first,
+            "waypoints_enu_m": [_floats(p) for p in wp],
+            "waypoints_wgs84": [[float(g[0]), float(g[1]), self.altitude_m] for g in geo],
+            "flight_distance_m": distance,
+            "pattern_length_m": float(new.distance_m[-1] - distance),
+        }
+        line = (f"search: re-planned at wp {self._trigger_index + 1} (crlb "
+                f"{primary.predicted_error_m:.1f} m < {self.params.trigger_error_m:g} m): "
+                f"{len(wp)} waypoints around ({estimate[0]:.1f}, {estimate[1]:.1f}), half-legs "
+                f"{pattern.half_legs_m[0]:.0f} and {pattern.half_legs_m[1]:.0f} m")
+        return Change(new, "search_replanned", detail, line)
+
+    def change(self, new: Segment) -> None:
+        """Fly ``new`` from now on."""
+        self.segment = new
+
+
+def _floats(values: npt.ArrayLike) -> list[float | None]:
+    """A JSON-ready list: floats, None where not finite."""
+    return [float(v) if math.isfinite(v) else None for v in np.asarray(values, dtype=float)]
