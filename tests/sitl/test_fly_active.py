@@ -1,0 +1,209 @@
+"""`companion fly --search active` against sitl_stub through the real MAVSDK library: the
+re-plan mid-flight (mission upload in the air on PX4 and ArduPilot, gotos in guided control),
+the fallback when the emitter moves, and `companion analyze` on the log."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_companion_fly import fly_stub, paper_mission
+
+from companion.analysis.pipeline import analyze_logs
+from companion.config import Mission
+from companion.errors import ConfigError
+from companion.fieldlog import FieldLog, read_field_log
+from companion.flight.runner import FlightOptions, fly, radio_for
+from companion.geo import GeoOrigin, enu_to_wgs84
+from companion.localization.area import AreaBox
+from companion.mission import area_corners_enu_m, parallel_track_enu_m
+from companion.radio import RadioReading
+from companion.radio.driver import RadioContext
+from companion.radio.simulated import SimulatedRadio
+
+pytestmark = pytest.mark.sitl
+
+LAWNMOWER = 121
+PATTERN = 10  # 2 legs x search.leg_points (5)
+
+
+def active_mission(**overrides: object) -> Mission:
+    return paper_mission(**{"search.mode": "active", **overrides})
+
+
+def planned_path(log: FieldLog, mission: Mission) -> np.ndarray:
+    """The ENU point (x, y) of every measured waypoint index, from the plan and the re-plan."""
+    lawnmower = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
+    replan = next(e for e in log.events if e.name == "search_replanned")
+    points = {i: lawnmower[i, :2] for i in range(LAWNMOWER)}
+    first = replan.detail["first_waypoint_index"]
+    for k, p in enumerate(replan.detail["waypoints_enu_m"]):
+        points[first + k] = np.array(p[:2])
+    return np.array([points[m.waypoint_index] for m in log.measurements])
+
+
+def check_active_log(log: FieldLog, mission: Mission) -> dict:
+    """What every completed active flight must show; returns the re-plan's detail."""
+    assert log.damaged_lines == 0
+    replans = [e for e in log.events if e.name == "search_replanned"]
+    assert len(replans) == 1
+    detail = replans[0].detail
+    trigger = detail["waypoint_index"]
+    assert detail["predicted_error_m"] < detail["trigger_error_m"] == 30.0
+    assert detail["first_waypoint_index"] == LAWNMOWER
+    # inside the survey area, WGS84 matching ENU
+    area = AreaBox.from_corners(area_corners_enu_m(mission.survey.area()))
+    enu = np.array(detail["waypoints_enu_m"])
+    assert enu.shape == (PATTERN, 3)
+    assert np.all(area.contains(enu, margin_m=1e-6))
+    origin = GeoOrigin(**log.header["origin"])
+    geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(len(enu))]), origin)
+    np.testing.assert_allclose(np.array(detail["waypoints_wgs84"])[:, :2], geo[:, :2],
+                               atol=1e-9)
+    # each measurement is at its waypoint; distance is the planned path flown
+    indices = [m.waypoint_index for m in log.measurements]
+    assert indices[: trigger + 1] == list(range(trigger + 1))
+    assert indices[trigger + 1: trigger + 1 + PATTERN] == list(
+        range(LAWNMOWER, LAWNMOWER + PATTERN))
+    path = planned_path(log, mission)
+    measured = np.array([[m.east_m, m.north_m] for m in log.measurements])
+    assert np.max(np.hypot(*(measured - path).T)) <= mission.flight.acceptance_radius_m + 1.0
+    expected = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    np.testing.assert_allclose([m.flight_distance_m for m in log.measurements], expected,
+                               atol=1e-6)
+    assert detail["flight_distance_m"] == pytest.approx(expected[trigger])
+    return detail
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_active_search_in_mission_control(tmp_path: Path, autopilot: str) -> None:
+    mission = active_mission()
+    lines: list[str] = []
+    log_path = tmp_path / "flight.jsonl"
+    # PX4 refuses Mission mode for 2 s after each upload while it checks the mission;
+    # ArduPilot streams nothing until asked
+    extra = ("--mission-check-s", "2") if autopilot == "px4" else ("--quiet-streams",)
+    summary = await fly_stub(mission, log_path, console=lines.append,
+                             stub={"autopilot": autopilot, "extra_args": extra})
+    log = read_field_log(log_path)
+    detail = check_active_log(log, mission)
+    trigger = detail["waypoint_index"]
+    # the pattern finishes the search: no lawnmower waypoint after the trigger is measured
+    assert len(log.measurements) == trigger + 1 + PATTERN < LAWNMOWER
+    assert summary.measurements == len(log.measurements)
+    lawnmower = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
+    full_length = float(np.sum(np.hypot(*np.diff(lawnmower[:, :2], axis=0).T)))
+    assert log.measurements[-1].flight_distance_m < full_length / 2
+    names = [e.name for e in log.events]
+    assert names.count("uploaded") == 2
+    assert names.count("mission_started") == 2
+    assert names[-2:] == ["survey_complete", "return_to_launch"]
+    assert log.events[-2].detail["search"] == "pattern"
+    assert "search_fallback" not in names
+    # near the simulated target at the end
+    final = next(e for e in reversed(log.estimates) if e.primary)
+    assert final.true_error_m < mission.localization.threshold_m
+    # the console: one line for the re-plan, numbering on past the lawnmower
+    assert sum(line.startswith("search: re-planned") for line in lines) == 1
+    assert lines[-1].startswith(f"wp  {LAWNMOWER + PATTERN}/{LAWNMOWER + PATTERN}")
+    if autopilot == "px4":
+        # companion analyze reads it: every measurement, pattern included, replayed
+        result = analyze_logs([log_path], tmp_path / "analyze")
+        assert not result.problems
+        primary = next(r for r in result.rows if (r.strategy, r.reference) == ("CUM", "DRL"))
+        assert primary.final_error_m == pytest.approx(final.true_error_m, abs=1e-6)
+        assert (tmp_path / "analyze" / "report.html").exists()
+
+
+async def test_active_search_in_guided_control(tmp_path: Path) -> None:
+    mission = active_mission()
+    log_path = tmp_path / "flight.jsonl"
+    await fly_stub(mission, log_path, control="guided")
+    log = read_field_log(log_path)
+    detail = check_active_log(log, mission)
+    assert len(log.measurements) == detail["waypoint_index"] + 1 + PATTERN
+    names = [e.name for e in log.events]
+    assert "uploaded" not in names
+    assert names[-2:] == ["survey_complete", "return_to_launch"]
+
+
+class MovedEmitter:
+    """The simulated radio with an emitter that is moved to ``moved_to_enu_m`` by
+    :meth:`move` (the shadowing stream goes on unchanged): as if someone carried the beacon
+    away while the UAV re-planned around it."""
+
+    knows_truth = False  # the truth changes, so no error against it is logged
+
+    def __init__(self, mission: Mission, moved_to_enu_m: tuple[float, float, float]) -> None:
+        channel = mission.radio.channel()
+        seed = mission.simulation.seed
+        self._here = SimulatedRadio(RadioContext(
+            channel=channel, target_enu_m=mission.radio.simulated_target_enu_m, seed=seed))
+        self._there = SimulatedRadio(RadioContext(channel=channel, target_enu_m=moved_to_enu_m,
+                                                  seed=seed))
+        self.moved_at_read: int | None = None
+        self.reads = 0
+
+    def move(self) -> None:
+        if self.moved_at_read is None:
+            self.moved_at_read = self.reads
+
+    async def read(self, position_enu_m: tuple[float, float, float], samples: int,
+                   dwell_s: float) -> RadioReading:
+        self.reads += 1
+        # both draw, so the shadowing of the k-th reading is the same wherever the emitter is
+        here = await self._here.read(position_enu_m, samples, dwell_s)
+        there = await self._there.read(position_enu_m, samples, dwell_s)
+        return here if self.moved_at_read is None else there
+
+    async def close(self) -> None:
+        await self._here.close()
+        await self._there.close()
+
+
+async def test_the_estimate_leaving_the_pattern_falls_back_to_the_lawnmower(
+        tmp_path: Path) -> None:
+    mission = active_mission()
+    radio = MovedEmitter(mission, (280.0, 20.0, 0.0))
+    log_path = tmp_path / "flight.jsonl"
+
+    def console(line: str) -> None:
+        if line.startswith("search: re-planned"):
+            radio.move()
+
+    await fly_stub(mission, log_path, console=console, radio=radio)
+    log = read_field_log(log_path)
+    assert log.damaged_lines == 0
+    names = [e.name for e in log.events]
+    assert names.count("search_replanned") == 1
+    assert names.count("search_fallback") == 1
+    replan = next(e for e in log.events if e.name == "search_replanned").detail
+    fallback = next(e for e in log.events if e.name == "search_fallback").detail
+    trigger = replan["waypoint_index"]
+    assert fallback["resume_waypoint_index"] == trigger + 1
+    assert fallback["distance_from_centre_m"] > 0
+    indices = [m.waypoint_index for m in log.measurements]
+    k = indices.index(fallback["waypoint_index"])
+    # lawnmower up to the trigger, part of the pattern, then the rest of the lawnmower
+    assert indices[: trigger + 1] == list(range(trigger + 1))
+    assert all(LAWNMOWER <= i < LAWNMOWER + PATTERN for i in indices[trigger + 1: k + 1])
+    assert indices[k + 1:] == list(range(trigger + 1, LAWNMOWER))
+    # the distance runs on along the planned path: back from the pattern to the lawnmower
+    path = planned_path(log, mission)
+    distances = [m.flight_distance_m for m in log.measurements]
+    np.testing.assert_allclose(distances, np.concatenate(
+        [[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))]), atol=1e-6)
+    assert fallback["flight_distance_m"] == pytest.approx(distances[k])
+    assert names.count("uploaded") == 3
+    assert names[-2:] == ["survey_complete", "return_to_launch"]
+    assert log.events[-2].detail["search"] == "fallback"
+
+
+async def test_active_search_needs_a_control_that_can_replan(tmp_path: Path) -> None:
+    mission = active_mission()
+    options = FlightOptions(url="udpin://127.0.0.1:1", log_path=tmp_path / "f.jsonl",
+                            strategy="CUM", reference="DRL", control="observe")
+    with pytest.raises(ConfigError, match=r"^search\.mode: active search re-plans"):
+        await fly(mission, options, radio=radio_for(mission))
+    assert not (tmp_path / "f.jsonl").exists()
