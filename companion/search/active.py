@@ -8,16 +8,24 @@ The rules (the same in ``companion fly`` and ``companion simulate``):
 1. **Survey.** Fly the lawnmower and measure at each of its waypoints. After each survey
    measurement, if no re-plan has happened yet and :func:`should_replan` holds for the primary
    estimate's predicted error (the CRLB of the anchors its fix used, at the fix) and the
-   estimate lies inside the survey area, plan with :func:`plan_pattern` from the position of
-   that measurement, around the primary estimate, with the CRLB covariance of the same anchors
-   at the estimate (``covariance_bound_m2(fisher_information(anchors, estimate, exponent,
-   sigma_db))``). At most one re-plan per flight.
+   estimate lies inside the survey area, plan with :func:`plan_pattern` from that
+   measurement's waypoint (its planned position), around the primary estimate, with the CRLB
+   covariance of the same anchors at the estimate (``covariance_bound_m2(fisher_information(
+   anchors, estimate, exponent, sigma_db))``; zeros without shadowing). A held fix uses the
+   predicted error and covariance of the fix it holds. At most one re-plan per flight;
+   lawnmower waypoints after the trigger are not measured (a flight drops arrivals the
+   vehicle made while the new plan was being sent).
 2. **Pattern.** Fly the pattern's ``2 * leg_points`` waypoints in order, measuring at each; the
    localizer keeps every anchor (lawnmower prefix + pattern). After each pattern measurement, if
-   :func:`left_pattern` holds for the primary estimate, fall back. The search ends when the
-   last pattern waypoint has been measured.
+   :func:`left_pattern` holds for the primary estimate, fall back. The search ends at the
+   last pattern waypoint (measured, unless its reading failed).
 3. **Fallback.** Fly the rest of the lawnmower, from the first lawnmower waypoint not yet flown
    to its end, measuring at each; no second re-plan. The search ends with the lawnmower.
+
+The flight distance of a measurement is the length of the planned sequence up to its waypoint:
+lawnmower 0..trigger, straight to the first pattern waypoint, along the pattern, and after a
+fallback straight from the last pattern waypoint measured to the lawnmower waypoint after the
+trigger and on to the end.
 
 Why the legs have these sizes: the Fisher information of one anchor about the horizontal target
 position is proportional to r^2 / (r^2 + h^2)^2 (r the horizontal offset, h the height above the
