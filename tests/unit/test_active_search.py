@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -12,6 +16,7 @@ from companion.mission import SurveyArea, area_corners_enu_m
 from companion.search import ActiveSearch, left_pattern, plan_pattern, should_replan
 
 ALT = 20.0
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _box(heading_deg: float = 90.0, width_m: float = 300.0, height_m: float = 300.0) -> AreaBox:
@@ -238,3 +243,14 @@ def test_mission_search_section() -> None:
         parse_mission({"origin": origin, "search": {"leg_points": 1}})
     with pytest.raises(ConfigError, match=r"^search\.mode: must be one of"):
         parse_mission({"origin": origin, "search": {"mode": "spiral"}})
+
+
+def test_fly_refuses_active_search_in_observe_control(tmp_path: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "missions/paper.yaml",
+                        "--search", "active", "--control", "observe",
+                        "--log", str(tmp_path / "f.jsonl")],
+                       cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.strip() == ("ConfigError: search.mode: active search re-plans the flight, "
+                                "which observe control cannot; use --control mission or guided")
+    assert not (tmp_path / "f.jsonl").exists()
