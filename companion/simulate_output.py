@@ -30,6 +30,7 @@ PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("LLS-FML, FMLM", ("FML", "FMLM")),
     ("LLS-CHLM", ("CHLM",)),
     ("LLS-CLS", ("CLS",)),
+    ("WLLS, ML, ML-PL0, HYBRID", ("WLLS", "ML", "ML-PL0", "HYBRID")),
 )
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
@@ -22,6 +23,8 @@ from companion.errors import ConfigError
 from companion.localization import REFERENCES, STRATEGIES
 from companion.localization.metrics import FloatArray
 
+STRATEGY_COLOURS = colormaps["tab20"]
+"""One colour per registered strategy (up to 20)."""
 ELLIPSE_SIGMAS = 2.0
 """Uncertainty ellipses are drawn at two standard deviations of the CRLB covariance."""
 
@@ -39,7 +42,7 @@ def error_figure(replay: Replay) -> Figure:
                 continue
             curve, source = error_curve(replay, track)
             ax.plot(replay.flight_distance_m, curve, label=track.strategy, linewidth=1.2,
-                    color=f"C{list(STRATEGIES).index(track.strategy) % 10}")
+                    color=STRATEGY_COLOURS(list(STRATEGIES).index(track.strategy) % 20))
         ax.axhline(theta, color="black", linestyle="--", linewidth=0.8, label="theta")
         ax.set_yscale("log")
         ax.set_title(f"{reference}")

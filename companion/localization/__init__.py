@@ -1,9 +1,11 @@
-"""The localization core: LLS (eqs. 4-8), reference rules, the paper's strategies, metrics.
+"""The localization core: LLS (eqs. 4-8), reference rules, the paper's strategies, the
+estimators beyond them (WLLS, ML, ML-PL0, HYBRID), metrics and the CRLB.
 
 It imports nothing from the rest of the companion, nor mavsdk or matplotlib, so it can be reused
 on its own.
 """
 
+from companion.localization import estimators as estimators  # registers WLLS, ML, ...
 from companion.localization.lls import BatchFix, NoFix, SolverOptions, locate_set
 from companion.localization.reference import REFERENCES, Reference
 from companion.localization.strategies import (

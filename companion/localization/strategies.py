@@ -85,8 +85,13 @@ class Strategy(ABC):
     set_size: ClassVar[int | None] = 3
     """Anchors in every set, or None when it varies."""
 
-    def start(self, batch_shape: tuple[int, ...], options: SolverOptions) -> None:  # noqa: B027
-        """Reset any state before a new flight (``batch_shape`` of the ranges, without n)."""
+    uses_reference: ClassVar[bool] = True
+    """False when the estimate does not depend on the linearisation reference (SRL = DRL)."""
+
+    def start(self, batch_shape: tuple[int, ...], options: SolverOptions,  # noqa: B027
+              target_up_m: FloatArray) -> None:
+        """Reset any state before a new flight (``batch_shape`` of the ranges, without n;
+        ``target_up_m`` the known target altitude, broadcast to it)."""
 
     @abstractmethod
     def select(self, history: History, solve: SetSolver) -> Selection | None:
@@ -118,7 +123,8 @@ class _Consecutive(Strategy):
 
     gap: ClassVar[int]
 
-    def start(self, batch_shape: tuple[int, ...], options: SolverOptions) -> None:
+    def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
+              target_up_m: FloatArray) -> None:
         self._previous: tuple[BatchFix, FloatArray] | None = None
 
     def select(self, history: History, solve: SetSolver) -> Selection | None:
@@ -218,7 +224,8 @@ class Chlm(Strategy):
     set_size = None
     max_vertices: ClassVar[int] = 5
 
-    def start(self, batch_shape: tuple[int, ...], options: SolverOptions) -> None:
+    def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
+              target_up_m: FloatArray) -> None:
         self._candidates = np.zeros(0, dtype=np.int64)
         self._min_spread_m = options.min_anchor_spread_m
 
@@ -245,7 +252,8 @@ class Cls(Strategy):
 
     name = "CLS"
 
-    def start(self, batch_shape: tuple[int, ...], options: SolverOptions) -> None:
+    def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
+              target_up_m: FloatArray) -> None:
         self._closest = np.full((3, *batch_shape), -1, dtype=np.int64)
         self._ranges = np.full((3, *batch_shape), np.inf)
 

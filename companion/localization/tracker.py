@@ -58,7 +58,7 @@ class Tracker:
         self.options = options
         self.batch_shape = batch_shape
         self.target_up_m = np.broadcast_to(np.asarray(target_up_m, dtype=float), batch_shape)
-        strategy.start(batch_shape, options)
+        strategy.start(batch_shape, options, self.target_up_m)
         self._estimate = np.full((*batch_shape, 3), np.nan)
         self._n = 0
         self._sums = RunningSums(batch_shape, self.target_up_m)
@@ -126,8 +126,11 @@ def reference_matters(strategy: Strategy, options: SolverOptions) -> bool:
     """Whether SRL and DRL can give different estimates for ``strategy``.
 
     Three anchors make the horizontal system exactly determined: every reference gives the same
-    solution. Only larger sets, and the min-norm fallback (taken about the reference), differ.
+    solution. Only larger sets, and the min-norm fallback (taken about the reference), differ;
+    estimators without a reference row (WLLS, ML) never do.
     """
+    if not strategy.uses_reference:
+        return False
     return strategy.set_size != 3 or options.degenerate != "no_fix"
 
 

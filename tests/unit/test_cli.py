@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from companion.localization import STRATEGIES
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -27,14 +29,14 @@ def test_simulate_writes_summary_curves_and_figures(tmp_path: Path) -> None:
     with (out / "summary.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert {r["targets"] for r in rows} == {"fixed", "grid"}
-    assert len(rows) == 2 * 8 * 2
+    assert len(rows) == 2 * len(STRATEGIES) * 2
     assert set(rows[0]) >= {"strategy", "reference", "long_term_rmse_m", "long_term_var_m2",
                             "flight_distance_m", "reliability", "no_fix_fraction", "crlb_m",
                             "crlb_flight_distance_m"}
     assert "flight-distance limit" in r.stdout
     with (out / "rmse_curves.csv").open() as f:
         curves = list(csv.DictReader(f))
-    assert len(curves) == 2 * 8 * 2 * 121
+    assert len(curves) == 2 * len(STRATEGIES) * 2 * 121
     for name in ("fig4_fixed_target_srl_vs_drl.png", "fig5_grid_rmse.png",
                  "fig6_long_term_rmse_cdf.png"):
         assert (out / name).stat().st_size > 10_000

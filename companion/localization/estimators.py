@@ -1,0 +1,185 @@
+"""Estimators beyond the paper's LLS strategies, registered beside them (issue 7).
+
+* ``WLLS``: weighted LLS over every anchor so far (:mod:`companion.localization.wlls`), rows
+  weighted by the inverse variance of a squared range under log-normal shadowing.
+* ``ML``: maximum likelihood on the dB-domain model (:mod:`companion.localization.ml`), started
+  from the better (by likelihood) of the WLLS fix and the previous ML estimate.
+* ``ML-PL0``: the same with the transmit power (PL0) unknown and estimated jointly; no fix
+  while the anchors lie on one line (there range scale and cross-track distance trade off).
+* ``HYBRID``: per waypoint, the candidate (ML, WLLS, CLS, CHLM) with the smallest predicted
+  error: the CRLB of the candidate's anchors at the candidate's own estimate.
+
+With ``SolverOptions.area`` (the survey area) they resolve a straight row of anchors to the side
+inside the area and keep every estimate inside it. None depends on the SRL/DRL reference.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+import numpy.typing as npt
+
+from companion.localization.bounds import crlb_m
+from companion.localization.lls import BatchFix, NoFix, SolverOptions
+from companion.localization.ml import log_cost, refine_ml
+from companion.localization.strategies import (
+    History,
+    Selection,
+    SetSolver,
+    Strategy,
+    make_strategy,
+    register,
+)
+from companion.localization.wlls import WeightedSums, straight_row_fix
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class _EveryAnchor(Strategy):
+    """Base of the estimators that use every anchor so far, with the WLLS running sums."""
+
+    set_size = None
+    uses_reference = False
+
+    def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
+              target_up_m: FloatArray) -> None:
+        self._options, self._target_up_m = options, target_up_m
+        self._sums = WeightedSums(batch_shape, target_up_m)
+
+    def weighted_fix(self, history: History) -> BatchFix:
+        """Take in the newest anchor; the WLLS fix, or the straight-row fix while collinear."""
+        self._sums.add(history.positions_enu_m[-1], history.ranges_m[..., -1])
+        fix = self._sums.locate(self._options)
+        collinear = fix.no_fix == NoFix.COLLINEAR
+        if self._options.area is None or not collinear.any():
+            return fix
+        row = straight_row_fix(history.positions_enu_m, history.ranges_m, self._target_up_m,
+                               self._options)
+        return BatchFix(np.where(collinear[..., None], row.position_enu_m, fix.position_enu_m),
+                        np.where(collinear, row.no_fix, fix.no_fix), fix.spread_m)
+
+
+@register
+class Wlls(_EveryAnchor):
+    """WLLS: weighted LLS over every anchor so far (running sums, O(1) per anchor)."""
+
+    name = "WLLS"
+
+    def select(self, history: History, solve: SetSolver) -> Selection | None:
+        fix = self.weighted_fix(history)
+        return Selection(None, fix) if history.n >= 3 else None
+
+
+@register
+class MaximumLikelihood(_EveryAnchor):
+    """ML: dB-domain maximum likelihood over every anchor so far, PL0 known."""
+
+    name = "ML"
+    unknown_pl0: ClassVar[bool] = False
+
+    def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
+              target_up_m: FloatArray) -> None:
+        super().start(batch_shape, options, target_up_m)
+        self._previous = np.full((*batch_shape, 3), np.nan)
+        self.log_bias = np.zeros(batch_shape)
+        """The fitted log range bias c of the newest estimate (see ``ml.pl0_correction_db``)."""
+
+    def select(self, history: History, solve: SetSolver) -> Selection | None:
+        start = self.weighted_fix(history)
+        if history.n < 3:
+            return None
+        fit = refine_ml(history.positions_enu_m, history.ranges_m,
+                        (self._previous, start.position_enu_m), self._target_up_m,
+                        area=self._options.area, unknown_pl0=self.unknown_pl0)
+        no_fix = fit.no_fix
+        # without a start (WLLS has none, nor an earlier ML estimate) WLLS's reason stands
+        no_fix = np.where((no_fix == NoFix.TOO_FEW_ANCHORS) & ~start.ok, start.no_fix, no_fix)
+        if self.unknown_pl0:
+            # along a straight row, range scale and cross-track distance trade off almost
+            # exactly: the likelihood is too flat to report a fix
+            no_fix = np.where(start.spread_m < self._options.min_anchor_spread_m,
+                              NoFix.COLLINEAR, no_fix)
+        ok = no_fix == NoFix.FIX
+        position = np.where(ok[..., None], fit.position_enu_m, np.nan)
+        self._previous = np.where(ok[..., None], position, self._previous)
+        self.log_bias = fit.log_bias
+        return Selection(None, BatchFix(position, no_fix.astype(np.int64), start.spread_m))
+
+
+@register
+class MaximumLikelihoodUnknownPl0(MaximumLikelihood):
+    """ML-PL0: dB-domain maximum likelihood with the transmit power estimated jointly."""
+
+    name = "ML-PL0"
+    unknown_pl0 = True
+
+
+@register
+class Hybrid(Strategy):
+    """HYBRID: per waypoint, the candidate with the smallest predicted error.
+
+    A candidate's predicted error is the CRLB of its anchors at its estimate (what the flight
+    reports), inflated by sqrt(L_c / L_min), where L_c is the negative log-likelihood of *every*
+    measurement at the candidate's estimate and L_min the smallest over the candidates. The CRLB
+    alone favours a wrong estimate that happens to sit close to its anchors; the likelihood
+    term charges it for contradicting the other readings. Both factors share the unknown scale
+    (10 alpha / sigma ln 10), so the choice needs neither alpha nor sigma. In a live flight
+    (batch shape ()) the selection names the chosen candidate's anchors; in a batch, every
+    anchor.
+    """
+
+    name = "HYBRID"
+    set_size = None
+    uses_reference = False
+    candidates: ClassVar[tuple[str, ...]] = ("ML", "WLLS", "CLS", "CHLM")
+
+    def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
+              target_up_m: FloatArray) -> None:
+        self._batch_shape = batch_shape
+        self._members = [make_strategy(name) for name in self.candidates]
+        for member in self._members:
+            member.start(batch_shape, options, target_up_m)
+        self.chosen = np.full(batch_shape, "")
+        """The candidate of the newest choice ("" while none has a fix)."""
+
+    def select(self, history: History, solve: SetSolver) -> Selection | None:
+        selections = [member.select(history, solve) for member in self._members]
+        if history.n < 3:
+            return None
+        fixes, bounds, costs, names = [], [], [], []
+        for name, selection in zip(self.candidates, selections, strict=True):
+            if selection is None:
+                continue
+            names.append(name)
+            fix = selection.fix if selection.fix is not None else solve(
+                _set_indices(selection))[0]
+            anchors = (history.positions_enu_m if selection.indices is None
+                       else history.positions_enu_m[selection.indices])
+            at = np.nan_to_num(fix.position_enu_m)
+            fixes.append((fix, selection))
+            bounds.append(np.where(fix.ok, crlb_m(anchors, at, 2.0, 1.0), np.inf))
+            costs.append(np.where(fix.ok, log_cost(history.positions_enu_m, history.ranges_m,
+                                                   fix.position_enu_m), np.inf))
+        cost = np.asarray(costs)
+        finite = np.isfinite(cost) & np.isfinite(bounds)
+        least = np.maximum(np.min(np.where(finite, cost, np.inf), axis=0), 1e-300)
+        least = np.where(np.isfinite(least), least, 1.0)
+        ratio = np.where(finite, cost, 0.0) / least
+        predicted = np.where(finite, np.where(finite, bounds, 1.0) * np.sqrt(ratio), np.inf)
+        best = np.argmin(predicted, axis=0)
+        any_fix = np.isfinite(np.min(predicted, axis=0))
+        self.chosen = np.where(any_fix, np.asarray(names)[best], "")
+        pick = np.where(any_fix, best, 0)
+        position = np.choose(pick[..., None], [f.position_enu_m for f, _ in fixes])
+        no_fix = np.choose(pick, [f.no_fix for f, _ in fixes])
+        spread = np.choose(pick, [f.spread_m for f, _ in fixes])
+        indices = fixes[int(pick)][1].indices if not self._batch_shape else None
+        return Selection(indices, BatchFix(position, no_fix, spread))
+
+
+def _set_indices(selection: Selection) -> npt.NDArray[np.int64]:
+    """The anchor set of a selection that names one (CLS, CHLM)."""
+    if selection.indices is None:
+        raise ValueError("a selection without a fix must name its anchors")
+    return selection.indices
