@@ -16,6 +16,7 @@ import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -37,6 +38,7 @@ FloatArray = npt.NDArray[np.float64]
 Key = tuple[str, Reference]
 
 TARGETS_PER_CHUNK = 8
+T = TypeVar("T")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -139,6 +141,26 @@ def target_chunks(n_targets: int) -> list[list[int]]:
             for i in range(0, n_targets, TARGETS_PER_CHUNK)]
 
 
+def run_chunks(work: Callable[[SimulationSpec, list[int]], T], spec: SimulationSpec,
+               chunks: list[list[int]], workers: int, merge: Callable[[list[int], T], None],
+               on_chunk: Callable[[int, int], None] | None = None) -> None:
+    """``merge(targets, work(spec, targets))`` for every chunk, in order, on ``workers``
+    spawned processes (in this one for a single worker or chunk); ``on_chunk(done, total)``."""
+    if workers <= 1 or len(chunks) == 1:
+        for i, targets in enumerate(chunks):
+            merge(targets, work(spec, targets))
+            if on_chunk:
+                on_chunk(i + 1, len(chunks))
+        return
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = [pool.submit(work, spec, targets) for targets in chunks]
+        for i, (targets, future) in enumerate(zip(chunks, futures, strict=True)):
+            merge(targets, future.result())
+            if on_chunk:
+                on_chunk(i + 1, len(chunks))
+
+
 def simulate(
     spec: SimulationSpec,
     workers: int = 1,
@@ -160,19 +182,7 @@ def simulate(
             estimates[k][targets] = part.estimates[k]
             no_fix[k] += part.no_fix[k]
 
-    if workers <= 1 or len(chunks) == 1:
-        for i, targets in enumerate(chunks):
-            merge(targets, _simulate_chunk(spec, targets))
-            if on_chunk:
-                on_chunk(i + 1, len(chunks))
-    else:
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = [pool.submit(_simulate_chunk, spec, targets) for targets in chunks]
-            for i, (targets, future) in enumerate(zip(chunks, futures, strict=True)):
-                merge(targets, future.result())
-                if on_chunk:
-                    on_chunk(i + 1, len(chunks))
+    run_chunks(_simulate_chunk, spec, chunks, workers, merge, on_chunk)
     steps = n_targets * spec.trials * max(n_wp - 2, 0)
     curves = {
         k: StrategyCurves(

@@ -119,12 +119,16 @@ class MaximumLikelihoodUnknownPl0(MaximumLikelihood):
 class Hybrid(Strategy):
     """HYBRID: per waypoint, the candidate with the smallest predicted error.
 
-    A candidate's predicted error is the CRLB of its anchors at its estimate (what the flight
-    reports), inflated by sqrt(L_c / L_min), where L_c is the negative log-likelihood of *every*
-    measurement at the candidate's estimate and L_min the smallest over the candidates. The CRLB
-    alone favours a wrong estimate that happens to sit close to its anchors; the likelihood
-    term charges it for contradicting the other readings. Both factors share the unknown scale
-    (10 alpha / sigma ln 10), so the choice needs neither alpha nor sigma. In a live flight
+    A candidate's predicted error is the CRLB of the candidate's own anchors, all evaluated at
+    one point, the likeliest candidate estimate, and inflated by sqrt(L_c / L_min), where L_c is
+    the negative log-likelihood of every measurement at the candidate's estimate and L_min the
+    smallest over the candidates. The common point matters: a bound taken at each candidate's
+    own estimate favours a wrong fix that happens to sit close to many anchors (the simulation
+    showed HYBRID far worse than ML that way). The likelihood term charges a candidate for
+    contradicting the readings it did not use. Both factors share the unknown scale
+    (10 alpha / sigma ln 10), so the choice needs neither alpha nor sigma. A subset never has
+    more information than every anchor, so HYBRID takes ML's estimate unless another candidate
+    explains the readings better (ML in a worse local optimum) or ML has no fix. In a live flight
     (batch shape ()) the selection names the chosen candidate's anchors; in a batch, every
     anchor.
     """
@@ -147,26 +151,29 @@ class Hybrid(Strategy):
         selections = [member.select(history, solve) for member in self._members]
         if history.n < 3:
             return None
-        fixes, bounds, costs, names = [], [], [], []
+        fixes, costs, names = [], [], []
         for name, selection in zip(self.candidates, selections, strict=True):
             if selection is None:
                 continue
             names.append(name)
             fix = selection.fix if selection.fix is not None else solve(
                 _set_indices(selection))[0]
-            anchors = (history.positions_enu_m if selection.indices is None
-                       else history.positions_enu_m[selection.indices])
-            at = np.nan_to_num(fix.position_enu_m)
             fixes.append((fix, selection))
-            bounds.append(np.where(fix.ok, crlb_m(anchors, at, 2.0, 1.0), np.inf))
             costs.append(np.where(fix.ok, log_cost(history.positions_enu_m, history.ranges_m,
                                                    fix.position_enu_m), np.inf))
-        cost = np.asarray(costs)
-        finite = np.isfinite(cost) & np.isfinite(bounds)
-        least = np.maximum(np.min(np.where(finite, cost, np.inf), axis=0), 1e-300)
-        least = np.where(np.isfinite(least), least, 1.0)
-        ratio = np.where(finite, cost, 0.0) / least
-        predicted = np.where(finite, np.where(finite, bounds, 1.0) * np.sqrt(ratio), np.inf)
+        cost = np.asarray(costs)  # (C, ...)
+        likeliest = np.argmin(cost, axis=0)
+        at = np.nan_to_num(np.choose(likeliest[..., None], [f.position_enu_m for f, _ in fixes]))
+        least = np.min(cost, axis=0)
+        least = np.where(np.isfinite(least), np.maximum(least, 1e-300), 1.0)
+        predicted = []
+        for (fix, selection), c in zip(fixes, cost, strict=True):
+            anchors = (history.positions_enu_m if selection.indices is None
+                       else history.positions_enu_m[selection.indices])
+            bound = crlb_m(anchors, at, 2.0, 1.0)
+            usable = fix.ok & np.isfinite(c) & np.isfinite(bound)
+            predicted.append(np.where(usable, np.where(usable, bound, 1.0) * np.sqrt(
+                np.where(usable, c, 0.0) / least), np.inf))
         best = np.argmin(predicted, axis=0)
         any_fix = np.isfinite(np.min(predicted, axis=0))
         self.chosen = np.where(any_fix, np.asarray(names)[best], "")
