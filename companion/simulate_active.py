@@ -69,8 +69,9 @@ class ActiveResult:
 def check_strategy(strategy: str) -> None:
     """The active-search simulation needs a per-trial estimator (ML or ML-PL0)."""
     if strategy not in ACTIVE_ESTIMATORS:
-        raise ConfigError("localization.strategy", f"the active-search simulation re-estimates "
-                          f"with ML on each trial's own path; set ML or ML-PL0, not {strategy}")
+        raise ConfigError("--primary (or localization.strategy)",
+                          f"the active-search simulation re-estimates with ML on each trial's "
+                          f"own path; set ML or ML-PL0, not {strategy}")
 
 
 def simulate_active(spec: SimulationSpec, setup: ActiveSetup, workers: int = 1,

@@ -12,8 +12,11 @@ import numpy as np
 
 from companion.config import Mission
 from companion.localization import REFERENCES, Reference
-from companion.mission import parallel_track_enu_m, target_grid_enu_m
+from companion.localization.area import AreaBox
+from companion.mission import area_corners_enu_m, parallel_track_enu_m, target_grid_enu_m
 from companion.simulate import SimulationResult, SimulationSpec, simulate, target_chunks
+from companion.simulate_active import ActiveResult, ActiveSetup, check_strategy, simulate_active
+from companion.simulate_active_output import format_active_table, write_active_csv
 from companion.simulate_output import (
     SummaryRow,
     format_table,
@@ -35,6 +38,8 @@ class SimulateJobResult:
     table: str
     files: list[Path]
     results: dict[str, SimulationResult]
+    active: dict[str, ActiveResult]
+    """The active-search results per experiment (empty unless ``search.mode`` is active)."""
 
 
 def experiments(mission: Mission, strategies: tuple[str, ...],
@@ -72,8 +77,11 @@ def run_simulate_job(
     workers: int = 1,
     on_chunk: Callable[[int, int], None] | None = None,
     figures: bool = True,
+    primary: str | None = None,
 ) -> SimulateJobResult:
-    """Run the mission's experiments and write every output into ``out_dir``."""
+    """Run the mission's experiments and write every output into ``out_dir``; with
+    ``search.mode: active`` also the active search, its primary estimator ``primary`` (default
+    ``localization.strategy``)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = experiments(mission, strategies, references)
     total = sum(len(target_chunks(len(s.targets_enu_m))) for s in specs.values())
@@ -86,6 +94,12 @@ def run_simulate_job(
             on_chunk(done, total)
 
     results = {label: simulate(spec, workers, progress) for label, spec in specs.items()}
+    active = None
+    if mission.search.mode == "active":
+        setup = active_setup(mission, primary or mission.localization.strategy)
+        total += sum(len(target_chunks(len(s.targets_enu_m))) for s in specs.values())
+        active = {label: (spec, simulate_active(spec, setup, workers, progress))
+                  for label, spec in specs.items()}
     loc = mission.localization
     rows = [row for label, result in results.items()
             for row in summarize(result, label, loc.threshold_m, loc.reliability_beta_m)]
@@ -94,4 +108,17 @@ def run_simulate_job(
     write_curves_csv(files[1], results)
     if figures:
         files += write_figures(out_dir, results, loc.threshold_m)
-    return SimulateJobResult(rows, format_table(rows, loc.threshold_m), files, results)
+    table = format_table(rows, loc.threshold_m)
+    if active is not None:
+        files.append(out_dir / "active_search.csv")
+        write_active_csv(files[-1], active)
+        table += "\n\n" + format_active_table(active, setup)
+    return SimulateJobResult(rows, table, files, results,
+                             {k: r for k, (_, r) in active.items()} if active else {})
+
+
+def active_setup(mission: Mission, strategy: str) -> ActiveSetup:
+    """The active search of ``mission`` with primary estimator ``strategy``."""
+    check_strategy(strategy)
+    area = AreaBox.from_corners(area_corners_enu_m(mission.survey.area()))
+    return ActiveSetup(mission.search.active(), strategy, area, mission.flight.altitude_m)

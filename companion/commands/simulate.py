@@ -27,6 +27,11 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--references", default="all", help="SRL, DRL or all")
     sim.add_argument("--degenerate", choices=["no_fix", "min_norm"],
                      help="collinear anchor sets: no fix (default) or paper-literal min-norm")
+    sim.add_argument("--search", choices=["lawnmower", "active"],
+                     help="also evaluate the active search (overrides search.mode; "
+                          "docs/search.md)")
+    sim.add_argument("--primary", help="the active search's estimator, ML or ML-PL0 "
+                                       "(default: localization.strategy)")
     sim.add_argument("--seed", type=int)
     sim.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                      help="worker processes (default: up to 2)")
@@ -48,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
             "radio.shadowing_sigma_db": args.sigma,
             "flight.altitude_m": args.altitude,
             "localization.degenerate": args.degenerate,
+            "search.mode": args.search,
         }.items() if value is not None
     }
     mission = with_overrides(load_mission(args.mission), overrides)
@@ -62,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
             bar.update(done - bar.n)
 
         job = run_simulate_job(mission, Path(args.out), strategies, references, args.workers,
-                               on_chunk, figures=not args.no_figures)
+                               on_chunk, figures=not args.no_figures, primary=args.primary)
     print(job.table)
     print("wrote " + ", ".join(str(p) for p in job.files))
     return 0
