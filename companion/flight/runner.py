@@ -308,9 +308,10 @@ class _Flight:
             seg, position, noticed_s = await self.arrivals.get()
             if seg is not self.plan.segment:
                 continue
+            seg.consumed += 1
             if await self.measure_at(seg, position):
                 self.summary.latencies_s.append(time.monotonic() - noticed_s)
-            if self.plan.segment is seg and position == len(seg) - 1:
+            if self.plan.segment is seg and seg.consumed == len(seg):
                 return
 
     async def measure_at(self, seg: Segment, position: int) -> bool:

@@ -33,14 +33,17 @@ class Segment:
     """Waypoints to fly in order: their field-log ``indices``, ``enu_m`` (M, 3) and the planned
     ``distance_m`` (M,) along the whole sequence flown so far. ``since_s`` (monotonic seconds):
     positions recorded before it cannot be this segment's arrivals. ``announced``: arrivals
-    queued so far. ``synced``: the vehicle's mission progress describes this segment (false
-    between a mid-flight upload and the first progress report of the new mission)."""
+    queued so far; ``consumed``: arrivals taken by the measurement loop (in observe control
+    they come in the pilot's order, so the last waypoint is not the end). ``synced``: the
+    vehicle's mission progress describes this segment (false between a mid-flight upload and
+    the first progress report of the new mission)."""
 
     indices: list[int]
     enu_m: FloatArray
     distance_m: FloatArray
     since_s: float
     announced: int = 0
+    consumed: int = 0
     synced: bool = True
 
     def __len__(self) -> int:
