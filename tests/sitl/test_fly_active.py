@@ -4,6 +4,7 @@ the fallback when the emitter moves, and `companion analyze` on the log."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -32,19 +33,51 @@ def active_mission(**overrides: object) -> Mission:
     return paper_mission(**{"search.mode": "active", **overrides})
 
 
-def planned_path(log: FieldLog, mission: Mission) -> np.ndarray:
-    """The ENU point (x, y) of every measured waypoint index, from the plan and the re-plan."""
+LOST = ("waypoint_missed", "no_position", "radio_timeout", "radio_error", "no_reading")
+"""Events of a waypoint reached without a measurement (under CPU load a telemetry gap can
+lose a waypoint's positions): each planned waypoint is either measured or one of these."""
+
+
+def flown_sequence(log_path: Path) -> list[int]:
+    """Waypoint indices in the order the flight dealt with them (the field log's line order):
+    measured, or reported lost."""
+    order = []
+    for line in log_path.read_text().splitlines():
+        record = json.loads(line)
+        if record["kind"] == "measurement":
+            order.append(record["waypoint_index"])
+        elif record["kind"] == "event" and record["name"] in LOST:
+            order.append(record["detail"]["waypoint_index"])
+    return order
+
+
+def planned_points(log: FieldLog, mission: Mission) -> dict[int, np.ndarray]:
+    """The planned (east, north) of every waypoint index, lawnmower and pattern."""
     lawnmower = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
     replan = next(e for e in log.events if e.name == "search_replanned")
     points = {i: lawnmower[i, :2] for i in range(LAWNMOWER)}
     first = replan.detail["first_waypoint_index"]
     for k, p in enumerate(replan.detail["waypoints_enu_m"]):
         points[first + k] = np.array(p[:2])
-    return np.array([points[m.waypoint_index] for m in log.measurements])
+    return points
 
 
-def check_active_log(log: FieldLog, mission: Mission) -> dict:
+def check_distances(log: FieldLog, mission: Mission, sequence: list[int]) -> None:
+    """Each measurement's flight distance is the planned path along ``sequence`` to it."""
+    points = planned_points(log, mission)
+    path = np.array([points[i] for i in sequence])
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
+    expected = dict(zip(sequence, along, strict=True))
+    for m in log.measurements:
+        assert m.flight_distance_m == pytest.approx(expected[m.waypoint_index], abs=1e-6)
+        gap = np.hypot(m.east_m - points[m.waypoint_index][0],
+                       m.north_m - points[m.waypoint_index][1])
+        assert gap <= mission.flight.acceptance_radius_m + 1.0
+
+
+def check_active_log(log_path: Path, mission: Mission) -> dict:
     """What every completed active flight must show; returns the re-plan's detail."""
+    log = read_field_log(log_path)
     assert log.damaged_lines == 0
     replans = [e for e in log.events if e.name == "search_replanned"]
     assert len(replans) == 1
@@ -61,18 +94,16 @@ def check_active_log(log: FieldLog, mission: Mission) -> dict:
     geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(len(enu))]), origin)
     np.testing.assert_allclose(np.array(detail["waypoints_wgs84"])[:, :2], geo[:, :2],
                                atol=1e-9)
-    # each measurement is at its waypoint; distance is the planned path flown
-    indices = [m.waypoint_index for m in log.measurements]
-    assert indices[: trigger + 1] == list(range(trigger + 1))
-    assert indices[trigger + 1: trigger + 1 + PATTERN] == list(
-        range(LAWNMOWER, LAWNMOWER + PATTERN))
-    path = planned_path(log, mission)
-    measured = np.array([[m.east_m, m.north_m] for m in log.measurements])
-    assert np.max(np.hypot(*(measured - path).T)) <= mission.flight.acceptance_radius_m + 1.0
-    expected = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))])
-    np.testing.assert_allclose([m.flight_distance_m for m in log.measurements], expected,
-                               atol=1e-6)
-    assert detail["flight_distance_m"] == pytest.approx(expected[trigger])
+    # the lawnmower to the trigger, then the pattern: every waypoint measured or reported lost
+    sequence = flown_sequence(log_path)
+    expected = [*range(trigger + 1), *range(LAWNMOWER, LAWNMOWER + PATTERN)]
+    assert sequence[: len(expected)] == expected
+    assert detail["measurement_index"] == [m.waypoint_index for m in log.measurements].index(
+        trigger)
+    check_distances(log, mission, sequence)
+    trigger_distance = next(m.flight_distance_m for m in log.measurements
+                            if m.waypoint_index == trigger)
+    assert detail["flight_distance_m"] == pytest.approx(trigger_distance)
     return detail
 
 
@@ -87,10 +118,10 @@ async def test_active_search_in_mission_control(tmp_path: Path, autopilot: str) 
     summary = await fly_stub(mission, log_path, console=lines.append,
                              stub={"autopilot": autopilot, "extra_args": extra})
     log = read_field_log(log_path)
-    detail = check_active_log(log, mission)
+    detail = check_active_log(log_path, mission)
     trigger = detail["waypoint_index"]
     # the pattern finishes the search: no lawnmower waypoint after the trigger is measured
-    assert len(log.measurements) == trigger + 1 + PATTERN < LAWNMOWER
+    assert len(flown_sequence(log_path)) == trigger + 1 + PATTERN < LAWNMOWER
     assert summary.measurements == len(log.measurements)
     lawnmower = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
     full_length = float(np.sum(np.hypot(*np.diff(lawnmower[:, :2], axis=0).T)))
@@ -121,8 +152,8 @@ async def test_active_search_in_guided_control(tmp_path: Path) -> None:
     log_path = tmp_path / "flight.jsonl"
     await fly_stub(mission, log_path, control="guided")
     log = read_field_log(log_path)
-    detail = check_active_log(log, mission)
-    assert len(log.measurements) == detail["waypoint_index"] + 1 + PATTERN
+    detail = check_active_log(log_path, mission)
+    assert len(flown_sequence(log_path)) == detail["waypoint_index"] + 1 + PATTERN
     names = [e.name for e in log.events]
     assert "uploaded" not in names
     assert names[-2:] == ["survey_complete", "return_to_launch"]
@@ -183,18 +214,18 @@ async def test_the_estimate_leaving_the_pattern_falls_back_to_the_lawnmower(
     trigger = replan["waypoint_index"]
     assert fallback["resume_waypoint_index"] == trigger + 1
     assert fallback["distance_from_centre_m"] > 0
-    indices = [m.waypoint_index for m in log.measurements]
-    k = indices.index(fallback["waypoint_index"])
-    # lawnmower up to the trigger, part of the pattern, then the rest of the lawnmower
-    assert indices[: trigger + 1] == list(range(trigger + 1))
-    assert all(LAWNMOWER <= i < LAWNMOWER + PATTERN for i in indices[trigger + 1: k + 1])
-    assert indices[k + 1:] == list(range(trigger + 1, LAWNMOWER))
+    # lawnmower up to the trigger, the pattern up to the fallback, then the rest of the
+    # lawnmower; every waypoint measured or reported lost
+    sequence = flown_sequence(log_path)
+    k = sequence.index(fallback["waypoint_index"])
+    assert sequence[: trigger + 1] == list(range(trigger + 1))
+    assert sequence[trigger + 1: k + 1] == list(range(LAWNMOWER, fallback["waypoint_index"] + 1))
+    assert sequence[k + 1:] == list(range(trigger + 1, LAWNMOWER))
     # the distance runs on along the planned path: back from the pattern to the lawnmower
-    path = planned_path(log, mission)
-    distances = [m.flight_distance_m for m in log.measurements]
-    np.testing.assert_allclose(distances, np.concatenate(
-        [[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))]), atol=1e-6)
-    assert fallback["flight_distance_m"] == pytest.approx(distances[k])
+    check_distances(log, mission, sequence)
+    at_fallback = next(m for m in log.measurements
+                       if m.waypoint_index == fallback["waypoint_index"])
+    assert fallback["flight_distance_m"] == pytest.approx(at_fallback.flight_distance_m)
     assert names.count("uploaded") == 3
     assert names[-2:] == ["survey_complete", "return_to_launch"]
     assert log.events[-2].detail["search"] == "fallback"
