@@ -2,8 +2,8 @@
 
     python benchmarks/bench_core.py [--trials 1000] [--workers 2]
 
-1. The full paper run: 11 x 11 targets x trials x 121 waypoints x every strategy x SRL and DRL,
-   through `companion.simulate` (goal: under 60 s on 2 cores, peak memory under 2 GB).
+1. The full paper run: 11 x 11 targets x trials x 121 waypoints x the paper's eight strategies x
+   SRL and DRL through `companion.simulate` (goal: under 60 s on 2 cores, peak memory under 2 GB).
 2. The batched solver against a straightforward per-estimate `np.linalg.lstsq` loop on the same
    anchor sets, both measured in this run (goal: >= 50x).
 3. LLS-CUM's update cost at N = 100 and N = 10,000 anchors (goal: ratio <= 2).
@@ -20,12 +20,12 @@ import numpy as np
 from companion.config import load_mission, with_overrides
 from companion.localization import (
     REFERENCES,
-    STRATEGIES,
     History,
     SolverOptions,
     Tracker,
     make_strategy,
 )
+from companion.localization.strategies import PAPER_STRATEGIES
 from companion.simulate import draw_ranges_m, simulate
 from companion.simulate_job import experiments
 
@@ -33,7 +33,7 @@ from companion.simulate_job import experiments
 def full_run(trials: int, workers: int) -> float:
     mission = with_overrides(load_mission("missions/paper.yaml"),
                              {"simulation.trials": trials, "simulation.targets": "grid"})
-    spec = experiments(mission, tuple(STRATEGIES), REFERENCES)["grid"]
+    spec = experiments(mission, PAPER_STRATEGIES, REFERENCES)["grid"]
     t0 = time.perf_counter()
     simulate(spec, workers)
     elapsed = time.perf_counter() - t0

@@ -47,6 +47,7 @@ localization:
   target_up_m: 0             # known target altitude (ENU up)
   min_anchor_spread_m: 2     # anchor sets closer than this to a line give no fix
   degenerate: no_fix         # or min_norm: the paper-literal pseudo-inverse
+  area_constraint: true      # the target is inside the survey (WLLS, ML, ML-PL0, HYBRID use it)
 simulation:
   trials: 1000
   grid: 11

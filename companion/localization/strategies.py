@@ -308,3 +308,8 @@ def _drop_least_area(hull: IntArray, xy: FloatArray, keep: int) -> IntArray:
         )
         del ring[int(np.argmin(area))]
     return np.array(ring, dtype=np.int64)
+
+
+PAPER_STRATEGIES: tuple[str, ...] = tuple(STRATEGIES)
+"""The paper's eight strategies (Section III), registered above; the estimators beyond the
+paper register after them (:mod:`companion.localization.estimators`)."""
