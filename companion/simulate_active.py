@@ -2,8 +2,9 @@
 
 Every trial follows the rules of :mod:`companion.search.active`, as ``fly --search active`` does:
 fly the lawnmower with the primary estimator until its predicted error (the CRLB of every anchor
-so far at the estimate; a held fix keeps the bound of the fix it holds) is below the trigger and
-the estimate lies in the area; fly the pattern planned from that waypoint, re-estimating at each
+so far at the estimate; a held fix keeps the bound of the fix it holds) is below the trigger, the
+estimate lies in the area and explains the readings (``search.active.explains_readings``); fly
+the pattern planned from that waypoint, re-estimating at each
 pattern waypoint; fall back to the rest of the lawnmower if the estimate leaves the pattern.
 
 Same targets and the same lawnmower noise as the fixed-pattern simulation (``draw_ranges_m``),
@@ -18,7 +19,6 @@ the flight's field log.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -29,7 +29,8 @@ from companion.errors import ConfigError
 from companion.localization import History, Tracker, make_strategy
 from companion.localization.area import AreaBox
 from companion.localization.bounds import covariance_bound_m2, crlb_m, fisher_information
-from companion.localization.ml import refine_ml
+from companion.localization.metrics import rmse_m
+from companion.localization.ml import misfit, refine_ml
 from companion.mission import flight_distance_m
 from companion.search import ActiveSearch, Pattern, left_pattern, plan_pattern, should_replan
 from companion.simulate import SimulationSpec, draw_ranges_m, run_chunks, target_chunks
@@ -120,9 +121,13 @@ class _ActiveChunk:
             cov = _covariance(wp[:n], np.nan_to_num(step.fix.position_enu_m), spec)
             bound_cov = np.where(fresh[..., None, None], cov, bound_cov)
             predicted = np.sqrt(np.abs(np.trace(bound_cov, axis1=-2, axis2=-1)))
+            seen = ranges[..., :n]
+            fit = misfit(wp[:n], seen, step.estimate_enu_m, channel.exponent,
+                         channel.shadowing_sigma_db)
             now = (trigger < 0) & should_replan(predicted, setup.search,
                                                 estimate_enu_m=step.estimate_enu_m,
-                                                area=setup.area)
+                                                area=setup.area, misfit=fit,
+                                                readings=(~np.isnan(seen)).sum(axis=-1))
             trigger = np.where(now, n - 1, trigger)
             centre = np.where(now[..., None], step.estimate_enu_m, centre)
             covariance = np.where(now[..., None, None], bound_cov, covariance)
@@ -202,6 +207,12 @@ def _take(pattern: Pattern, rows: npt.NDArray[np.bool_]) -> Pattern:
     return Pattern(**{f.name: getattr(pattern, f.name)[rows] for f in dataclasses.fields(pattern)})
 
 
+def _rms(squared: FloatArray) -> FloatArray:
+    """RMS over trials (last axis) of squared values, NaN ones left out (metrics.rmse_m)."""
+    has = ~np.isnan(squared)
+    return rmse_m(np.where(has, squared, 0.0).sum(axis=-1), has.sum(axis=-1))
+
+
 def _distance_m(wp: FloatArray, points: FloatArray, trigger: npt.NDArray[np.int64],
                 last: npt.NDArray[np.int64], fell_back: npt.NDArray[np.bool_]) -> FloatArray:
     """Length of each trial's planned sequence up to its last measured waypoint (metres)."""
@@ -219,11 +230,3 @@ def _distance_m(wp: FloatArray, points: FloatArray, trigger: npt.NDArray[np.int6
     back = (np.linalg.norm(reached - wp[resume], axis=-1) + lawn[-1] - lawn[resume])
     active = np.where(fell_back & (trig + 1 < n_wp), active + back, active)
     return np.where(replanned, active, lawn[-1])
-
-
-def _rms(squared: FloatArray) -> FloatArray:
-    """sqrt of the mean over trials (last axis) of squared values, ignoring NaN."""
-    with np.errstate(invalid="ignore"):
-        counts = np.sum(~np.isnan(squared), axis=-1)
-        total = np.nansum(squared, axis=-1)
-    return np.where(counts > 0, np.sqrt(total / np.maximum(counts, 1)), math.nan)

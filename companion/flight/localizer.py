@@ -25,6 +25,7 @@ from companion.localization.bounds import (
     fisher_information,
     horizontal_crlb_m,
 )
+from companion.localization.ml import misfit
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -34,7 +35,9 @@ class LiveEstimate:
     """One strategy x reference after the newest anchor; ``step`` is the tracker's result,
     ``predicted_error_m`` the CRLB of the anchors its fix used, at the estimate (metres), and
     ``covariance_m2`` the (east, north) CRLB covariance (2, 2) of the same (m^2; zeros without
-    shadowing, NaN where singular). Both are of the last fix while a fix is held."""
+    shadowing, NaN where singular). Both are of the last fix while a fix is held. ``misfit``
+    is the mean squared dB residual (in sigma^2) of every reading so far at the reported
+    estimate (``localization.ml.misfit``; None before the first), over ``readings`` readings."""
 
     strategy: str
     reference: Reference
@@ -42,6 +45,8 @@ class LiveEstimate:
     step: TrackerStep
     predicted_error_m: float | None
     covariance_m2: FloatArray | None = None
+    misfit: float | None = None
+    readings: int = 0
 
     @property
     def no_fix_reason(self) -> str | None:
@@ -80,8 +85,13 @@ class LiveLocalizer:
             step = tracker.update(history)
             if bool(step.fix.ok):
                 self._predicted[key], self._covariance[key] = self._bound(history, step)
+            estimate = step.estimate_enu_m
+            fit = (float(misfit(history.positions_enu_m, history.ranges_m, estimate,
+                                self._exponent, self._sigma_db))
+                   if np.isfinite(estimate).all() else None)
             out.append(LiveEstimate(key[0], key[1], key == self.primary, step,
-                                    self._predicted.get(key), self._covariance.get(key)))
+                                    self._predicted.get(key), self._covariance.get(key), fit,
+                                    self.n))
         return sorted(out, key=lambda e: not e.primary)
 
     def _bound(self, history: History, step: TrackerStep) -> tuple[float | None, FloatArray]:

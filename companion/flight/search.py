@@ -106,7 +106,8 @@ class SearchPlan:
         here = self.segment.enu_m[position]
         if self.phase == "survey":
             if not bool(should_replan(primary.predicted_error_m, self.params,
-                                      estimate_enu_m=estimate, area=self.area)):
+                                      estimate_enu_m=estimate, area=self.area,
+                                      misfit=primary.misfit, readings=primary.readings)):
                 return None
             return self._replan(position, estimate, primary, measurement_index, now_s)
         if self.phase == "pattern" and self.pattern is not None and bool(

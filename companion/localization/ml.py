@@ -206,6 +206,19 @@ def _evaluated(problem: _Problem, start: FloatArray) -> tuple[FloatArray, _Local
     return start, local
 
 
+def misfit(anchors_enu_m: FloatArray, ranges_m: FloatArray, position_enu_m: FloatArray,
+           exponent: float, sigma_db: float) -> FloatArray:
+    """Mean squared dB residual of the readings at ``position_enu_m`` in units of sigma^2 (...):
+    about 1 where the position explains the readings, far above where it contradicts them
+    (an estimate pinned at the wrong corner); NaN without a position, 0 without shadowing."""
+    batch = np.broadcast_shapes(ranges_m.shape[:-1], position_enu_m.shape[:-1])
+    if sigma_db == 0:
+        return np.zeros(batch)
+    beta = sigma_db * math.log(10.0) / (10.0 * exponent)  # sigma of ln(rho)
+    count = np.maximum((~np.isnan(ranges_m)).sum(axis=-1), 1)
+    return np.asarray(log_cost(anchors_enu_m, ranges_m, position_enu_m) / (count * beta**2))
+
+
 def pl0_correction_db(log_bias: npt.ArrayLike, exponent: float) -> FloatArray:
     """dB to add to the assumed PL0 (eq. 1) so that it matches the fitted bias c."""
     return np.asarray(-10.0 * exponent * np.asarray(log_bias) / math.log(10.0))

@@ -11,10 +11,11 @@ The rules (the same in ``companion fly`` and ``companion simulate``):
    estimate lies inside the survey area, plan with :func:`plan_pattern` from that
    measurement's waypoint (its planned position), around the primary estimate, with the CRLB
    covariance of the same anchors at the estimate (``covariance_bound_m2(fisher_information(
-   anchors, estimate, exponent, sigma_db))``; zeros without shadowing). A held fix uses the
-   predicted error and covariance of the fix it holds. At most one re-plan per flight;
-   lawnmower waypoints after the trigger are not measured (a flight drops arrivals the
-   vehicle made while the new plan was being sent).
+   anchors, estimate, exponent, sigma_db))``; zeros without shadowing). The estimate must also
+   explain every reading so far (:func:`explains_readings` of ``localization.ml.misfit``). A
+   held fix uses the predicted error and covariance of the fix it holds. At most one re-plan
+   per flight; lawnmower waypoints after the trigger are not measured (a flight drops arrivals
+   the vehicle made while the new plan was being sent).
 2. **Pattern.** Fly the pattern's ``2 * leg_points`` waypoints in order, measuring at each; the
    localizer keeps every anchor (lawnmower prefix + pattern). After each pattern measurement, if
    :func:`left_pattern` holds for the primary estimate, fall back. The search ends at the
@@ -104,17 +105,37 @@ class Pattern:
     sigmas_m: FloatArray
 
 
+MISFIT_SIGMAS = 3.0
+"""An estimate explains the readings when their mean squared dB residual (in sigma^2) is within
+this many standard deviations of its expectation 1: at most 1 + MISFIT_SIGMAS sqrt(2 / n)."""
+
+
+def explains_readings(misfit: npt.ArrayLike, readings: npt.ArrayLike) -> BoolArray:
+    """True (...) where ``misfit`` (``localization.ml.misfit``) of ``readings`` readings is
+    plausible for the true position; NaN is False."""
+    n = np.maximum(np.asarray(readings, dtype=float), 1.0)
+    with np.errstate(invalid="ignore"):
+        return np.asarray(np.asarray(misfit, dtype=float) <= 1.0 + MISFIT_SIGMAS * np.sqrt(2 / n))
+
+
 def should_replan(predicted_error_m: npt.ArrayLike | None, params: ActiveSearch, *,
                   estimate_enu_m: npt.ArrayLike | None = None,
-                  area: AreaBox | None = None) -> BoolArray:
+                  area: AreaBox | None = None, misfit: npt.ArrayLike | None = None,
+                  readings: npt.ArrayLike | None = None) -> BoolArray:
     """True (...) where the predicted error (metres) is below ``params.trigger_error_m``;
     NaN, inf and None are False. With ``estimate_enu_m`` (..., 3) and ``area``, also requires
-    the estimate inside the area (rule 1: no pattern around an estimate outside the survey)."""
+    the estimate inside the area (rule 1: no pattern around an estimate outside the survey).
+    With ``misfit`` and ``readings``, also requires the estimate to explain the readings
+    (:func:`explains_readings`): the CRLB at a wrong estimate can be small (a fix clipped into
+    the far corner of the area sits close to the anchors), and a pattern there never finds
+    the emitter."""
     err = np.asarray(predicted_error_m, dtype=np.float64)  # None -> NaN
     ok = np.isfinite(err) & (err < params.trigger_error_m)
     if estimate_enu_m is not None and area is not None:
         est = np.asarray(estimate_enu_m, dtype=float)
         ok = ok & np.all(np.isfinite(est[..., :2]), axis=-1) & area.contains(est)
+    if misfit is not None and readings is not None:
+        ok = ok & explains_readings(misfit, readings)
     return np.asarray(ok)
 
 
