@@ -122,11 +122,11 @@ class _ActiveChunk:
             bound_cov = np.where(fresh[..., None, None], cov, bound_cov)
             predicted = np.sqrt(np.abs(np.trace(bound_cov, axis1=-2, axis2=-1)))
             seen = ranges[..., :n]
-            fit = misfit(wp[:n], seen, step.estimate_enu_m, channel.exponent,
-                         channel.shadowing_sigma_db)
+            residual = misfit(wp[:n], seen, step.estimate_enu_m, channel.exponent,
+                              channel.shadowing_sigma_db)
             now = (trigger < 0) & should_replan(predicted, setup.search,
                                                 estimate_enu_m=step.estimate_enu_m,
-                                                area=setup.area, misfit=fit,
+                                                area=setup.area, misfit=residual,
                                                 readings=(~np.isnan(seen)).sum(axis=-1))
             trigger = np.where(now, n - 1, trigger)
             centre = np.where(now[..., None], step.estimate_enu_m, centre)
