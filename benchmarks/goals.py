@@ -64,7 +64,8 @@ def report_fixed(label: str, rows: list[SummaryRow]) -> None:
               f"{'' if paper_acc is None else f'{paper_acc:.3f}':>7} "
               f"{r.long_term_rmse_m / crlb:7.2f} {dist:>15} "
               f"{'' if paper_dist is None else f'{paper_dist:,}':>6} {ratio:>7}")
-    print(f"CRLB of all anchors {crlb:.3f} m; flight-distance limit "
+    print(f"CRLB of all anchors {crlb:.3f} m (PL0 unknown {rows[0].crlb_unknown_pl0_m:.3f} m); "
+          f"flight-distance limit "
           f"{'-' if limit is None else f'{limit:,.0f} m'}")
     best = min((r for r in rows if r.strategy in ESTIMATORS), key=lambda r: r.long_term_rmse_m)
     print(f"goal: best estimator ({best.strategy}) long-term RMSE {best.long_term_rmse_m:.3f} m ="

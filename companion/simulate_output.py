@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from companion.localization.bounds import crlb_m
 from companion.localization.metrics import (
     empirical_cdf,
     long_term,
@@ -50,6 +51,10 @@ class SummaryRow:
     final_coverage: float
     crlb_m: float
     crlb_flight_distance_m: float | None
+    crlb_unknown_pl0_m: float
+    """The full anchor set's CRLB with the transmit power unknown (the yardstick of ML-PL0)."""
+    crlb_3d_m: float
+    """The full anchor set's CRLB of the 3D position (target altitude unknown, PL0 known)."""
 
 
 def summarize(result: SimulationResult, targets: str, threshold_m: float,
@@ -61,6 +66,10 @@ def summarize(result: SimulationResult, targets: str, threshold_m: float,
     crlb_curve = result.crlb_m.mean(axis=0)
     crlb_final = float(crlb_curve[-1])
     crlb_distance = required_flight_distance_m(crlb_curve, result.distance_m, threshold_m)
+    spec, channel = result.spec, result.spec.channel
+    variants = [float(np.mean(crlb_m(spec.waypoints_enu_m, spec.targets_enu_m, channel.exponent,
+                                     channel.shadowing_sigma_db, **kw)))
+                for kw in ({"unknown_pl0": True}, {"dims": 3})]
     for (strategy, reference), curves in result.curves.items():
         curve = curves.rmse_m.mean(axis=0)
         lt = long_term(curves.rmse_m[:, -1])
@@ -79,6 +88,8 @@ def summarize(result: SimulationResult, targets: str, threshold_m: float,
             final_coverage=float(curves.coverage[:, -1].mean()),
             crlb_m=crlb_final,
             crlb_flight_distance_m=crlb_distance,
+            crlb_unknown_pl0_m=variants[0],
+            crlb_3d_m=variants[1],
         ))
     return rows
 
@@ -119,8 +130,9 @@ def format_table(rows: list[SummaryRow], threshold_m: float) -> str:
     for targets in dict.fromkeys(r.targets for r in rows):
         r = next(r for r in rows if r.targets == targets)
         limit = "-" if r.crlb_flight_distance_m is None else f"{r.crlb_flight_distance_m:,.0f} m"
-        lines.append(f"{targets}: CRLB of all anchors {r.crlb_m:.3f} m; flight-distance limit "
-                     f"(target-averaged CRLB stays below theta) {limit}")
+        lines.append(f"{targets}: CRLB of all anchors {r.crlb_m:.3f} m (PL0 unknown "
+                     f"{r.crlb_unknown_pl0_m:.3f} m, 3D {r.crlb_3d_m:.3f} m); flight-distance "
+                     f"limit (target-averaged CRLB stays below theta) {limit}")
     lines.append(f"flight dist: distance after which the RMSE stays below theta = "
                  f"{threshold_m:g} m ('-': never); no fix: estimates without a fresh fix; "
                  "covered: trials with an estimate at the end")

@@ -32,7 +32,7 @@ def test_simulate_writes_summary_curves_and_figures(tmp_path: Path) -> None:
     assert len(rows) == 2 * len(STRATEGIES) * 2
     assert set(rows[0]) >= {"strategy", "reference", "long_term_rmse_m", "long_term_var_m2",
                             "flight_distance_m", "reliability", "no_fix_fraction", "crlb_m",
-                            "crlb_flight_distance_m"}
+                            "crlb_flight_distance_m", "crlb_unknown_pl0_m", "crlb_3d_m"}
     assert "flight-distance limit" in r.stdout
     with (out / "rmse_curves.csv").open() as f:
         curves = list(csv.DictReader(f))
