@@ -26,6 +26,7 @@ from companion.localization.bounds import (
     horizontal_crlb_m,
 )
 from companion.localization.ml import misfit
+from companion.localization.tracker import reference_matters
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -64,8 +65,15 @@ class LiveLocalizer:
         self._exponent, self._sigma_db = exponent, sigma_db
         self._predicted: dict[tuple[str, Reference], float | None] = {}
         self._covariance: dict[tuple[str, Reference], FloatArray] = {}
-        self._trackers = {(s, r): Tracker(make_strategy(s), r, solver, (), target_up_m)
-                          for s in strategies for r in references}
+        # a strategy whose estimate does not depend on the reference runs once for both
+        self._trackers: dict[tuple[str, Reference], Tracker] = {}
+        for s in strategies:
+            shared: Tracker | None = None
+            for r in references:
+                tracker = shared or Tracker(make_strategy(s), r, solver, (), target_up_m)
+                if not reference_matters(tracker.strategy, solver):
+                    shared = tracker
+                self._trackers[(s, r)] = tracker
         self._positions = np.zeros((64, 3))
         self._ranges = np.zeros(64)
         self.n = 0
@@ -81,14 +89,17 @@ class LiveLocalizer:
         self.n += 1
         history = History(self._positions[: self.n], self._ranges[: self.n])
         out = []
+        done: dict[int, tuple[TrackerStep, float | None]] = {}
         for key, tracker in self._trackers.items():
-            step = tracker.update(history)
+            if id(tracker) not in done:
+                step = tracker.update(history)
+                estimate = step.estimate_enu_m
+                done[id(tracker)] = step, (float(misfit(
+                    history.positions_enu_m, history.ranges_m, estimate, self._exponent,
+                    self._sigma_db)) if np.isfinite(estimate).all() else None)
+            step, fit = done[id(tracker)]
             if bool(step.fix.ok):
                 self._predicted[key], self._covariance[key] = self._bound(history, step)
-            estimate = step.estimate_enu_m
-            fit = (float(misfit(history.positions_enu_m, history.ranges_m, estimate,
-                                self._exponent, self._sigma_db))
-                   if np.isfinite(estimate).all() else None)
             out.append(LiveEstimate(key[0], key[1], key == self.primary, step,
                                     self._predicted.get(key), self._covariance.get(key), fit,
                                     self.n))
