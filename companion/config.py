@@ -162,12 +162,12 @@ class Search(_Section):
     docs/search.md); ``min_half_leg_m`` null means the flight altitude above the target."""
 
     mode: Literal["lawnmower", "active"] = "lawnmower"
-    trigger_error_m: Positive = 30.0
-    leg_points: Annotated[int, Field(ge=2, le=100)] = 5
-    uncertainty_sigmas: Positive = 3.0
+    trigger_error_m: Positive = 25.0
+    leg_points: Annotated[int, Field(ge=2, le=100)] = 41
+    uncertainty_sigmas: Positive = 4.0
     min_half_leg_m: NonNegative | None = None
     max_half_leg_m: Positive = 150.0
-    fallback_factor: Annotated[float, Field(ge=1)] = 2.0
+    fallback_factor: Annotated[float, Field(ge=1)] = 1.0
 
     def active(self) -> ActiveSearch:
         """The planner's parameters (companion.search.ActiveSearch)."""

@@ -3,8 +3,8 @@
 Every trial follows the rules of :mod:`companion.search.active`, as ``fly --search active`` does:
 fly the lawnmower with the primary estimator until its predicted error (the CRLB of every anchor
 so far at the estimate; a held fix keeps the bound of the fix it holds) is below the trigger, the
-estimate lies in the area and explains the readings (``search.active.explains_readings``); fly
-the pattern planned from that waypoint, re-estimating at each
+estimate lies in the area and explains the readings (``search.active.explains_readings``), and
+the anchors so far leave one line; fly the pattern planned from that waypoint, re-estimating at each
 pattern waypoint; fall back to the rest of the lawnmower if the estimate leaves the pattern.
 
 Same targets and the same lawnmower noise as the fixed-pattern simulation (``draw_ranges_m``),
@@ -31,6 +31,7 @@ from companion.localization.area import AreaBox
 from companion.localization.bounds import covariance_bound_m2, crlb_m, fisher_information
 from companion.localization.metrics import rmse_m
 from companion.localization.ml import misfit, refine_ml
+from companion.localization.strategies import line_spread_m
 from companion.mission import flight_distance_m
 from companion.search import ActiveSearch, Pattern, left_pattern, plan_pattern, should_replan
 from companion.simulate import SimulationSpec, draw_ranges_m, run_chunks, target_chunks
@@ -109,6 +110,7 @@ class _ActiveChunk:
 
         # 1. the lawnmower until each trial's trigger (and to the end, for the comparison)
         tracker = Tracker(make_strategy(setup.strategy), "DRL", spec.solver, batch, z_t)
+        min_spread = spec.solver.min_anchor_spread_m
         trigger = np.full(batch, -1)
         centre = np.full((*batch, 3), np.nan)
         covariance = np.full((*batch, 2, 2), np.nan)
@@ -127,7 +129,9 @@ class _ActiveChunk:
             now = (trigger < 0) & should_replan(predicted, setup.search,
                                                 estimate_enu_m=step.estimate_enu_m,
                                                 area=setup.area, misfit=residual,
-                                                readings=(~np.isnan(seen)).sum(axis=-1))
+                                                readings=(~np.isnan(seen)).sum(axis=-1),
+                                                off_line=n >= 2 and line_spread_m(
+                                                    wp[:n, :2]) >= min_spread)
             trigger = np.where(now, n - 1, trigger)
             centre = np.where(now[..., None], step.estimate_enu_m, centre)
             covariance = np.where(now[..., None, None], bound_cov, covariance)

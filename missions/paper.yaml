@@ -55,9 +55,9 @@ simulation:
   seed: 1
 # search:                    # what to fly once the estimate is good (docs/search.md)
 #   mode: lawnmower          # or active: re-plan to a pattern around the estimate
-#   trigger_error_m: 30      # re-plan once the predicted error (CRLB) is below this
-#   leg_points: 5            # waypoints per leg of the pattern (two legs)
-#   uncertainty_sigmas: 3    # half-leg in standard deviations of the estimate
+#   trigger_error_m: 25      # re-plan once the predicted error (CRLB) is below this
+#   leg_points: 41           # waypoints per leg of the pattern (two legs)
+#   uncertainty_sigmas: 4    # half-leg in standard deviations of the estimate
 #   min_half_leg_m: null     # floor of a half-leg; null = flight altitude above the target
 #   max_half_leg_m: 150      # ceiling of a half-leg
-#   fallback_factor: 2       # back to the lawnmower if the estimate moves this x the leg away
+#   fallback_factor: 1       # back to the lawnmower if the estimate moves this x the leg away

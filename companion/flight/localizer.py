@@ -26,6 +26,7 @@ from companion.localization.bounds import (
     horizontal_crlb_m,
 )
 from companion.localization.ml import misfit
+from companion.localization.strategies import line_spread_m
 from companion.localization.tracker import reference_matters
 
 FloatArray = npt.NDArray[np.float64]
@@ -48,6 +49,8 @@ class LiveEstimate:
     covariance_m2: FloatArray | None = None
     misfit: float | None = None
     readings: int = 0
+    anchor_spread_m: float = 0.0
+    """Spread of every anchor so far about their best-fit line (metres; 0 on one line)."""
 
     @property
     def no_fix_reason(self) -> str | None:
@@ -89,6 +92,7 @@ class LiveLocalizer:
         self.n += 1
         history = History(self._positions[: self.n], self._ranges[: self.n])
         out = []
+        spread = line_spread_m(history.positions_enu_m[:, :2]) if self.n >= 2 else 0.0
         done: dict[int, tuple[TrackerStep, float | None]] = {}
         for key, tracker in self._trackers.items():
             if id(tracker) not in done:
@@ -102,7 +106,7 @@ class LiveLocalizer:
                 self._predicted[key], self._covariance[key] = self._bound(history, step)
             out.append(LiveEstimate(key[0], key[1], key == self.primary, step,
                                     self._predicted.get(key), self._covariance.get(key), fit,
-                                    self.n))
+                                    self.n, spread))
         return sorted(out, key=lambda e: not e.primary)
 
     def _bound(self, history: History, step: TrackerStep) -> tuple[float | None, FloatArray]:

@@ -148,7 +148,8 @@ class _Flight:
             AreaBox.from_corners(area_corners_enu_m(mission.survey.area())),
             mission.flight.altitude_m,
             wgs84_to_enu(home.lat_deg, home.lon_deg, origin.alt_m, origin),
-            mission.flight.max_distance_from_home_m, origin, time.monotonic())
+            mission.flight.max_distance_from_home_m, origin, time.monotonic(),
+            mission.localization.min_anchor_spread_m)
         loc = mission.localization
         channel = mission.radio.channel()
         self.localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES,

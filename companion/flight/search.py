@@ -79,8 +79,9 @@ class SearchPlan:
 
     def __init__(self, lawnmower_enu_m: FloatArray, params: ActiveSearch | None, area: AreaBox,
                  altitude_m: float, home_enu_m: FloatArray, geofence_m: float,
-                 origin: GeoOrigin, now_s: float) -> None:
+                 origin: GeoOrigin, now_s: float, min_spread_m: float) -> None:
         self.lawnmower_enu_m = lawnmower_enu_m
+        self.min_spread_m = min_spread_m  # anchors closer to one line give no re-plan
         self.params, self.area, self.altitude_m = params, area, altitude_m
         self.home_enu_m, self.geofence_m, self.origin = home_enu_m, geofence_m, origin
         self.phase = "survey"
@@ -107,7 +108,8 @@ class SearchPlan:
         if self.phase == "survey":
             if not bool(should_replan(primary.predicted_error_m, self.params,
                                       estimate_enu_m=estimate, area=self.area,
-                                      misfit=primary.misfit, readings=primary.readings)):
+                                      misfit=primary.misfit, readings=primary.readings,
+                                      off_line=primary.anchor_spread_m >= self.min_spread_m)):
                 return None
             return self._replan(position, estimate, primary, measurement_index, now_s)
         if self.phase == "pattern" and self.pattern is not None and bool(

@@ -237,7 +237,7 @@ class Chlm(Strategy):
         # The hull of the trajectory is the hull of the previous hull's points and the newest.
         points = np.append(self._candidates, n - 1)
         xy = history.positions_enu_m[points, :2]
-        if _line_spread_m(xy) < self._min_spread_m:
+        if line_spread_m(xy) < self._min_spread_m:
             self._candidates = points
             return Selection(fml_indices(n))
         hull = points[ConvexHull(xy).vertices]  # counter-clockwise order
@@ -289,7 +289,7 @@ def gather(values: FloatArray, indices: IntArray) -> FloatArray:
     return np.where(indices >= 0, out, np.nan)
 
 
-def _line_spread_m(xy: FloatArray) -> float:
+def line_spread_m(xy: FloatArray) -> float:
     """RMS distance (metres) of points from their best-fit line: sqrt(lambda_min of scatter / n)."""
     centred = xy - xy.mean(axis=0)
     eig = np.linalg.eigvalsh(centred.T @ centred)

@@ -12,10 +12,11 @@ The rules (the same in ``companion fly`` and ``companion simulate``):
    measurement's waypoint (its planned position), around the primary estimate, with the CRLB
    covariance of the same anchors at the estimate (``covariance_bound_m2(fisher_information(
    anchors, estimate, exponent, sigma_db))``; zeros without shadowing). The estimate must also
-   explain every reading so far (:func:`explains_readings` of ``localization.ml.misfit``). A
-   held fix uses the predicted error and covariance of the fix it holds. At most one re-plan
-   per flight; lawnmower waypoints after the trigger are not measured (a flight drops arrivals
-   the vehicle made while the new plan was being sent).
+   explain every reading so far (:func:`explains_readings` of ``localization.ml.misfit``), and
+   the anchors so far must not lie on one line (spread about their best-fit line at least
+   ``localization.min_anchor_spread_m``). A held fix uses the predicted error and covariance
+   of the fix it holds. At most one re-plan per flight; lawnmower waypoints after the trigger
+   are not measured (a flight drops arrivals the vehicle made while the new plan was sent).
 2. **Pattern.** Fly the pattern's ``2 * leg_points`` waypoints in order, measuring at each; the
    localizer keeps every anchor (lawnmower prefix + pattern). After each pattern measurement, if
    :func:`left_pattern` holds for the primary estimate, fall back. The search ends at the
@@ -65,12 +66,12 @@ class ActiveSearch:
     the longer half-leg from the estimate the pattern was planned around.
     """
 
-    trigger_error_m: float = 30.0
-    leg_points: int = 5
-    uncertainty_sigmas: float = 3.0
+    trigger_error_m: float = 25.0
+    leg_points: int = 41
+    uncertainty_sigmas: float = 4.0
     min_half_leg_m: float | None = None
     max_half_leg_m: float = 150.0
-    fallback_factor: float = 2.0
+    fallback_factor: float = 1.0
 
     def __post_init__(self) -> None:
         if self.leg_points < 2:
@@ -121,14 +122,18 @@ def explains_readings(misfit: npt.ArrayLike, readings: npt.ArrayLike) -> BoolArr
 def should_replan(predicted_error_m: npt.ArrayLike | None, params: ActiveSearch, *,
                   estimate_enu_m: npt.ArrayLike | None = None,
                   area: AreaBox | None = None, misfit: npt.ArrayLike | None = None,
-                  readings: npt.ArrayLike | None = None) -> BoolArray:
+                  readings: npt.ArrayLike | None = None,
+                  off_line: npt.ArrayLike | None = None) -> BoolArray:
     """True (...) where the predicted error (metres) is below ``params.trigger_error_m``;
     NaN, inf and None are False. With ``estimate_enu_m`` (..., 3) and ``area``, also requires
     the estimate inside the area (rule 1: no pattern around an estimate outside the survey).
     With ``misfit`` and ``readings``, also requires the estimate to explain the readings
     (:func:`explains_readings`): the CRLB at a wrong estimate can be small (a fix clipped into
     the far corner of the area sits close to the anchors), and a pattern there never finds
-    the emitter."""
+    the emitter. With ``off_line``, also requires it True: the anchors flown so far do not lie
+    on one line. Along the first track a far target's position is an extrapolation the CRLB
+    does not capture (three anchors of a straight row put a target 300 m down the line 170 m
+    to its side, with a predicted error under a metre at 0.1 dB)."""
     err = np.asarray(predicted_error_m, dtype=np.float64)  # None -> NaN
     ok = np.isfinite(err) & (err < params.trigger_error_m)
     if estimate_enu_m is not None and area is not None:
@@ -136,6 +141,8 @@ def should_replan(predicted_error_m: npt.ArrayLike | None, params: ActiveSearch,
         ok = ok & np.all(np.isfinite(est[..., :2]), axis=-1) & area.contains(est)
     if misfit is not None and readings is not None:
         ok = ok & explains_readings(misfit, readings)
+    if off_line is not None:
+        ok = ok & np.asarray(off_line, dtype=bool)
     return np.asarray(ok)
 
 

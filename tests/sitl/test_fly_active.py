@@ -30,7 +30,9 @@ PATTERN = 10  # 2 legs x search.leg_points (5)
 
 
 def active_mission(**overrides: object) -> Mission:
-    return paper_mission(**{"search.mode": "active", **overrides})
+    # short patterns keep the flights quick; the trigger as the tests were written
+    return paper_mission(**{"search.mode": "active", "search.leg_points": 5,
+                            "search.trigger_error_m": 30.0, **overrides})
 
 
 LOST = ("waypoint_missed", "no_position", "radio_timeout", "radio_error", "no_reading")

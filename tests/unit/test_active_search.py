@@ -112,7 +112,8 @@ def test_leg_sizes_follow_the_ellipse_and_the_floor() -> None:
         np.testing.assert_allclose(steps, steps[0])
     # the ceiling and an explicit floor
     capped = plan_pattern(est, cov * 100, [0.0, 0.0, 0.0], ALT, box,
-                          ActiveSearch(max_half_leg_m=150.0, min_half_leg_m=50.0))
+                          ActiveSearch(max_half_leg_m=150.0, min_half_leg_m=50.0,
+                                       uncertainty_sigmas=3.0))
     assert sorted(capped.half_legs_m) == pytest.approx([60.0, 150.0])
 
 
@@ -140,7 +141,7 @@ def test_order_starts_at_the_end_nearest_the_start() -> None:
     box = _box(width_m=1000, height_m=1000)
     est = np.array([500.0, 500.0, 0.0])
     cov = np.diag([30.0**2, 10.0**2])  # major axis east (90 m), minor north (30 m)
-    params = ActiveSearch(leg_points=3)
+    params = ActiveSearch(leg_points=3, uncertainty_sigmas=3.0)
     # start due north of the estimate: the north end of the north-south leg is nearest
     p = plan_pattern(est, cov, [500.0, 600.0, 0.0], ALT, box, params).waypoints_enu_m
     np.testing.assert_allclose(p[:3, :2], [[500, 530], [500, 500], [500, 470]], atol=1e-9)
