@@ -226,7 +226,15 @@ class MavsdkVehicle:
         for attempt in range(1, START_ATTEMPTS + 1):
             await self._call("mission start", start())
             if await self._in_mission_mode(MISSION_MODE_WAIT_S):
-                return
+                if await self._call("armed state", self.telemetry.armed()):
+                    return
+                # the start came after the autopilot's preflight auto-disarm (a lost or late
+                # start command at a high sim speed): in Mission mode but on the ground and
+                # disarmed, it would wait there for ever; arming again starts the mission
+                log.warning("vehicle in mission mode but disarmed (attempt %d); arming again",
+                            attempt)
+                await self._call("arm", self.action.arm())
+                continue
             log.warning("vehicle did not enter mission mode (attempt %d)", attempt)
             await asyncio.sleep(START_BACKOFF_S * attempt)
             if not await self._call("armed state", self.telemetry.armed()):
