@@ -148,6 +148,8 @@ class SearchPlan:
             "measurement_index": measurement_index, "waypoint_index": self._trigger_index,
             "predicted_error_m": primary.predicted_error_m,
             "trigger_error_m": self.params.trigger_error_m,
+            "misfit": primary.misfit, "readings": primary.readings,
+            "anchor_spread_m": primary.anchor_spread_m,
             "estimate_enu_m": _floats(estimate),
             "covariance_m2": [_floats(row) for row in covariance],
             "axes_enu": [_floats(a) for a in pattern.axes_enu],
