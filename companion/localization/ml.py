@@ -76,17 +76,29 @@ class _Problem:
         return _Problem(anchors, self.log_range[rows], self.weight[rows], self.z_t[rows],
                         self.unknown_pl0)
 
-    def evaluate(self, xy: FloatArray) -> _Local:
-        """Cost, gradient and Hessians at horizontal positions ``xy`` (B, 2), reduced over the
-        anchors (the (B, S) intermediates are not kept)."""
+    def residuals(self, xy: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """ln d_i - ln rho_i (B, S) at horizontal positions ``xy`` (B, 2), with the offsets
+        east and north from the anchors and 1 / d_i^2 (B, S)."""
         ax, ay, az = (self.anchors[..., d] for d in range(3))
         dx = xy[:, 0:1] - ax
         dy = xy[:, 1:2] - ay
         dz = self.z_t[:, None] - az
         d2 = np.maximum(dx * dx + dy * dy + dz * dz, 1e-6)
-        inv = 1.0 / d2
+        return 0.5 * np.log(d2) - self.log_range, dx, dy, 1.0 / d2
+
+    def cost(self, xy: FloatArray) -> FloatArray:
+        """The weighted sum of squared residuals (B,) alone, the offset c fitted if unknown."""
+        r = self.residuals(xy)[0]
         w = self.weight
-        r = 0.5 * np.log(d2) - self.log_range  # ln d_i - ln rho_i
+        if self.unknown_pl0:
+            r = r - ((w * r).sum(axis=1) / np.maximum(w.sum(axis=1), 1e-300))[:, None]
+        return np.asarray((w * r * r).sum(axis=1))
+
+    def evaluate(self, xy: FloatArray) -> _Local:
+        """Cost, gradient and Hessians at horizontal positions ``xy`` (B, 2), reduced over the
+        anchors (the (B, S) intermediates are not kept)."""
+        r, dx, dy, inv = self.residuals(xy)
+        w = self.weight
         jx, jy = dx * inv, dy * inv  # d r_i / d (east, north)
         wjx, wjy = w * jx, w * jy
         gn = [(wjx * jx).sum(axis=1), (wjx * jy).sum(axis=1), (wjy * jy).sum(axis=1)]
@@ -149,7 +161,7 @@ def log_cost(anchors_enu_m: FloatArray, ranges_m: FloatArray, position_enu_m: Fl
     (..., 3, its up taken as the known target altitude)."""
     problem, batch = _flatten(anchors_enu_m, ranges_m, position_enu_m[..., 2], None, unknown_pl0)
     xy = np.nan_to_num(position_enu_m[..., :2].reshape(-1, 2))
-    cost = problem.evaluate(xy).cost.reshape(batch)
+    cost = problem.cost(xy).reshape(batch)
     return np.where(np.isfinite(position_enu_m).all(axis=-1), cost, np.nan)
 
 
