@@ -28,7 +28,7 @@ import numpy.typing as npt
 from companion.errors import ConfigError
 from companion.localization import History, Tracker, make_strategy
 from companion.localization.area import AreaBox
-from companion.localization.bounds import covariance_bound_m2, crlb_m, fisher_information
+from companion.localization.bounds import crlb_m, horizontal_covariance_m2
 from companion.localization.metrics import rmse_m
 from companion.localization.ml import misfit, refine_ml
 from companion.localization.strategies import line_spread_m
@@ -120,7 +120,8 @@ class _ActiveChunk:
             if (trigger >= 0).all():
                 continue
             fresh = step.fix.ok
-            cov = _covariance(wp[:n], np.nan_to_num(step.fix.position_enu_m), spec)
+            cov = horizontal_covariance_m2(wp[:n], np.nan_to_num(step.fix.position_enu_m),
+                                           channel.exponent, channel.shadowing_sigma_db)
             bound_cov = np.where(fresh[..., None, None], cov, bound_cov)
             predicted = np.sqrt(np.abs(np.trace(bound_cov, axis1=-2, axis2=-1)))
             seen = ranges[..., :n]
@@ -196,14 +197,6 @@ class _ActiveChunk:
         rng = np.random.default_rng([spec.seed, spec.stream, target, 1])
         rssi = spec.channel.sample_rssi_dbm(np.linalg.norm(points - truth, axis=-1), rng)
         return spec.channel.distance_m(rssi)
-
-
-def _covariance(anchors: FloatArray, at: FloatArray, spec: SimulationSpec) -> FloatArray:
-    """The CRLB covariance (..., 2, 2) of ``anchors`` at ``at``; zeros without shadowing."""
-    sigma = spec.channel.shadowing_sigma_db
-    if sigma == 0:
-        return np.zeros((*at.shape[:-1], 2, 2))
-    return covariance_bound_m2(fisher_information(anchors, at, spec.channel.exponent, sigma))
 
 
 def _take(pattern: Pattern, rows: npt.NDArray[np.bool_]) -> Pattern:

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization.bounds import covariance_bound_m2, fisher_information
+from companion.localization.bounds import horizontal_covariance_m2
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -20,8 +20,8 @@ def crlb_covariance_m2(anchors_enu_m: FloatArray, target_enu_m: npt.ArrayLike, e
     """The 2 x 2 horizontal covariance bound (m^2), None if F is singular or sigma is 0."""
     if sigma_db == 0 or len(anchors_enu_m) == 0:
         return None
-    cov = covariance_bound_m2(fisher_information(np.asarray(anchors_enu_m, dtype=float),
-                                                 target_enu_m, exponent, sigma_db))
+    cov = horizontal_covariance_m2(np.asarray(anchors_enu_m, dtype=float), target_enu_m,
+                                   exponent, sigma_db)
     return None if np.isnan(cov).any() else cov
 
 

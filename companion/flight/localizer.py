@@ -20,11 +20,7 @@ from companion.localization import (
     TrackerStep,
     make_strategy,
 )
-from companion.localization.bounds import (
-    covariance_bound_m2,
-    fisher_information,
-    horizontal_crlb_m,
-)
+from companion.localization.bounds import horizontal_covariance_m2
 from companion.localization.ml import misfit
 from companion.localization.strategies import line_spread_m
 from companion.localization.tracker import reference_matters
@@ -38,8 +34,9 @@ class LiveEstimate:
     ``predicted_error_m`` the CRLB of the anchors its fix used, at the estimate (metres), and
     ``covariance_m2`` the (east, north) CRLB covariance (2, 2) of the same (m^2; zeros without
     shadowing, NaN where singular). Both are of the last fix while a fix is held. ``misfit``
-    is the mean squared dB residual (in sigma^2) of every reading so far at the reported
-    estimate (``localization.ml.misfit``; None before the first), over ``readings`` readings."""
+    is the mean squared dB residual (in sigma^2) of every reading so far at the primary's
+    reported estimate (``localization.ml.misfit``, the active search's trigger reads it; None
+    for the others and before the first estimate), over ``readings`` readings."""
 
     strategy: str
     reference: Reference
@@ -93,15 +90,14 @@ class LiveLocalizer:
         history = History(self._positions[: self.n], self._ranges[: self.n])
         out = []
         spread = line_spread_m(history.positions_enu_m[:, :2]) if self.n >= 2 else 0.0
-        done: dict[int, tuple[TrackerStep, float | None]] = {}
+        done: dict[int, TrackerStep] = {}
         for key, tracker in self._trackers.items():
             if id(tracker) not in done:
-                step = tracker.update(history)
-                estimate = step.estimate_enu_m
-                done[id(tracker)] = step, (float(misfit(
-                    history.positions_enu_m, history.ranges_m, estimate, self._exponent,
-                    self._sigma_db)) if np.isfinite(estimate).all() else None)
-            step, fit = done[id(tracker)]
+                done[id(tracker)] = tracker.update(history)
+            step = done[id(tracker)]
+            fit = (float(misfit(history.positions_enu_m, history.ranges_m, step.estimate_enu_m,
+                                self._exponent, self._sigma_db))
+                   if key == self.primary and np.isfinite(step.estimate_enu_m).all() else None)
             if bool(step.fix.ok):
                 self._predicted[key], self._covariance[key] = self._bound(history, step)
             out.append(LiveEstimate(key[0], key[1], key == self.primary, step,
@@ -114,8 +110,7 @@ class LiveLocalizer:
         indices = None if step.selection is None else step.selection.indices
         anchors = history.positions_enu_m if indices is None else history.positions_enu_m[
             np.asarray(indices).reshape(-1)]
-        fix = step.fix.position_enu_m
-        bound = horizontal_crlb_m(anchors, fix, self._exponent, self._sigma_db)
-        covariance = (np.zeros((2, 2)) if self._sigma_db == 0 else covariance_bound_m2(
-            fisher_information(anchors, fix, self._exponent, self._sigma_db)))
+        covariance = horizontal_covariance_m2(anchors, step.fix.position_enu_m, self._exponent,
+                                              self._sigma_db)
+        bound = float(np.sqrt(np.abs(np.trace(covariance))))
         return (bound if np.isfinite(bound) else None), covariance

@@ -62,6 +62,16 @@ def covariance_bound_m2(fisher: FloatArray) -> FloatArray:
     return np.where(ok[..., None, None], np.linalg.inv(safe), np.nan)
 
 
+def horizontal_covariance_m2(anchors_enu_m: FloatArray, target_enu_m: npt.ArrayLike,
+                             exponent: float, sigma_db: float) -> FloatArray:
+    """The horizontal covariance bound F^-1 (..., 2, 2), m^2, at ``target_enu_m``: zeros
+    without shadowing, NaN where F is singular. Its trace's root is :func:`crlb_m`."""
+    target = np.asarray(target_enu_m, dtype=float)
+    if sigma_db == 0:
+        return np.zeros((*target.shape[:-1], 2, 2))
+    return covariance_bound_m2(fisher_information(anchors_enu_m, target, exponent, sigma_db))
+
+
 def crlb_m(anchors_enu_m: FloatArray, target_enu_m: npt.ArrayLike, exponent: float,
            sigma_db: float, *, dims: int = 2, unknown_pl0: bool = False,
            weights: FloatArray | None = None) -> FloatArray:
