@@ -26,8 +26,8 @@ from companion.localization import (
     make_strategy,
 )
 from companion.localization.strategies import PAPER_STRATEGIES
-from companion.simulate import draw_ranges_m, simulate
-from companion.simulate_job import experiments
+from companion.simulate.job import experiments
+from companion.simulate.monte_carlo import draw_ranges_m, simulate
 
 
 def full_run(trials: int, workers: int) -> float:

@@ -29,10 +29,10 @@ from companion.config import Mission, load_mission, with_overrides
 from companion.localization import History, SolverOptions, Tracker, make_strategy
 from companion.localization.ml import refine_ml
 from companion.localization.wlls import WeightedSums
-from companion.simulate import draw_ranges_m, simulate
-from companion.simulate_active import simulate_active
-from companion.simulate_job import active_setup, experiments
-from companion.simulate_output import SummaryRow, summarize
+from companion.simulate.active import simulate_active
+from companion.simulate.job import active_setup, experiments
+from companion.simulate.monte_carlo import draw_ranges_m, simulate
+from companion.simulate.output import SummaryRow, summarize
 
 MISSIONS = ("missions/paper.yaml", "missions/field.yaml")
 STRATEGIES = ("CUM", "WLLS", "ML", "ML-PL0", "HYBRID")

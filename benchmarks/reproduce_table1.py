@@ -18,9 +18,9 @@ import numpy as np
 
 from companion.config import load_mission, with_overrides
 from companion.localization import STRATEGIES
-from companion.simulate import simulate
-from companion.simulate_job import experiments
-from companion.simulate_output import summarize
+from companion.simulate.job import experiments
+from companion.simulate.monte_carlo import simulate
+from companion.simulate.output import summarize
 
 PAPER_ACCURACY_M = {"CON": 21.4659, "CON-I": 21.5849, "CON-II": 17.965, "CUM": 13.115,
                     "FML": 12.283, "FMLM": 14.1351, "CHLM": 14.332, "CLS": 1.067}

@@ -42,7 +42,7 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from companion.simulate_job import run_simulate_job
+    from companion.simulate.job import run_simulate_job
 
     overrides: dict[str, Any] = {
         key: value for key, value in {

@@ -19,9 +19,9 @@ from typing import IO, Any
 from companion.config import Mission
 from companion.errors import CompanionError
 from companion.localization import REFERENCES
-from companion.simulate import simulate
-from companion.simulate_job import experiments
-from companion.simulate_output import summarize
+from companion.simulate.job import experiments
+from companion.simulate.monte_carlo import simulate
+from companion.simulate.output import summarize
 from companion.sweep.spec import GridPoint, Sweep, point_mission
 
 log = logging.getLogger(__name__)

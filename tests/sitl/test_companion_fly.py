@@ -17,8 +17,8 @@ from companion.flight.runner import FlightOptions, FlightSummary, fly, radio_for
 from companion.flight.stub_process import StubProcess
 from companion.localization import REFERENCES, STRATEGIES, History, Tracker, make_strategy
 from companion.radio import RadioReading
-from companion.simulate import draw_ranges_m
-from companion.simulate_job import experiments
+from companion.simulate.job import experiments
+from companion.simulate.monte_carlo import draw_ranges_m
 
 pytestmark = pytest.mark.sitl
 

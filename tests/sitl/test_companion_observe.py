@@ -17,7 +17,7 @@ from companion.config import load_mission, with_overrides
 from companion.fieldlog import read_field_log
 from companion.flight.runner import FlightOptions, fly
 from companion.geo import GeoOrigin, enu_to_wgs84
-from companion.simulate_job import experiments
+from companion.simulate.job import experiments
 from sitl_stub import PX4
 
 pytestmark = pytest.mark.sitl

@@ -12,8 +12,8 @@ from companion.errors import ConfigError
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
 from companion.radio import make_driver
 from companion.radio.driver import RadioContext
-from companion.simulate import draw_ranges_m
-from companion.simulate_job import experiments
+from companion.simulate.job import experiments
+from companion.simulate.monte_carlo import draw_ranges_m
 
 ORIGIN = GeoOrigin(lat_deg=35.7275, lon_deg=-78.6960, alt_m=100.0)
 

@@ -8,8 +8,8 @@ import pytest
 
 from companion.config import parse_mission
 from companion.localization import History, SolverOptions, Tracker, make_strategy
-from companion.simulate import draw_ranges_m, simulate
-from companion.simulate_job import experiments
+from companion.simulate.job import experiments
+from companion.simulate.monte_carlo import draw_ranges_m, simulate
 
 MISSION = parse_mission({
     "origin": {"lat_deg": 35.7, "lon_deg": -78.7},

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from companion.config import Mission, load_mission, with_overrides
-from companion.simulate import simulate
-from companion.simulate_active import simulate_active
-from companion.simulate_job import active_setup, experiments
+from companion.simulate.active import simulate_active
+from companion.simulate.job import active_setup, experiments
+from companion.simulate.monte_carlo import simulate
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -23,7 +23,7 @@ from companion.localization.metrics import (
     reliability,
     required_flight_distance_m,
 )
-from companion.simulate import SimulationResult
+from companion.simulate.monte_carlo import SimulationResult
 
 PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("LLS-CON, CON-I, CON-II", ("CON", "CON-I", "CON-II")),

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.simulate import SimulationSpec
-from companion.simulate_active import ActiveResult, ActiveSetup
+from companion.simulate.active import ActiveResult, ActiveSetup
+from companion.simulate.monte_carlo import SimulationSpec
 
 COLUMNS = ("targets", "target_index", "east_m", "north_m", "final_rmse_m", "lawnmower_rmse_m",
            "flown_crlb_m", "flight_distance_m", "lawnmower_distance_m", "replanned",

@@ -34,7 +34,7 @@ from companion.localization.ml import misfit, refine_ml
 from companion.localization.strategies import line_spread_m
 from companion.mission import flight_distance_m
 from companion.search import ActiveSearch, Pattern, left_pattern, plan_pattern, should_replan
-from companion.simulate import SimulationSpec, draw_ranges_m, run_chunks, target_chunks
+from companion.simulate.monte_carlo import SimulationSpec, draw_ranges_m, run_chunks, target_chunks
 
 FloatArray = npt.NDArray[np.float64]
 

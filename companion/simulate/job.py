@@ -14,10 +14,10 @@ from companion.config import Mission
 from companion.localization import REFERENCES, Reference
 from companion.localization.area import AreaBox
 from companion.mission import area_corners_enu_m, parallel_track_enu_m, target_grid_enu_m
-from companion.simulate import SimulationResult, SimulationSpec, simulate, target_chunks
-from companion.simulate_active import ActiveResult, ActiveSetup, check_strategy, simulate_active
-from companion.simulate_active_output import format_active_table, write_active_csv
-from companion.simulate_output import (
+from companion.simulate.active import ActiveResult, ActiveSetup, check_strategy, simulate_active
+from companion.simulate.active_output import format_active_table, write_active_csv
+from companion.simulate.monte_carlo import SimulationResult, SimulationSpec, simulate, target_chunks
+from companion.simulate.output import (
     SummaryRow,
     format_table,
     summarize,
