@@ -22,7 +22,7 @@ import numpy.typing as npt
 
 from companion.localization.bounds import crlb_m
 from companion.localization.lls import BatchFix, NoFix, SolverOptions
-from companion.localization.ml import log_cost, refine_ml
+from companion.localization.ml import MlProblem
 from companion.localization.strategies import (
     History,
     Selection,
@@ -81,17 +81,19 @@ class MaximumLikelihood(_EveryAnchor):
     def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
               target_up_m: FloatArray) -> None:
         super().start(batch_shape, options, target_up_m)
+        self.problem = MlProblem.growing(batch_shape, target_up_m)
+        """Every anchor so far with its log ranges, as the solver takes them."""
         self._previous = np.full((*batch_shape, 3), np.nan)
         self.log_bias = np.zeros(batch_shape)
         """The fitted log range bias c of the newest estimate (see ``ml.pl0_correction_db``)."""
 
     def select(self, history: History, solve: SetSolver) -> Selection | None:
         start = self.weighted_fix(history)
+        self.problem.add(history.positions_enu_m[-1], history.ranges_m[..., -1])
         if history.n < 3:
             return None
-        fit = refine_ml(history.positions_enu_m, history.ranges_m,
-                        (self._previous, start.position_enu_m), self._target_up_m,
-                        area=self._options.area, unknown_pl0=self.unknown_pl0)
+        fit = self.problem.solve((self._previous, start.position_enu_m),
+                                  area=self._options.area, unknown_pl0=self.unknown_pl0)
         no_fix = fit.no_fix
         # without a start (WLLS has none, nor an earlier ML estimate) WLLS's reason stands
         no_fix = np.where((no_fix == NoFix.TOO_FEW_ANCHORS) & ~start.ok, start.no_fix, no_fix)
@@ -141,7 +143,8 @@ class Hybrid(Strategy):
     def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
               target_up_m: FloatArray) -> None:
         self._batch_shape = batch_shape
-        self._members = [make_strategy(name) for name in self.candidates]
+        self._ml = MaximumLikelihood()  # the first candidate; its anchors serve every cost
+        self._members = [self._ml, *(make_strategy(name) for name in self.candidates[1:])]
         for member in self._members:
             member.start(batch_shape, options, target_up_m)
         self.chosen = np.full(batch_shape, "")
@@ -159,18 +162,21 @@ class Hybrid(Strategy):
             fix = selection.fix if selection.fix is not None else solve(
                 _set_indices(selection))[0]
             fixes.append((fix, selection))
-            costs.append(np.where(fix.ok, log_cost(history.positions_enu_m, history.ranges_m,
-                                                   fix.position_enu_m), np.inf))
+            costs.append(np.where(fix.ok, self._ml.problem.cost(fix.position_enu_m), np.inf))
         cost = np.asarray(costs)  # (C, ...)
         likeliest = np.argmin(cost, axis=0)
         at = np.nan_to_num(np.choose(likeliest[..., None], [f.position_enu_m for f, _ in fixes]))
         least = np.min(cost, axis=0)
         least = np.where(np.isfinite(least), np.maximum(least, 1e-300), 1.0)
         predicted = []
+        bound_of_every_anchor = None  # ML's and WLLS's, taken once
         for (fix, selection), c in zip(fixes, cost, strict=True):
-            anchors = (history.positions_enu_m if selection.indices is None
-                       else history.positions_enu_m[selection.indices])
-            bound = crlb_m(anchors, at, 2.0, 1.0)
+            if selection.indices is None:
+                if bound_of_every_anchor is None:
+                    bound_of_every_anchor = crlb_m(history.positions_enu_m, at, 2.0, 1.0)
+                bound = bound_of_every_anchor
+            else:
+                bound = crlb_m(history.positions_enu_m[selection.indices], at, 2.0, 1.0)
             usable = fix.ok & np.isfinite(c) & np.isfinite(bound)
             predicted.append(np.where(usable, np.where(usable, bound, 1.0) * np.sqrt(
                 np.where(usable, c, 0.0) / least), np.inf))

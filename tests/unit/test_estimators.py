@@ -14,7 +14,7 @@ from companion.channel import PathLossModel
 from companion.localization import History, NoFix, SolverOptions, Tracker, make_strategy
 from companion.localization.area import AreaBox
 from companion.localization.bounds import crlb_m
-from companion.localization.ml import pl0_correction_db, refine_ml
+from companion.localization.ml import MlProblem, pl0_correction_db, refine_ml
 from companion.mission import SurveyArea, area_corners_enu_m, parallel_track_enu_m
 
 SURVEY = SurveyArea(width_m=300, height_m=300, track_spacing_m=30, waypoint_spacing_m=30)
@@ -55,6 +55,25 @@ def test_ml_matches_scipy_least_squares_on_noisy_readings(lawnmower: np.ndarray)
         ref = least_squares(residuals, [150.0, 150.0], args=(ranges[i],), xtol=1e-12,
                             ftol=1e-12, gtol=1e-12).x
         np.testing.assert_allclose(fit.position_enu_m[i, :2], ref, atol=5e-3)
+
+
+def test_ml_grown_anchor_by_anchor_equals_ml_built_whole(lawnmower: np.ndarray) -> None:
+    # the estimators grow their problem one anchor at a time (past its capacity, with missing
+    # readings); the same anchors given at once must give the same fit
+    anchors = lawnmower[:45]
+    ranges = _shadowed(np.linalg.norm(anchors - TARGET, axis=1), 4.0, (6,))
+    ranges[:, ::7] = np.nan
+    grown = MlProblem.growing((6,), 0.0, capacity=4)
+    for anchor, column in zip(anchors, ranges.T, strict=True):
+        grown.add(anchor, column)
+    start = (np.tile([150.0, 150.0, 0.0], (6, 1)),)
+    for unknown_pl0 in (False, True):
+        whole = refine_ml(anchors, ranges, start, 0.0, area=AREA, unknown_pl0=unknown_pl0)
+        fit = grown.solve(start, area=AREA, unknown_pl0=unknown_pl0)
+        assert whole.ok.all()
+        np.testing.assert_array_equal(fit.no_fix, whole.no_fix)
+        np.testing.assert_allclose(fit.position_enu_m, whole.position_enu_m, atol=1e-9)
+        np.testing.assert_allclose(fit.log_bias, whole.log_bias, atol=1e-12)
 
 
 def test_ml_rmse_approaches_the_crlb_as_trials_grow(lawnmower: np.ndarray) -> None:
