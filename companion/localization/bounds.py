@@ -43,7 +43,7 @@ def fisher_information(anchors_enu_m: FloatArray, target_enu_m: npt.ArrayLike, e
     k = 10.0 * exponent / (sigma_db * math.log(10.0))
     w = np.ones(d2.shape) if weights is None else np.broadcast_to(weights, d2.shape)
     jac = k * offsets[..., :dims] / d2[..., None]  # d(mean rssi)/d(position) / sigma, sign dropped
-    fisher = np.einsum("...s,...sd,...se->...de", w, jac, jac)
+    fisher = np.swapaxes(w[..., None] * jac, -1, -2) @ jac  # sum_s w_s jac_s jac_s^T
     if unknown_pl0:
         # P0's derivative is 1/sigma per anchor (same sign convention): Schur complement
         cross = np.einsum("...s,...sd->...d", w, jac) / sigma_db
