@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,10 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--targets", choices=["fixed", "grid", "both"])
     sim.add_argument("--sigma", type=float, help="shadowing sigma, dB")
     sim.add_argument("--altitude", type=float, help="flight altitude, metres")
-    sim.add_argument("--strategies", default="all", help="comma-separated, or 'all'")
+    sim.add_argument("--strategies",
+                     help="comma-separated, or 'all' (every registered one: WLLS, ML-PL0 and "
+                          "HYBRID take minutes); default: the paper's eight, ML and "
+                          "localization.strategy")
     sim.add_argument("--references", default="all", help="SRL, DRL or all")
     sim.add_argument("--degenerate", choices=["no_fix", "min_norm"],
                      help="collinear anchor sets: no fix (default) or paper-literal min-norm")
@@ -40,9 +44,10 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    started_s = time.monotonic()
     from tqdm import tqdm
 
-    from companion.simulate.job import run_simulate_job
+    from companion.simulate.job import default_strategies, run_simulate_job
 
     overrides: dict[str, Any] = {
         key: value for key, value in {
@@ -57,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
         }.items() if value is not None
     }
     mission = with_overrides(load_mission(args.mission), overrides)
-    strategies = names(args.strategies, list(STRATEGIES), "--strategies")
+    strategies = (default_strategies(mission) if args.strategies is None
+                  else names(args.strategies, list(STRATEGIES), "--strategies"))
     chosen = names(args.references, REFERENCES, "--references")
     references = tuple(r for r in REFERENCES if r in chosen)
     if args.workers < 1:
@@ -71,4 +77,6 @@ def run(args: argparse.Namespace) -> int:
                                on_chunk, figures=not args.no_figures, primary=args.primary)
     print(job.table)
     print("wrote " + ", ".join(str(p) for p in job.files))
+    print(f"simulate: {len(strategies)} strategies x {len(references)} references in "
+          f"{time.monotonic() - started_s:.1f} s wall time on {args.workers} worker(s)")
     return 0

@@ -13,6 +13,7 @@ import numpy as np
 from companion.config import Mission
 from companion.localization import REFERENCES, Reference
 from companion.localization.area import AreaBox
+from companion.localization.strategies import PAPER_STRATEGIES
 from companion.mission import area_corners_enu_m, parallel_track_enu_m, target_grid_enu_m
 from companion.simulate.active import ActiveResult, ActiveSetup, check_strategy, simulate_active
 from companion.simulate.active_output import format_active_table, write_active_csv
@@ -25,6 +26,11 @@ from companion.simulate.output import (
     write_figures,
     write_summary_csv,
 )
+
+DEFAULT_STRATEGIES: tuple[str, ...] = (*PAPER_STRATEGIES, "ML")
+"""What ``companion simulate`` evaluates unless told otherwise (with the mission's own
+``localization.strategy``): the paper's eight and ML, the estimator that reaches the CRLB. WLLS,
+ML-PL0 and HYBRID are ``--strategies all`` away; with them the paper run takes minutes."""
 
 STREAMS = {"grid": 0, "fixed": 1}
 """Noise stream per experiment, so the fixed target and grid target 0 draw different noise."""
@@ -40,6 +46,12 @@ class SimulateJobResult:
     results: dict[str, SimulationResult]
     active: dict[str, ActiveResult]
     """The active-search results per experiment (empty unless ``search.mode`` is active)."""
+
+
+def default_strategies(mission: Mission) -> tuple[str, ...]:
+    """:data:`DEFAULT_STRATEGIES` and the mission's primary strategy."""
+    primary = mission.localization.strategy
+    return DEFAULT_STRATEGIES + (() if primary in DEFAULT_STRATEGIES else (primary,))
 
 
 def experiments(mission: Mission, strategies: tuple[str, ...],

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from companion.localization import STRATEGIES
+from companion.localization.strategies import PAPER_STRATEGIES
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -26,20 +28,44 @@ def test_simulate_writes_summary_curves_and_figures(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert "CUM" in r.stdout
     assert "flight dist" in r.stdout
+    assert re.search(r"simulate: 9 strategies x 2 references in \d+\.\d s wall time on 1 "
+                     r"worker", r.stdout)
     with (out / "summary.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert {r["targets"] for r in rows} == {"fixed", "grid"}
-    assert len(rows) == 2 * len(STRATEGIES) * 2
+    # by default the paper's eight and ML (paper.yaml's own strategy is CUM)
+    assert [r["strategy"] for r in rows[::2]][:9] == [*PAPER_STRATEGIES, "ML"]
+    assert len(rows) == 2 * (len(PAPER_STRATEGIES) + 1) * 2
     assert set(rows[0]) >= {"strategy", "reference", "long_term_rmse_m", "long_term_var_m2",
                             "flight_distance_m", "reliability", "no_fix_fraction", "crlb_m",
                             "crlb_flight_distance_m", "crlb_unknown_pl0_m", "crlb_3d_m"}
     assert "flight-distance limit" in r.stdout
     with (out / "rmse_curves.csv").open() as f:
         curves = list(csv.DictReader(f))
-    assert len(curves) == 2 * len(STRATEGIES) * 2 * 121
+    assert len(curves) == 2 * (len(PAPER_STRATEGIES) + 1) * 2 * 121
     for name in ("fig4_fixed_target_srl_vs_drl.png", "fig5_grid_rmse.png",
                  "fig6_long_term_rmse_cdf.png"):
         assert (out / name).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    ("strategy_line", "flag", "expected"),
+    [
+        # the mission's own strategy joins the default set; "all" is every registered one
+        ("  strategy: HYBRID", (), [*PAPER_STRATEGIES, "ML", "HYBRID"]),
+        ("  strategy: CUM", ("--strategies", "all"), list(STRATEGIES)),
+    ],
+)
+def test_simulate_strategy_sets(tmp_path: Path, strategy_line: str, flag: tuple[str, ...],
+                                expected: list[str]) -> None:
+    mission = tmp_path / "m.yaml"
+    mission.write_text((REPO / "missions/paper.yaml").read_text().replace(
+        "  strategy: CUM", strategy_line))
+    r = companion("simulate", str(mission), "--trials", "2", "--grid", "2", "--targets", "grid",
+                  "--references", "DRL", "--no-figures", "--out", str(tmp_path / "o"), *flag)
+    assert r.returncode == 0, r.stderr
+    with (tmp_path / "o" / "summary.csv").open() as f:
+        assert [row["strategy"] for row in csv.DictReader(f)] == expected
 
 
 @pytest.mark.parametrize(
