@@ -1,9 +1,11 @@
 """Speed and memory of the localization core, printed as figures (not a timed test).
 
-    python benchmarks/bench_core.py [--trials 1000] [--workers 2]
+    python benchmarks/bench_core.py [--trials 1000] [--workers 2] [--smoke]
 
 1. The full paper run: 11 x 11 targets x trials x 121 waypoints x the paper's eight strategies x
    SRL and DRL through `companion.simulate` (goal: under 60 s on 2 cores, peak memory under 2 GB).
+   Estimates are counted for the trackers that run: a three-anchor strategy's SRL and DRL are
+   one estimator (docs/localization.md), computed once and reported twice.
 2. The batched solver against a straightforward per-estimate `np.linalg.lstsq` loop on the same
    anchor sets, both measured in this run (goal: >= 50x).
 3. LLS-CUM's update cost at N = 100 and N = 10,000 anchors (goal: ratio <= 2).
@@ -37,11 +39,13 @@ def full_run(trials: int, workers: int) -> float:
     t0 = time.perf_counter()
     simulate(spec, workers)
     elapsed = time.perf_counter() - t0
-    estimates = len(spec.targets_enu_m) * trials * len(spec.waypoints_enu_m) * len(spec.keys)
+    estimates = (len(spec.targets_enu_m) * trials * len(spec.waypoints_enu_m)
+                 * len(spec.tracked_keys))
     peak_mb = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
                   resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
     print(f"full paper run: {len(spec.targets_enu_m)} targets x {trials} trials x "
-          f"{len(spec.waypoints_enu_m)} waypoints x {len(spec.keys)} strategy-references")
+          f"{len(spec.waypoints_enu_m)} waypoints x {len(spec.tracked_keys)} trackers "
+          f"({len(spec.keys)} strategy-references reported)")
     print(f"  {elapsed:.1f} s wall with {workers} workers, {estimates / elapsed:,.0f} estimates/s, "
           f"peak memory of one process {peak_mb:,.0f} MB")
     return estimates / elapsed
@@ -82,10 +86,10 @@ def batched_vs_loop(trials: int, full_run_rate: float) -> None:
           f"{1e6 / full_run_rate:.3f} us/estimate ({loop * full_run_rate:.0f}x, goal >= 50x)")
 
 
-def cum_update_cost() -> None:
-    """Seconds per LLS-CUM update around N = 100 and N = 10,000 (a live flight, batch ())."""
+def cum_update_cost(large: int = 10_000) -> None:
+    """Seconds per LLS-CUM update around N = 100 and N = ``large`` (a live flight, batch ())."""
     rng = np.random.default_rng(0)
-    n_total = 10_100
+    n_total = large + 100
     track = np.cumsum(rng.normal(0, 5, (n_total, 3)), axis=0) + np.array([0.0, 0.0, 30.0])
     ranges = np.linalg.norm(track - [50, 80, 0], axis=1) * rng.uniform(0.9, 1.1, n_total)
     tracker = Tracker(make_strategy("CUM"), "DRL", SolverOptions(), (), 0.0)
@@ -94,21 +98,25 @@ def cum_update_cost() -> None:
         t0 = time.perf_counter()
         tracker.update(History(track[:n], ranges[:n]))
         dt = time.perf_counter() - t0
-        for mark in (100, 10_000):
+        for mark in (100, large):
             if mark <= n < mark + 100:
                 cost[mark] = cost.get(mark, 0.0) + dt / 100
-    print(f"CUM update: {1e6 * cost[100]:.0f} us at N = 100, {1e6 * cost[10_000]:.0f} us at "
-          f"N = 10,000, ratio {cost[10_000] / cost[100]:.2f} (goal <= 2)")
+    print(f"CUM update: {1e6 * cost[100]:.0f} us at N = 100, {1e6 * cost[large]:.0f} us at "
+          f"N = {large:,}, ratio {cost[large] / cost[100]:.2f} (goal <= 2 at N = 10,000)")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=1000)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--smoke", action="store_true",
+                    help="seconds, not minutes: 4 trials, CUM to N = 1,000 (checks the script "
+                         "runs and prints its figures; the figures mean nothing)")
     args = ap.parse_args()
-    cum_update_cost()
-    rate = full_run(args.trials, args.workers)
-    batched_vs_loop(min(args.trials, 200), rate)
+    trials = 4 if args.smoke else args.trials
+    cum_update_cost(1_000 if args.smoke else 10_000)
+    rate = full_run(trials, args.workers)
+    batched_vs_loop(min(trials, 200), rate)
 
 
 if __name__ == "__main__":

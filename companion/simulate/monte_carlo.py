@@ -60,6 +60,14 @@ class SimulationSpec:
         """Every (strategy, reference) pair evaluated."""
         return [(s, r) for s in self.strategies for r in self.references]
 
+    @property
+    def tracked_keys(self) -> list[Key]:
+        """The pairs whose tracker runs: a strategy whose estimate does not depend on the
+        reference (three-anchor sets, the estimators beyond the paper) runs under its first
+        reference only, and the others reuse that result."""
+        return [(s, r) for s in self.strategies for i, r in enumerate(self.references)
+                if i == 0 or reference_matters(make_strategy(s), self.solver)]
+
 
 @dataclass(frozen=True)
 class StrategyCurves:
@@ -108,16 +116,16 @@ def _simulate_chunk(spec: SimulationSpec, targets: list[int]) -> _ChunkSums:
     truth = spec.targets_enu_m[targets][:, None, :]
     n_wp = len(spec.waypoints_enu_m)
     sums = _ChunkSums(missing_readings=int(np.isnan(ranges).sum()))
+    tracked = spec.tracked_keys
     for key in spec.keys:
-        strategy = make_strategy(key[0])
-        shared = (key[0], "SRL" if key[1] == "DRL" else "DRL")
-        if shared in sums.no_fix and not reference_matters(strategy, spec.solver):
-            # SRL and DRL are the same estimator here (three-anchor sets): reuse the result
+        if key not in tracked:
+            # the same estimator under either reference: reuse the first reference's result
+            shared = (key[0], spec.references[0])
             sums.squared_error_m2[key] = sums.squared_error_m2[shared]
             sums.estimates[key] = sums.estimates[shared]
             sums.no_fix[key] = sums.no_fix[shared]
             continue
-        tracker = Tracker(strategy, key[1], spec.solver, ranges.shape[:2],
+        tracker = Tracker(make_strategy(key[0]), key[1], spec.solver, ranges.shape[:2],
                           spec.targets_enu_m[targets][:, None, 2])
         sq = np.zeros((len(targets), n_wp))
         count = np.zeros((len(targets), n_wp), dtype=np.int64)

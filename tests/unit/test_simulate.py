@@ -60,3 +60,13 @@ def test_batch_equals_trial_by_trial_replay(name: str) -> None:
     got = result.curves[(name, "DRL")].rmse_m[target]
     covered = result.curves[(name, "DRL")].coverage[target] == 1.0
     np.testing.assert_allclose(got[covered], expected[covered], rtol=1e-9)
+
+
+def test_a_strategy_the_reference_cannot_change_is_tracked_once() -> None:
+    spec = experiments(MISSION, ("CON", "CUM", "CLS", "ML"))["grid"]
+    assert spec.tracked_keys == [("CON", "SRL"), ("CUM", "SRL"), ("CUM", "DRL"), ("CLS", "SRL"),
+                                 ("ML", "SRL")]
+    result = simulate(spec)
+    for name in ("CON", "CLS", "ML"):
+        srl, drl = result.curves[(name, "SRL")], result.curves[(name, "DRL")]
+        np.testing.assert_array_equal(srl.rmse_m, drl.rmse_m)
