@@ -1,10 +1,11 @@
 """Sweep the paper's open parameters (UAV altitude, shadowing sigma) and score each pair against
 Table I of Kwon & Guvenc, for docs/reproduction.md.
 
-    python benchmarks/reproduce_table1.py [--trials 200] [--degenerate min_norm]
+    python benchmarks/reproduce_table1.py [--trials 200] [--degenerate min_norm] [--smoke]
 
-Prints, per (altitude, sigma), our long-term RMSE of every strategy (DRL, 11 x 11 grid) and the
-mean absolute log-ratio to the paper's accuracy column (0 = a perfect match).
+Prints, per (altitude, sigma), our long-term RMSE of the paper's eight strategies (DRL, 11 x 11
+grid) and the mean absolute log-ratio to the paper's accuracy column (0 = a perfect match). The
+solver is the default one (collinear sets: no fix) unless ``--degenerate min_norm``.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import time
 import numpy as np
 
 from companion.config import load_mission, with_overrides
-from companion.localization import STRATEGIES
+from companion.localization.strategies import PAPER_STRATEGIES
 from companion.simulate.job import experiments
 from companion.simulate.monte_carlo import simulate
 from companion.simulate.output import summarize
@@ -34,15 +35,20 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--altitudes", default="5,10,20,40")
     ap.add_argument("--sigmas", default="0.1,0.25,0.5,1,2")
-    ap.add_argument("--degenerate", default="min_norm", choices=["no_fix", "min_norm"])
+    ap.add_argument("--degenerate", default="no_fix", choices=["no_fix", "min_norm"])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--grid-offset-m", type=float, default=0.0,
                     help="shift every target east and north, e.g. 15 to put them between lines")
+    ap.add_argument("--grid", type=int, default=11, help="targets per side of the grid")
+    ap.add_argument("--smoke", action="store_true",
+                    help="seconds: 2 trials, a 3 x 3 grid, one pair (checks the script runs)")
     args = ap.parse_args()
+    if args.smoke:
+        args.trials, args.grid, args.altitudes, args.sigmas = 2, 3, "20", "0.1"
     base = load_mission(args.mission)
-    names = list(STRATEGIES)
-    print(f"degenerate={args.degenerate} trials={args.trials} grid offset {args.grid_offset_m:g} m;"
-          " long-term RMSE (m) per strategy, DRL")
+    names = list(PAPER_STRATEGIES)
+    print(f"degenerate={args.degenerate} trials={args.trials} grid {args.grid}^2, offset "
+          f"{args.grid_offset_m:g} m; long-term RMSE (m) per strategy, DRL")
     print(f"{'alt':>5} {'sigma':>5} " + " ".join(f"{n:>8}" for n in names) + "  score")
     print(f"{'paper':>11} " + " ".join(f"{PAPER_ACCURACY_M[n]:8.2f}" for n in names))
     for alt in (float(a) for a in args.altitudes.split(",")):
@@ -50,6 +56,7 @@ def main() -> None:
             mission = with_overrides(base, {
                 "flight.altitude_m": alt, "radio.shadowing_sigma_db": sigma,
                 "simulation.trials": args.trials, "simulation.targets": "grid",
+                "simulation.grid": args.grid,
                 "localization.degenerate": args.degenerate})
             t0 = time.perf_counter()
             spec = experiments(mission, tuple(names), ("DRL",))["grid"]
