@@ -1,8 +1,9 @@
 """Telemetry-to-logged-estimate latency of `companion fly`, per waypoint: the time from the
-mission-progress message that signals an arrival to the moment all 16 strategy x reference
-estimates are on disk (fsynced). Flies the paper survey against sitl_stub.
+mission-progress message that signals an arrival to the moment every strategy x reference
+estimate (twelve strategies x SRL and DRL) is on disk (fsynced). Flies the paper survey against
+sitl_stub.
 
-    python benchmarks/fly_latency.py [--speedup 20]
+    python benchmarks/fly_latency.py [--speedup 20] [--smoke]
 """
 
 from __future__ import annotations
@@ -37,4 +38,8 @@ async def main(speedup: float) -> None:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--speedup", type=float, default=20.0)
-    asyncio.run(main(ap.parse_args().speedup))
+    ap.add_argument("--smoke", action="store_true",
+                    help="the same flight at 50x (checks the script runs; latency at that speed "
+                         "is not the figure to quote)")
+    args = ap.parse_args()
+    asyncio.run(main(50.0 if args.smoke else args.speedup))

@@ -2,7 +2,7 @@
 """Wall time of the 121-waypoint survey flown by MAVSDK against ``sitl-stub`` at several
 speedups, and the stub's CPU use.
 
-Run:  python benchmarks/stub_flight.py [--speedups 10 50 100] [--autopilot px4]
+Run:  python benchmarks/stub_flight.py [--speedups 10 50 100] [--autopilot px4] [--smoke]
 
 The stub runs as a child process (as a user would run it); its CPU time comes from
 ``getrusage(RUSAGE_CHILDREN)`` after it exits. The survey generator lives in tests/sitl until the
@@ -80,7 +80,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--speedups", type=float, nargs="+", default=[10.0, 50.0, 100.0])
     parser.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
+    parser.add_argument("--smoke", action="store_true",
+                        help="one flight at 100x (checks the script runs)")
     args = parser.parse_args()
+    if args.smoke:
+        args.speedups = [100.0]
     log_subscribe(lambda level, *_: level < LogLevel.WARN)
     print(f"121-waypoint survey (3.6 km at 10 m/s), {args.autopilot} stub, MAVSDK client")
     print(f"{'speedup':>8} {'upload s':>9} {'flight s':>9} {'stub CPU s':>11} {'stub CPU %':>11}")
