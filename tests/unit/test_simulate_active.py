@@ -47,6 +47,20 @@ def test_active_search_replans_and_flies_less_than_the_lawnmower() -> None:
     assert (result.final_rmse_m < 3 * result.flown_crlb_m).all()
 
 
+@pytest.mark.parametrize("path", ["missions/paper.yaml", "missions/field.yaml"])
+def test_active_search_beats_the_lawnmower_at_equal_noise(path: str) -> None:
+    # the mission's own search settings and noise (0.1 dB, and 4 dB at 30 m), one grid of
+    # targets, the same readings on the lawnmower part: better final accuracy in less flight
+    mission = with_overrides(load_mission(REPO / path), {
+        "simulation.trials": 30, "simulation.grid": 3, "simulation.targets": "grid",
+        "search.mode": "active", "localization.strategy": "ML"})
+    spec = experiments(mission, ("ML",), ("DRL",))["grid"]
+    result = simulate_active(spec, active_setup(mission, "ML"))
+    assert result.final_rmse_m.mean() < 0.9 * result.lawnmower_rmse_m.mean()
+    assert result.distance_m.mean() < 0.6 * result.lawnmower_distance_m
+    assert (result.final_rmse_m < result.lawnmower_rmse_m).mean() >= 0.8
+
+
 def test_an_estimate_leaving_the_pattern_falls_back_to_the_rest_of_the_survey() -> None:
     # re-plan at the first fix (a poor one, 6 dB) with tight legs: many estimates move out
     mission = _mission(**{"radio.shadowing_sigma_db": 6.0, "search.trigger_error_m": 500.0,
