@@ -1,18 +1,27 @@
 """Issue 7's goals beside the paper's Table I, at the paper's parameters (missions/paper.yaml) and
 at field-like ones (missions/field.yaml: sigma 4 dB, h 30 m). Prints figures, not a test.
 
-    python benchmarks/goals.py [--trials 200] [--grid 11] [--workers 2]
+    python benchmarks/goals.py [--trials 200] [--grid 11] [--workers 2] [--smoke]
 
-Per mission, on the target grid (DRL where a reference matters):
-1. Long-term RMSE and required flight distance of CUM (the paper's best) and the estimators
-   (WLLS, ML, ML-PL0, HYBRID), with the CRLB of the full anchor set and the flight-distance limit.
-   Goals: the best estimator's long-term RMSE within 1.1x the CRLB; its required flight
-   distance within 1.2x the limit, and at the paper's parameters below the paper's CUM (960 m).
-2. The active search with the mission's search section and primary ML. Goals: final error
-   within 1.2x the CRLB of the anchors flown; the lawnmower's final accuracy (same estimator and
-   noise) in at most half the lawnmower's flight distance.
-3. Speed: ML refinement of all 121 anchors per estimate (goal under 1 ms), against the CUM LLS
-   solve from running sums and scipy.optimize.least_squares, all measured in this run.
+Per mission, on the target grid (DRL where a reference matters), every comparison in this run:
+1. Accuracy: long-term RMSE of CUM (the paper's best) and the estimators (WLLS, ML, ML-PL0,
+   HYBRID) against the CRLB of the full anchor set, over interior and boundary targets apart.
+   The estimators know that the target is inside the survey (``area_constraint``); the CRLB
+   does not, so on the boundary, where the constraint removes about half of the error, an
+   estimator can beat it. Interior targets are the efficiency figure, and the goal uses them:
+   the best estimator within 1.1x the CRLB.
+2. Required flight distance (all targets): the fastest estimator against our own CUM at the same
+   noise and against the flight-distance limit (the CRLB's). Goals: within 1.2x the limit, and
+   shorter than CUM's. The paper's CUM (960 m) is printed for reference only: the paper does not
+   give its noise.
+3. The active search with the mission's search section and primary ML, on this grid and seed and
+   on a grid and seed its defaults were not tuned on. Goals: final error over interior targets
+   within 1.2x the CRLB of the anchors flown (boundary targets apart, as in 1.); the lawnmower's
+   final accuracy (same estimator and noise) in at most half the lawnmower's flight distance.
+4. Speed of ML with all 121 anchors in two cases: in batch (the Monte Carlo's, start outside the
+   timer) and live (a batch of one: the whole tracker update a flight pays at its 121st
+   waypoint, start included), each against CUM and scipy.optimize.least_squares in the same
+   case. Goal: live ML under 1 ms per estimate.
 """
 
 from __future__ import annotations
@@ -22,98 +31,126 @@ import math
 import time
 
 import numpy as np
-from reproduce_table1 import PAPER_ACCURACY_M, PAPER_DISTANCE_M
+from reproduce_table1 import PAPER_DISTANCE_M
 from scipy.optimize import least_squares
 
 from companion.config import Mission, load_mission, with_overrides
 from companion.localization import History, SolverOptions, Tracker, make_strategy
+from companion.localization.area import AreaBox
 from companion.localization.ml import refine_ml
 from companion.localization.wlls import WeightedSums
+from companion.mission import area_corners_enu_m
+from companion.simulate import SimulationResult, SimulationSpec, draw_ranges_m, experiments
 from companion.simulate.active import simulate_active
-from companion.simulate.job import active_setup, experiments
-from companion.simulate.monte_carlo import draw_ranges_m, simulate
+from companion.simulate.job import active_setup
+from companion.simulate.monte_carlo import simulate
 from companion.simulate.output import SummaryRow, summarize
 
 MISSIONS = ("missions/paper.yaml", "missions/field.yaml")
 STRATEGIES = ("CUM", "WLLS", "ML", "ML-PL0", "HYBRID")
 ESTIMATORS = ("WLLS", "ML", "ML-PL0", "HYBRID")
+HELD_OUT_GRID = 10
+"""Targets every 33.3 m: off the 30 m flight lines and the tuning grids (6 x 6, 11 x 11)."""
+HELD_OUT_SEED_OFFSET = 1000
 
 
 def _verdict(ok: bool) -> str:
     return "met" if ok else "MISSED"
 
 
-def fixed_pattern(mission: Mission, workers: int) -> list[SummaryRow]:
-    """Table I rows of CUM and the estimators on the grid (DRL)."""
-    spec = experiments(mission, STRATEGIES, ("DRL",))["grid"]
-    loc = mission.localization
-    return summarize(simulate(spec, workers), "grid", loc.threshold_m, loc.reliability_beta_m)
+def on_boundary(spec: SimulationSpec, mission: Mission) -> np.ndarray:
+    """True (T,) for targets on the edge of the survey area."""
+    area = AreaBox.from_corners(area_corners_enu_m(mission.survey.area()))
+    uv = area.to_local(spec.targets_enu_m)
+    tol = 1e-6
+    return ((uv[:, 0] < tol) | (uv[:, 0] > area.width_m - tol)
+            | (uv[:, 1] < tol) | (uv[:, 1] > area.height_m - tol))
 
 
-def report_fixed(label: str, rows: list[SummaryRow]) -> None:
-    print(f"{'strategy':8} {'accuracy (m)':>12} {'paper':>7} {'x CRLB':>7} {'flight dist (m)':>15}"
-          f" {'paper':>6} {'x limit':>7}")
-    crlb, limit = rows[0].crlb_m, rows[0].crlb_flight_distance_m
-    for r in rows:
-        paper_acc = PAPER_ACCURACY_M.get(r.strategy) if label == "paper" else None
-        paper_dist = PAPER_DISTANCE_M.get(r.strategy) if label == "paper" else None
-        dist = "-" if r.flight_distance_m is None else f"{r.flight_distance_m:,.0f}"
-        ratio = ("-" if r.flight_distance_m is None or not limit
-                 else f"{r.flight_distance_m / limit:.2f}")
-        print(f"{r.strategy:8} {r.long_term_rmse_m:12.3f} "
-              f"{'' if paper_acc is None else f'{paper_acc:.3f}':>7} "
-              f"{r.long_term_rmse_m / crlb:7.2f} {dist:>15} "
-              f"{'' if paper_dist is None else f'{paper_dist:,}':>6} {ratio:>7}")
-    print(f"CRLB of all anchors {crlb:.3f} m (PL0 unknown {rows[0].crlb_unknown_pl0_m:.3f} m); "
-          f"flight-distance limit "
-          f"{'-' if limit is None else f'{limit:,.0f} m'}")
-    best = min((r for r in rows if r.strategy in ESTIMATORS), key=lambda r: r.long_term_rmse_m)
-    print(f"goal: best estimator ({best.strategy}) long-term RMSE {best.long_term_rmse_m:.3f} m ="
-          f" {best.long_term_rmse_m / crlb:.2f} x CRLB (<= 1.1): "
-          f"{_verdict(best.long_term_rmse_m <= 1.1 * crlb)}")
+def report_accuracy(result: SimulationResult, boundary: np.ndarray) -> None:
+    """Long-term RMSE over interior and boundary targets, each against its targets' CRLB."""
+    groups = {"interior": ~boundary, "boundary": boundary}
+    crlb = {g: float(result.crlb_m[rows, -1].mean()) for g, rows in groups.items()}
+    print(f"{'strategy':8} " + " ".join(f"{g + ' (m)':>14} {'x CRLB':>7}" for g in groups))
+    for (strategy, _), curves in result.curves.items():
+        cells = []
+        for g, rows in groups.items():
+            rmse = float(curves.rmse_m[rows, -1].mean())
+            cells.append(f"{rmse:14.3f} {rmse / crlb[g]:7.2f}")
+        print(f"{strategy:8} " + " ".join(cells))
+    print(f"CRLB of all anchors: interior {crlb['interior']:.3f} m over "
+          f"{int((~boundary).sum())} targets, boundary {crlb['boundary']:.3f} m over "
+          f"{int(boundary.sum())} (a bound without the area constraint the estimators use)")
+    best = min(ESTIMATORS, key=lambda s: float(result.curves[(s, "DRL")].rmse_m[~boundary, -1]
+                                               .mean()))
+    ratio = float(result.curves[(best, "DRL")].rmse_m[~boundary, -1].mean()) / crlb["interior"]
+    print(f"goal: best estimator ({best}) over interior targets {ratio:.2f} x CRLB (<= 1.1): "
+          f"{_verdict(ratio <= 1.1)}")
+
+
+def report_distance(label: str, rows: list[SummaryRow]) -> None:
+    """Required flight distance of every strategy against our CUM and the limit."""
+    limit = rows[0].crlb_flight_distance_m
+    by_name = {r.strategy: r for r in rows}
+
+    def metres(value: float | None) -> str:
+        return "never" if value is None else f"{value:,.0f} m"
+
+    print("required flight distance (all targets): " + ", ".join(
+        f"{r.strategy} {metres(r.flight_distance_m)}" for r in rows)
+          + f"; limit {metres(limit)}")
     held = [r for r in rows if r.strategy in ESTIMATORS and r.flight_distance_m is not None]
     if not held or limit is None:
         print("goal: flight distance: no estimator holds theta (MISSED)")
         return
     fastest = min(held, key=lambda r: r.flight_distance_m or math.inf)
-    assert fastest.flight_distance_m is not None
-    ratio = fastest.flight_distance_m / limit
-    print(f"goal: required flight distance ({fastest.strategy}) {fastest.flight_distance_m:,.0f}"
-          f" m = {ratio:.2f} x limit (<= 1.2): {_verdict(ratio <= 1.2)}")
+    distance = fastest.flight_distance_m or math.inf
+    cum = by_name["CUM"].flight_distance_m
+    print(f"goal: {fastest.strategy} {distance:,.0f} m = {distance / limit:.2f} x limit (<= 1.2): "
+          f"{_verdict(distance <= 1.2 * limit)}; shorter than our CUM at the same noise "
+          f"({metres(cum)}): {_verdict(cum is None or distance < cum)}")
     if label == "paper":
-        cum = PAPER_DISTANCE_M["CUM"] or 0
-        print(f"goal: below the paper's best (CUM, {cum} m): "
-              f"{_verdict(fastest.flight_distance_m < cum)}")
+        print(f"  (the paper's CUM: {PAPER_DISTANCE_M['CUM']:,} m at a noise it does not give; "
+              "not a yardstick)")
 
 
-def report_active(mission: Mission, workers: int) -> None:
+def report_active(mission: Mission, workers: int, what: str) -> None:
     spec = experiments(mission, ("ML",), ("DRL",))["grid"]
     setup = active_setup(mission, "ML")
     r = simulate_active(spec, setup, workers)
-    final, lawn, bound = (float(np.nanmean(x)) for x in (r.final_rmse_m, r.lawnmower_rmse_m,
-                                                          r.flown_crlb_m))
+    boundary = on_boundary(spec, mission)
     distance = float(r.distance_m.mean())
-    s = setup.search
-    print(f"active search (trigger {s.trigger_error_m:g} m, 2 x {s.leg_points} waypoints, "
-          f"{s.uncertainty_sigmas:g} sigma legs, fallback x{s.fallback_factor:g}): replanned "
-          f"{r.replanned.mean():.1%}, fell back {r.fell_back.mean():.1%}")
-    print(f"  final RMSE {final:.3f} m, CRLB of the anchors flown {bound:.3f} m, lawnmower "
-          f"(ML) {lawn:.3f} m; flight {distance:,.0f} m of the lawnmower's "
-          f"{r.lawnmower_distance_m:,.0f} m")
-    print(f"goal: final error {final / bound:.2f} x CRLB flown (<= 1.2): "
-          f"{_verdict(final <= 1.2 * bound)}")
     share = distance / r.lawnmower_distance_m
-    print(f"goal: lawnmower accuracy ({final:.3f} <= {lawn:.3f} m) in {share:.2f} of its "
-          f"distance (<= 0.5): {_verdict(final <= lawn and share <= 0.5)}")
+    print(f"active search, {what} ({mission.simulation.grid}^2 targets, seed "
+          f"{mission.simulation.seed}): replanned {r.replanned.mean():.1%}, fell back "
+          f"{r.fell_back.mean():.1%}; flight {distance:,.0f} m ({share:.0%} of "
+          f"{r.lawnmower_distance_m:,.0f} m)")
+    ratio = {}
+    for group, rows in (("interior", ~boundary), ("boundary", boundary), ("all", boundary | True)):
+        final, lawn, bound = (float(np.nanmean(x[rows])) for x in (
+            r.final_rmse_m, r.lawnmower_rmse_m, r.flown_crlb_m))
+        ratio[group] = final / bound
+        print(f"  {group:8} final RMSE {final:.3f} m = {final / bound:.2f} x the CRLB of the "
+              f"anchors flown ({bound:.3f} m); the whole lawnmower (ML) {lawn:.3f} m")
+    final, lawn = float(np.nanmean(r.final_rmse_m)), float(np.nanmean(r.lawnmower_rmse_m))
+    print(f"goal: interior final error {ratio['interior']:.2f} x CRLB flown (<= 1.2): "
+          f"{_verdict(ratio['interior'] <= 1.2)}; the lawnmower's accuracy (all targets) in "
+          f"{share:.2f} of its distance (<= 0.5): {_verdict(final <= lawn and share <= 0.5)}")
 
 
-def speed(mission: Mission, batch: int = 2000) -> None:
-    """Per-estimate cost with all 121 anchors: batched ML, CUM from running sums, scipy."""
-    spec = experiments(with_overrides(mission, {"simulation.trials": batch}), ("ML",),
-                       ("DRL",))["grid"]
+def _scipy_ml(anchors: np.ndarray, ranges: np.ndarray, start_xy: np.ndarray) -> np.ndarray:
+    """The same ML problem one estimate at a time (PL0 and the altitude 0 known)."""
+    def residuals(xy: np.ndarray) -> np.ndarray:
+        d = np.linalg.norm(anchors - np.array([xy[0], xy[1], 0.0]), axis=1)
+        return np.log(d) - np.log(ranges)
+
+    return np.asarray(least_squares(residuals, start_xy).x)
+
+
+def speed_batch(spec: SimulationSpec, target: int, batch: int) -> float:
+    """Per-estimate cost in the Monte Carlo's case; returns ML's seconds."""
     anchors = spec.waypoints_enu_m
-    target = spec.targets_enu_m[len(spec.targets_enu_m) // 2 + 3]
-    ranges = draw_ranges_m(spec, len(spec.targets_enu_m) // 2 + 3)  # (batch, 121)
+    ranges = draw_ranges_m(spec, target)  # (batch, 121)
     sums = WeightedSums((batch,), 0.0)
     for k, a in enumerate(anchors):
         sums.add(a, ranges[:, k])
@@ -127,22 +164,62 @@ def speed(mission: Mission, batch: int = 2000) -> None:
     t0 = time.perf_counter()
     cum.update(History(anchors, ranges))
     cum_s = (time.perf_counter() - t0) / batch
-
-    def residuals(xy: np.ndarray, rho: np.ndarray) -> np.ndarray:
-        d = np.linalg.norm(anchors - np.array([xy[0], xy[1], 0.0]), axis=1)
-        return np.log(d) - np.log(rho)
-
-    count = 100
+    count = min(batch, 100)
     t0 = time.perf_counter()
     for i in range(count):
-        least_squares(residuals, start[i, :2], args=(ranges[i],))
+        _scipy_ml(anchors, ranges[i], start[i, :2])
     scipy_s = (time.perf_counter() - t0) / count
-    error = float(np.sqrt(np.mean(np.sum((fit.position_enu_m - target) ** 2, axis=1))))
-    print(f"ML refinement of 121 anchors: {ml_s * 1e6:.1f} us per estimate (batch {batch}, "
-          f"RMSE {error:.2f} m); CUM LLS solve {cum_s * 1e6:.2f} us (ML / CUM = "
-          f"{ml_s / cum_s:.0f}x); scipy least_squares {scipy_s * 1e6:.0f} us "
-          f"({scipy_s / ml_s:.0f}x the batched ML)")
-    print(f"goal: ML under 1 ms per estimate: {_verdict(ml_s < 1e-3)}")
+    error = float(np.sqrt(np.mean(np.sum((fit.position_enu_m - spec.targets_enu_m[target]) ** 2,
+                                         axis=1))))
+    print(f"batch of {batch}, start outside the timer: ML {ml_s * 1e6:.1f} us per estimate "
+          f"(RMSE {error:.2f} m); CUM's update {cum_s * 1e6:.2f} us (ML / CUM = "
+          f"{ml_s / cum_s:.0f}x); scipy least_squares one at a time {scipy_s * 1e6:.0f} us "
+          f"({scipy_s / ml_s:.0f}x ML)")
+    return ml_s
+
+
+def speed_live(spec: SimulationSpec, target: int, draws: int) -> float:
+    """Per-estimate cost of a flight's update at its 121st waypoint (batch of one, start
+    included), over ``draws`` noise draws; returns ML's seconds."""
+    anchors = spec.waypoints_enu_m
+    ranges = draw_ranges_m(spec, target)[:draws]
+    n = len(anchors)
+    seconds = {"ML": 0.0, "CUM": 0.0, "scipy": 0.0}
+    for trial in range(-1, draws):  # trial -1 warms up (the compiled solver loads once)
+        row = ranges[max(trial, 0)]
+        for name in ("ML", "CUM"):
+            tracker = Tracker(make_strategy(name), "DRL", SolverOptions(), ())
+            for k in range(1, n):
+                tracker.update(History(anchors[:k], row[:k]))
+            t0 = time.perf_counter()
+            tracker.update(History(anchors, row))
+            seconds[name] += (time.perf_counter() - t0) if trial >= 0 else 0.0
+        sums = WeightedSums((), 0.0)
+        for k in range(n - 1):
+            sums.add(anchors[k], row[k])
+        t0 = time.perf_counter()
+        sums.add(anchors[-1], row[-1])
+        start = sums.locate(SolverOptions()).position_enu_m
+        _scipy_ml(anchors, row, start[:2])
+        seconds["scipy"] += (time.perf_counter() - t0) if trial >= 0 else 0.0
+    ml_s, cum_s, scipy_s = (seconds[k] / draws for k in ("ML", "CUM", "scipy"))
+    print(f"live, a batch of one at waypoint {n} (start included, {draws} draws): ML "
+          f"{ml_s * 1e6:.0f} us per estimate; CUM's update {cum_s * 1e6:.0f} us (ML / CUM = "
+          f"{ml_s / cum_s:.1f}x); scipy least_squares from the WLLS start {scipy_s * 1e6:.0f} us "
+          f"({scipy_s / ml_s:.1f}x ML)")
+    print(f"goal: live ML under 1 ms per estimate: {_verdict(ml_s < 1e-3)}")
+    return ml_s
+
+
+def speed(mission: Mission, batch: int, draws: int) -> None:
+    spec = experiments(with_overrides(mission, {"simulation.trials": batch}), ("ML",),
+                       ("DRL",))["grid"]
+    target = len(spec.targets_enu_m) // 2 + 3
+    # the compiled solver loads once per process (a flight pays it before its first waypoint)
+    refine_ml(spec.waypoints_enu_m, draw_ranges_m(spec, target)[:2],
+              (spec.targets_enu_m[target],), 0.0)
+    speed_batch(spec, target, batch)
+    speed_live(spec, target, draws)
 
 
 def main() -> None:
@@ -150,19 +227,33 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--grid", type=int, default=11)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--smoke", action="store_true",
+                    help="seconds: 4 trials on a 3 x 3 grid, small speed samples (checks the "
+                         "script runs and prints its figures; they mean nothing)")
     args = ap.parse_args()
+    trials, grid = (4, 3) if args.smoke else (args.trials, args.grid)
+    held_out_grid = 4 if args.smoke else HELD_OUT_GRID
+    batch, draws = (50, 3) if args.smoke else (2000, 100)
     for path in MISSIONS:
         mission = with_overrides(load_mission(path), {
-            "simulation.trials": args.trials, "simulation.grid": args.grid,
+            "simulation.trials": trials, "simulation.grid": grid,
             "simulation.targets": "grid", "localization.reference": "DRL"})
-        label = mission.name
         c = mission.radio.channel()
         print(f"\n== {path}: sigma {c.shadowing_sigma_db:g} dB, h {mission.flight.altitude_m:g} m,"
-              f" {args.trials} trials x {args.grid}^2 targets ==")
+              f" {trials} trials x {grid}^2 targets ==")
         t0 = time.perf_counter()
-        report_fixed(label, fixed_pattern(mission, args.workers))
-        report_active(mission, args.workers)
-        speed(mission)
+        spec = experiments(mission, STRATEGIES, ("DRL",))["grid"]
+        result = simulate(spec, args.workers)
+        loc = mission.localization
+        report_accuracy(result, on_boundary(spec, mission))
+        report_distance(mission.name, summarize(result, "grid", loc.threshold_m,
+                                                loc.reliability_beta_m))
+        report_active(mission, args.workers, "this grid")
+        held_out = with_overrides(mission, {
+            "simulation.grid": held_out_grid,
+            "simulation.seed": mission.simulation.seed + HELD_OUT_SEED_OFFSET})
+        report_active(held_out, args.workers, "held out")
+        speed(mission, batch, draws)
         print(f"({time.perf_counter() - t0:.0f} s)")
 
 
