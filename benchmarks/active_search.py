@@ -1,0 +1,78 @@
+"""The active search's settings compared on the grid they were tuned on, and the chosen defaults
+on targets and noise they were not tuned on: the tables of docs/search.md.
+
+    python benchmarks/active_search.py [--grid 6] [--trials 60] [--workers 2] [--smoke]
+
+Base mission missions/field.yaml (sigma 4 dB, h 30 m, primary ML). Each row flies the same
+targets on the same lawnmower noise, so rows differ only by their search settings. The held-out
+row evaluates missions/field.yaml's own settings on a 10 x 10 grid (targets every 33.3 m, off
+the tuning grid and the flight lines) with another seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from companion.config import Mission, load_mission, with_overrides
+from companion.simulate import experiments
+from companion.simulate.active import simulate_active
+from companion.simulate.job import active_setup
+
+BASE = "missions/field.yaml"
+SETTINGS: tuple[tuple[float, int, float, float], ...] = (
+    (30.0, 5, 3.0, 2.0), (25.0, 21, 3.0, 2.0), (22.0, 41, 3.0, 2.0), (25.0, 41, 4.0, 1.0))
+"""(trigger_error_m, leg_points, uncertainty_sigmas, fallback_factor); the last is the default."""
+HELD_OUT_GRID = 10
+HELD_OUT_SEED = 1001
+
+
+def row(mission: Mission, workers: int, label: str) -> str:
+    """One table row: the search's settings and what it achieved, averaged over targets."""
+    spec = experiments(mission, ("ML",), ("DRL",))["grid"]
+    r = simulate_active(spec, active_setup(mission, "ML"), workers)
+    s = mission.search
+    final, bound, lawn = (float(np.nanmean(x)) for x in (r.final_rmse_m, r.flown_crlb_m,
+                                                          r.lawnmower_rmse_m))
+    return (f"| {label} | {s.trigger_error_m:g} | 2 x {s.leg_points} | "
+            f"{s.uncertainty_sigmas:g} | {s.fallback_factor:g} | {final:.2f} | {bound:.2f} | "
+            f"{lawn:.2f} | {r.distance_m.mean():,.0f} | {r.replanned.mean():.0%} | "
+            f"{r.fell_back.mean():.0%} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--grid", type=int, default=6)
+    ap.add_argument("--trials", type=int, default=60)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--smoke", action="store_true",
+                    help="seconds: 3 trials on a 2 x 2 grid (checks the script runs)")
+    args = ap.parse_args()
+    trials, grid, held_out_grid = (3, 2, 3) if args.smoke else (args.trials, args.grid,
+                                                                  HELD_OUT_GRID)
+    base = with_overrides(load_mission(BASE), {
+        "simulation.trials": trials, "simulation.grid": grid, "simulation.targets": "grid",
+        "search.mode": "active"})
+    t0 = time.perf_counter()
+    print(f"{BASE}: sigma {base.radio.shadowing_sigma_db:g} dB, h {base.flight.altitude_m:g} m, "
+          f"primary ML, {trials} trials; metres, averaged over targets")
+    print("| targets | trigger (m) | legs | sigmas | fallback | final RMSE | CRLB flown | "
+          "lawnmower ML | flight | replanned | fell back |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for trigger, points, sigmas, fallback in SETTINGS:
+        mission = with_overrides(base, {
+            "search.trigger_error_m": trigger, "search.leg_points": points,
+            "search.uncertainty_sigmas": sigmas, "search.fallback_factor": fallback})
+        print(row(mission, args.workers, f"{grid} x {grid}, seed {base.simulation.seed}"),
+              flush=True)
+    held_out = with_overrides(base, {"simulation.grid": held_out_grid,
+                                     "simulation.seed": HELD_OUT_SEED})
+    print(row(held_out, args.workers, f"held out: {held_out_grid} x {held_out_grid}, seed "
+                                      f"{HELD_OUT_SEED}"))
+    print(f"({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
