@@ -15,6 +15,7 @@ import argparse
 import time
 
 import numpy as np
+from goals import on_boundary
 
 from companion.config import Mission, load_mission, with_overrides
 from companion.simulate import experiments
@@ -36,10 +37,12 @@ def row(mission: Mission, workers: int, label: str) -> str:
     s = mission.search
     final, bound, lawn = (float(np.nanmean(x)) for x in (r.final_rmse_m, r.flown_crlb_m,
                                                           r.lawnmower_rmse_m))
+    inside = ~on_boundary(spec, mission)
+    interior = float(np.nanmean(r.final_rmse_m[inside]) / np.nanmean(r.flown_crlb_m[inside]))
     return (f"| {label} | {s.trigger_error_m:g} | 2 x {s.leg_points} | "
             f"{s.uncertainty_sigmas:g} | {s.fallback_factor:g} | {final:.2f} | {bound:.2f} | "
-            f"{lawn:.2f} | {r.distance_m.mean():,.0f} | {r.replanned.mean():.0%} | "
-            f"{r.fell_back.mean():.0%} |")
+            f"{interior:.2f}x | {lawn:.2f} | {r.distance_m.mean():,.0f} | "
+            f"{r.replanned.mean():.0%} | {r.fell_back.mean():.0%} |")
 
 
 def main() -> None:
@@ -48,9 +51,9 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=60)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--smoke", action="store_true",
-                    help="seconds: 3 trials on a 2 x 2 grid (checks the script runs)")
+                    help="seconds: 3 trials on a 3 x 3 grid (checks the script runs)")
     args = ap.parse_args()
-    trials, grid, held_out_grid = (3, 2, 3) if args.smoke else (args.trials, args.grid,
+    trials, grid, held_out_grid = (3, 3, 3) if args.smoke else (args.trials, args.grid,
                                                                   HELD_OUT_GRID)
     base = with_overrides(load_mission(BASE), {
         "simulation.trials": trials, "simulation.grid": grid, "simulation.targets": "grid",
@@ -59,8 +62,8 @@ def main() -> None:
     print(f"{BASE}: sigma {base.radio.shadowing_sigma_db:g} dB, h {base.flight.altitude_m:g} m, "
           f"primary ML, {trials} trials; metres, averaged over targets")
     print("| targets | trigger (m) | legs | sigmas | fallback | final RMSE | CRLB flown | "
-          "lawnmower ML | flight | replanned | fell back |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "interior: final / CRLB flown | lawnmower ML | flight | replanned | fell back |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for trigger, points, sigmas, fallback in SETTINGS:
         mission = with_overrides(base, {
             "search.trigger_error_m": trigger, "search.leg_points": points,
