@@ -8,8 +8,8 @@ from .identity import ARDUPILOT, PROFILES, PX4, AutopilotProfile
 from .kinematics import GeoPoint
 from .link import LinkFaults
 from .sensors import BatteryConfig, GpsConfig
+from .state import VehicleConfig, VehicleSnapshot
 from .stub import SitlStub, StubConfig
-from .vehicle import VehicleConfig, VehicleSnapshot
 
 __all__ = [
     "ARDUPILOT",

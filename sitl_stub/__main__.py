@@ -22,8 +22,8 @@ from .identity import PROFILES
 from .kinematics import GeoPoint, LocalFrame
 from .link import Endpoint, LinkFaults
 from .sensors import BatteryConfig, GpsConfig
+from .state import VehicleConfig
 from .stub import SitlStub, StubConfig
-from .vehicle import VehicleConfig
 
 logger = logging.getLogger("sitl_stub")
 

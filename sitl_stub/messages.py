@@ -6,22 +6,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .identity import Behaviour
+from .state import VehicleState
 from .telemetry import wrap_pi
-
-if TYPE_CHECKING:
-    from .vehicle import Vehicle
 
 GRAVITY_M_S2 = 9.80665
 
-Builder = Callable[["Vehicle", mavlink.MAVLink], "mavlink.MAVLink_message | None"]
+Builder = Callable[[VehicleState, mavlink.MAVLink], "mavlink.MAVLink_message | None"]
 
 
-def heartbeat(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def heartbeat(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     base_mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     if v.armed:
         base_mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -44,7 +41,7 @@ def heartbeat(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     )
 
 
-def sys_status(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def sys_status(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     sensors = (
         mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
         | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -86,11 +83,11 @@ def sys_status(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     )
 
 
-def system_time(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def system_time(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     return mav.system_time_encode(v.time_unix_usec(v.t_sim_s), int(v.t_sim_s * 1000) & 0xFFFFFFFF)
 
 
-def gps_raw_int(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def gps_raw_int(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     fix = v.gps.fix(v.t_sim_s)
     if fix.has_3d_fix:
         lat, lon, alt = v.reported_position()
@@ -117,7 +114,7 @@ def gps_raw_int(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     )
 
 
-def global_position_int(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message | None:
+def global_position_int(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message | None:
     fix = v.gps.fix(v.t_sim_s)
     if fix.has_3d_fix:
         lat, lon, alt = v.reported_position()
@@ -139,7 +136,7 @@ def global_position_int(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_mes
     )
 
 
-def attitude(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def attitude(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     b = v.body
     yaw = math.radians(b.yaw_deg)
     # Tilt that produces the horizontal acceleration: forward accel pitches the nose down.
@@ -152,7 +149,7 @@ def attitude(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     )
 
 
-def vfr_hud(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def vfr_hud(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     b = v.body
     throttle = 0 if not v.in_air else 50
     return mav.vfr_hud_encode(
@@ -165,7 +162,7 @@ def vfr_hud(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     )
 
 
-def battery_status(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def battery_status(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     cfg = v.battery.config
     cell_mv = round(v.battery.voltage_v / cfg.cells * 1000)
     voltages = [cell_mv] * cfg.cells + [0xFFFF] * (10 - cfg.cells)
@@ -192,11 +189,11 @@ def battery_status(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     )
 
 
-def extended_sys_state(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def extended_sys_state(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, v.landed_state())
 
 
-def home_position(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message | None:
+def home_position(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message | None:
     if v.home is None:
         return None
     h = v.home
@@ -215,7 +212,7 @@ def home_position(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message |
     )
 
 
-def mission_current_msg(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def mission_current_msg(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     total = len(v.mission.items)
     if total == 0:
         state = mavlink.MISSION_STATE_NO_MISSION
@@ -232,7 +229,7 @@ def mission_current_msg(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_mes
     return mav.mission_current_encode(seq, total, state, in_mission)
 
 
-def autopilot_version(v: Vehicle, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+def autopilot_version(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     uid = 0x5354_5542_0000_0000 | v.config.system_id  # "STUB" + system id
     return mav.autopilot_version_encode(
         v.profile.capabilities,

@@ -19,7 +19,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .clock import SimClock
 from .link import Endpoint, LinkFaults, MavlinkLink
-from .vehicle import Vehicle, VehicleConfig
+from .state import VehicleConfig
+from .vehicle import Vehicle
 
 logger = logging.getLogger(__name__)
 
