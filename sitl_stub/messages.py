@@ -10,6 +10,7 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .identity import Behaviour
+from .mode_rules import arm_refusal
 from .state import VehicleState
 from .telemetry import wrap_pi
 
@@ -64,7 +65,7 @@ def sys_status(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message
         health &= ~mavlink.MAV_SYS_STATUS_SENSOR_GPS
     if v.battery.low:
         health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
-    if not v.armed and v.arm_refusal() is not None:
+    if not v.armed and arm_refusal(v) is not None:
         health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
     return mav.sys_status_encode(
         sensors,

@@ -187,19 +187,6 @@ class VehicleState:
         self.mission_complete = False
         self.hold_until_s = None
 
-    def arm_refusal(self) -> str | None:
-        """Why arming is refused now, or None."""
-        texts = self.profile.texts
-        if not self.gps.fix(self.t_sim_s).has_3d_fix:
-            return texts.arm_no_fix
-        if self.home is None:
-            return texts.arm_no_home
-        if self.battery.low:
-            return texts.arm_battery
-        if not self.mode.armable:
-            return texts.arm_mode.format(mode=self.mode.name)
-        return None
-
     def reported_position(self) -> tuple[float, float, float]:
         """Latitude, longitude (deg) and AMSL altitude (m) as the GPS reports them."""
         fix = self.gps.fix(self.t_sim_s)
