@@ -7,7 +7,6 @@ import signal
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from sitl_helpers import free_udp_port, mav_client, stub_process
 
 pytestmark = pytest.mark.sitl
 
@@ -20,58 +19,24 @@ def command_long(command: int, *params: float):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_cli_shuts_down_cleanly(port, tmp_path, sig):
-    log = tmp_path / "stub.log"
-    with (
-        mav_client(port) as client,
-        stub_process(log, "--connect", f"udpout:127.0.0.1:{port}", "--speedup", "10") as proc,
-    ):
-        client.wait_vehicle()
-        proc.send_signal(sig)
-        assert proc.wait(timeout=10) == 0
-    assert "shutting down" in log.read_text()
+def test_cli_shuts_down_cleanly(start_cli_stub, sig):
+    stub = start_cli_stub("--speedup", "10")
+    stub.process.send_signal(sig)
+    assert stub.process.wait(timeout=10) == 0
+    assert "shutting down" in stub.log_path.read_text()
 
 
-def test_cli_runs_several_vehicles(tmp_path):
-    port = free_udp_port()
-    while True:  # two adjacent free ports
-        try:
-            with mav_client(port), mav_client(port + 1):
-                break
-        except OSError:
-            port = free_udp_port()
-    with (
-        mav_client(port) as first,
-        mav_client(port + 1) as second,
-        stub_process(
-            tmp_path / "stub.log",
-            "--connect",
-            f"udpout:127.0.0.1:{port}",
-            "--count",
-            "2",
-            "--sysid",
-            "11",
-            "--autopilot",
-            "ardupilot",
-            "--speedup",
-            "10",
-        ),
-    ):
-        hb1, hb2 = first.wait_vehicle(), second.wait_vehicle()
+def test_cli_runs_several_vehicles(start_cli_stub):
+    stub = start_cli_stub("--sysid", "11", "--autopilot", "ardupilot", "--speedup", "10", count=2)
+    first, second = stub.clients
+    hb1, hb2 = first.wait_vehicle(), second.wait_vehicle()
     assert (hb1.get_srcSystem(), hb2.get_srcSystem()) == (11, 12)
     assert hb1.autopilot == hb2.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
 
 
 @pytest.fixture
-def px4(port, tmp_path):
-    with (
-        mav_client(port) as client,
-        stub_process(
-            tmp_path / "stub.log", "--connect", f"udpout:127.0.0.1:{port}", "--speedup", "10"
-        ),
-    ):
-        client.wait_vehicle()
-        yield client
+def px4(start_cli_stub):
+    return start_cli_stub("--speedup", "10").client
 
 
 def test_heartbeat_identifies_px4_in_hold(px4):
@@ -137,78 +102,39 @@ def test_params_read_and_set(px4):
     assert first.param_count > 5
 
 
-def test_arm_refused_with_statustext_until_gps_fix(port, tmp_path):
-    with (
-        mav_client(port) as client,
-        stub_process(
-            tmp_path / "stub.log",
-            "--connect",
-            f"udpout:127.0.0.1:{port}",
-            "--speedup",
-            "1",
-            "--gps-warmup-s",
-            "60",
-        ),
-    ):
-        client.wait_vehicle()
-        raw = client.recv(M.MAVLink_gps_raw_int_message)
-        assert raw.fix_type < M.GPS_FIX_TYPE_3D_FIX
-        client.send(command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
-        text = client.recv(M.MAVLink_statustext_message)  # the reason comes before the ACK
-        ack = client.recv(M.MAVLink_command_ack_message)
+def test_arm_refused_with_statustext_until_gps_fix(start_cli_stub):
+    client = start_cli_stub("--speedup", "1", "--gps-warmup-s", "60").client
+    raw = client.recv(M.MAVLink_gps_raw_int_message)
+    assert raw.fix_type < M.GPS_FIX_TYPE_3D_FIX
+    client.send(command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1))
+    text = client.recv(M.MAVLink_statustext_message)  # the reason comes before the ACK
+    ack = client.recv(M.MAVLink_command_ack_message)
     assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert "GPS" in text.text
 
 
-def test_quiet_streams_start_on_request(port, tmp_path):
+def test_quiet_streams_start_on_request(start_cli_stub):
     gpi = M.MAVLink_global_position_int_message
-    with (
-        mav_client(port) as client,
-        stub_process(
-            tmp_path / "stub.log",
-            "--autopilot",
-            "ardupilot",
-            "--quiet-streams",
-            "--connect",
-            f"udpout:127.0.0.1:{port}",
-            "--speedup",
-            "10",
-        ),
-    ):
-        client.wait_vehicle()
-        with pytest.raises(TimeoutError):
-            client.recv(gpi, timeout_s=1.0)
-        client.send(
-            command_long(
-                M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 100_000
-            )
-        )
-        assert client.recv(M.MAVLink_command_ack_message).result == M.MAV_RESULT_ACCEPTED
-        client.recv(gpi, timeout_s=2.0)
+    client = start_cli_stub("--autopilot", "ardupilot", "--quiet-streams", "--speedup", "10").client
+    with pytest.raises(TimeoutError):
+        client.recv(gpi, timeout_s=1.0)
+    client.send(
+        command_long(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 100_000)
+    )
+    assert client.recv(M.MAVLink_command_ack_message).result == M.MAV_RESULT_ACCEPTED
+    client.recv(gpi, timeout_s=2.0)
 
 
-def test_link_outage_window_silences_the_vehicle(port, tmp_path):
+def test_link_outage_window_silences_the_vehicle(start_cli_stub):
     # At 10x, simulated seconds 10..30 are wall seconds 1..3 after boot.
     hb = M.MAVLink_heartbeat_message
-    with (
-        mav_client(port) as client,
-        stub_process(
-            tmp_path / "stub.log",
-            "--connect",
-            f"udpout:127.0.0.1:{port}",
-            "--speedup",
-            "10",
-            "--outage",
-            "10,20",
-        ),
-    ):
-        client.wait_vehicle()
-        before = client.recv(M.MAVLink_system_time_message).time_boot_ms
-        assert before < 10_000
-        after = client.recv(
-            M.MAVLink_system_time_message,
-            timeout_s=6.0,
-            condition=lambda m: m.time_boot_ms >= 10_000,
-        ).time_boot_ms
-        assert after >= 30_000  # nothing from inside the window got through
-        client.recv(hb, timeout_s=2.0)
+    client = start_cli_stub("--speedup", "10", "--outage", "10,20").client
+    before = client.recv(M.MAVLink_system_time_message).time_boot_ms
+    assert before < 10_000
+    after = client.recv(
+        M.MAVLink_system_time_message,
+        timeout_s=6.0,
+        condition=lambda m: m.time_boot_ms >= 10_000,
+    ).time_boot_ms
+    assert after >= 30_000  # nothing from inside the window got through
+    client.recv(hb, timeout_s=2.0)

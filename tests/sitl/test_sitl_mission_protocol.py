@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from sitl_helpers import HOME, MavClient, lawnmower, mav_client, stub_process
+from sitl_helpers import HOME, MavClient, lawnmower
 
 pytestmark = pytest.mark.sitl
 
@@ -74,22 +74,9 @@ def key(item) -> tuple:
 
 
 @pytest.fixture
-def px4(port, tmp_path):
-    """A PX4 stub process sending to ``port``, and a pymavlink client listening there."""
-    with (
-        mav_client(port) as client,
-        stub_process(
-            tmp_path / "stub.log",
-            "--autopilot",
-            "px4",
-            "--connect",
-            f"udpout:127.0.0.1:{port}",
-            "--speedup",
-            "10",
-        ),
-    ):
-        client.wait_vehicle()
-        yield client
+def px4(start_cli_stub):
+    """A pymavlink client of a PX4 stub process."""
+    return start_cli_stub("--autopilot", "px4", "--speedup", "10").client
 
 
 def test_upload_and_download_round_trip(px4):
@@ -159,45 +146,33 @@ def test_set_current_reports_mission_current(px4):
     assert current.total == 5
 
 
-def test_ardupilot_requests_with_mission_request_and_keeps_home_at_seq0(port, tmp_path):
-    with (
-        mav_client(port) as client,
-        stub_process(
-            tmp_path / "stub.log",
-            "--autopilot",
-            "ardupilot",
-            "--connect",
-            f"udpout:127.0.0.1:{port}",
-            "--speedup",
-            "10",
-        ),
-    ):
-        client.wait_vehicle()
-        floats = [
-            M.MAVLink_mission_item_message(
-                1,
-                1,
-                i.seq,
-                i.frame,
-                i.command,
-                0,
-                1,
-                0.0,
-                2.0,
-                0.0,
-                0.0,
-                i.x / 1e7,
-                i.y / 1e7,
-                i.z,
-                0,
-            )
-            for i in items_for(4)
-        ]
-        assert upload(client, floats, request_type=REQUEST) == M.MAV_MISSION_ACCEPTED
-        got = download(client)
-        assert got[0].frame == M.MAV_FRAME_GLOBAL  # home replaced item 0
-        assert (got[0].x, got[0].y) == (round(HOME.lat_deg * 1e7), round(HOME.lon_deg * 1e7))
-        for g, i in zip(got[1:], items_for(4)[1:], strict=True):
-            assert (g.seq, g.frame, g.command, g.z) == (i.seq, i.frame, i.command, i.z)
-            assert abs(g.x - i.x) <= 50
-            assert abs(g.y - i.y) <= 50
+def test_ardupilot_requests_with_mission_request_and_keeps_home_at_seq0(start_cli_stub):
+    client = start_cli_stub("--autopilot", "ardupilot", "--speedup", "10").client
+    floats = [
+        M.MAVLink_mission_item_message(
+            1,
+            1,
+            i.seq,
+            i.frame,
+            i.command,
+            0,
+            1,
+            0.0,
+            2.0,
+            0.0,
+            0.0,
+            i.x / 1e7,
+            i.y / 1e7,
+            i.z,
+            0,
+        )
+        for i in items_for(4)
+    ]
+    assert upload(client, floats, request_type=REQUEST) == M.MAV_MISSION_ACCEPTED
+    got = download(client)
+    assert got[0].frame == M.MAV_FRAME_GLOBAL  # home replaced item 0
+    assert (got[0].x, got[0].y) == (round(HOME.lat_deg * 1e7), round(HOME.lon_deg * 1e7))
+    for g, i in zip(got[1:], items_for(4)[1:], strict=True):
+        assert (g.seq, g.frame, g.command, g.z) == (i.seq, i.frame, i.command, i.z)
+        assert abs(g.x - i.x) <= 50
+        assert abs(g.y - i.y) <= 50
