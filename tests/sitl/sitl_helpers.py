@@ -13,13 +13,14 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import AsyncIterator, Callable, Iterator
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.mission import MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.telemetry import LandedState
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_stub import GeoPoint
@@ -30,6 +31,11 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 CONFORMANCE_SCRIPT = REPO_ROOT.parent / "shared" / "conformance" / "mavsdk_mission_flight.py"
 CONNECT_TIMEOUT_S = 10.0
 HEALTH_TIMEOUT_S = 20.0
+# MAVSDK delivers position and progress callbacks on different threads, so their relative order
+# is not exact: look for the closest approach among the positions around each progress event.
+WINDOW = 10
+
+Position = tuple[float, float, float]  # latitude, longitude (deg), altitude above home (m)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -125,6 +131,73 @@ async def wait_healthy(telemetry: object) -> None:
         async for health in telemetry.subscribe_health():
             if health.is_global_position_ok and health.is_home_position_ok and health.is_armable:
                 return
+
+
+async def status_text(telemetry: object, needle: str) -> str:
+    """The first STATUSTEXT from the vehicle that contains ``needle``."""
+    async for status in telemetry.subscribe_status_text():  # type: ignore[attr-defined]
+        if needle in status.text:
+            return status.text
+    raise AssertionError("status text stream ended")
+
+
+async def wait_landed_and_disarmed(telemetry: object) -> None:
+    """Wait until MAVSDK reports the vehicle on the ground, then disarmed."""
+    async for landed in telemetry.subscribe_landed_state():  # type: ignore[attr-defined]
+        if landed == LandedState.ON_GROUND:
+            break
+    async for armed in telemetry.subscribe_armed():  # type: ignore[attr-defined]
+        if not armed:
+            break
+
+
+async def fly_and_track(
+    start: Callable[[], Awaitable[None]],
+    mission: object,
+    telemetry: object,
+    total: int,
+    timeout_s: float,
+) -> tuple[list[Position], list[tuple[int, int]]]:
+    """Run ``start()`` (arm and start the uploaded mission) and follow the flight until progress
+    reaches ``total``; return (positions, progress events with the index of the newest position
+    when each arrived).
+
+    ``mission`` (MissionAsync or MissionRawAsync) must be the one that uploaded: a second one on
+    the same system gets no progress from MAVSDK.
+    """
+    positions: list[Position] = []
+    reached: list[tuple[int, int]] = []
+
+    async def track_positions() -> None:
+        async for pos in telemetry.subscribe_position():  # type: ignore[attr-defined]
+            positions.append((pos.latitude_deg, pos.longitude_deg, pos.relative_altitude_m))
+
+    async def track_progress() -> None:
+        last = 0
+        async for progress in mission.subscribe_mission_progress():  # type: ignore[attr-defined]
+            if progress.current > last:
+                reached.append((progress.current, len(positions) - 1))
+                last = progress.current
+            if progress.current == progress.total == total:
+                return
+
+    async with asyncio.timeout(timeout_s), asyncio.TaskGroup() as tg:
+        pos_task = tg.create_task(track_positions())
+        progress_task = tg.create_task(track_progress())
+        await start()
+        await progress_task
+        pos_task.cancel()
+    return positions, reached
+
+
+def positions_around(positions: list[Position], newest: int) -> list[Position]:
+    """The positions within WINDOW of index ``newest``."""
+    return positions[max(0, newest - WINDOW) : newest + WINDOW + 1]
+
+
+def closest_m(wp: Waypoint, positions: list[Position]) -> float:
+    """Closest horizontal approach of ``positions`` to ``wp``, m."""
+    return min(distance_m(wp.lat_deg, wp.lon_deg, lat, lon) for lat, lon, _ in positions)
 
 
 @contextmanager

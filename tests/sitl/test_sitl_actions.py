@@ -6,8 +6,8 @@ import asyncio
 
 import pytest
 from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.telemetry import LandedState, TelemetryAsync
-from sitl_helpers import HOME, distance_m, mavsdk_autopilot, wait_healthy
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from sitl_helpers import HOME, distance_m, mavsdk_autopilot, wait_healthy, wait_landed_and_disarmed
 
 from sitl_stub import ARDUPILOT, PX4
 from sitl_stub.kinematics import LocalFrame
@@ -38,10 +38,5 @@ async def test_takeoff_goto_and_land(start_stub, port, profile):
                     break
             assert pos.relative_altitude_m == pytest.approx(15.0, abs=1.0)
             await action.land()
-            async for landed in telemetry.subscribe_landed_state():
-                if landed == LandedState.ON_GROUND:
-                    break
-            async for armed in telemetry.subscribe_armed():
-                if not armed:
-                    break
+            await wait_landed_and_disarmed(telemetry)
     assert stub.vehicle.snapshot().alt_rel_m == 0.0

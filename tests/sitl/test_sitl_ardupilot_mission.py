@@ -16,20 +16,19 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_helpers import (
     HOME,
-    distance_m,
+    closest_m,
+    fly_and_track,
     lawnmower,
     mavsdk_autopilot,
     mission_finished,
+    positions_around,
+    status_text,
     wait_healthy,
 )
 
 from sitl_stub import ARDUPILOT, GpsConfig
 
 pytestmark = pytest.mark.sitl
-
-# MAVSDK delivers position and progress callbacks on different threads, so their relative order
-# is not exact: look for the closest approach among the positions around each progress event.
-WINDOW = 10
 
 ACCEPTANCE_RADIUS_M = 2.0
 TAKEOFF_ALT_M = 20.0
@@ -115,30 +114,13 @@ async def test_ardupilot_121_waypoint_survey_through_mission_raw(start_stub, por
             downloaded = await raw.download_mission()
         assert [raw_fields(i) for i in downloaded] == [raw_fields(i) for i in items]
 
-        positions, reached = [], []
-
-        async def track_positions():
-            async for pos in telemetry.subscribe_position():
-                positions.append((pos.latitude_deg, pos.longitude_deg, pos.relative_altitude_m))
-
-        async def track_progress():
-            last = 0
-            async for progress in raw.subscribe_mission_progress():
-                if progress.current > last:
-                    reached.append((progress.current, len(positions) - 1))
-                    last = progress.current
-                if progress.current == progress.total == len(items):
-                    return
-
-        t0 = time.monotonic()
-        async with asyncio.timeout(60), asyncio.TaskGroup() as tg:
-            pos_task = tg.create_task(track_positions())
-            progress_task = tg.create_task(track_progress())
+        async def start():
             await action.arm()
             await action.takeoff()  # MAVSDK switches Copter to GUIDED first
             await raw.start_mission()  # AUTO + MISSION_START
-            await progress_task
-            pos_task.cancel()
+
+        t0 = time.monotonic()
+        positions, reached = await fly_and_track(start, raw, telemetry, len(items), 60)
         wall_s = time.monotonic() - t0
         assert await mission_finished(raw)
     assert wall_s < 60.0
@@ -148,9 +130,7 @@ async def test_ardupilot_121_waypoint_survey_through_mission_raw(start_stub, por
         if current < 3:
             continue
         wp = waypoints[current - 3]
-        window = positions[max(0, newest - WINDOW) : newest + WINDOW + 1]
-        closest_m = min(distance_m(wp.lat_deg, wp.lon_deg, la, lo) for la, lo, _ in window)
-        assert closest_m <= ACCEPTANCE_RADIUS_M + 0.5
+        assert closest_m(wp, positions_around(positions, newest)) <= ACCEPTANCE_RADIUS_M + 0.5
     assert stub.vehicle.mission.items[0].x == round(HOME.lat_deg * 1e7)
 
 
@@ -164,15 +144,8 @@ async def test_ardupilot_refuses_auto_without_takeoff_item(start_stub, port):
         )
         await wait_healthy(telemetry)
         await raw.upload_mission(raw_mission(lawnmower()[:3], with_takeoff=False))
-
-        async def status_text(needle: str) -> str:
-            async for status in telemetry.subscribe_status_text():
-                if needle in status.text:
-                    return status.text
-            raise AssertionError("status text stream ended")
-
         async with asyncio.timeout(20):
-            refusal = asyncio.create_task(status_text("Auto: Missing Takeoff Cmd"))
+            refusal = asyncio.create_task(status_text(telemetry, "Auto: Missing Takeoff Cmd"))
             await action.arm()
             with pytest.raises(MissionRawError, match=r"ERROR|DENIED"):
                 await raw.start_mission()

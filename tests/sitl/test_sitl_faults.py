@@ -8,7 +8,7 @@ import asyncio
 import pytest
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync
-from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryAsync
+from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
 from sitl_helpers import (
     HOME,
     distance_m,
@@ -16,7 +16,9 @@ from sitl_helpers import (
     mavsdk_autopilot,
     mission_finished,
     mission_plan,
+    status_text,
     wait_healthy,
+    wait_landed_and_disarmed,
 )
 
 from sitl_stub import PX4, BatteryConfig, GpsConfig, LinkFaults
@@ -79,27 +81,15 @@ async def test_low_battery_triggers_rtl_and_landing(start_stub, port):
         telemetry, mission = TelemetryAsync(system), MissionAsync(system)
         await wait_healthy(telemetry)
         await mission.upload_mission(mission_plan(lawnmower()))
-
-        async def status_text(needle: str) -> str:
-            async for status in telemetry.subscribe_status_text():
-                if needle in status.text:
-                    return status.text
-            raise AssertionError("status text stream ended")
-
         async with asyncio.timeout(60):
-            warning = asyncio.create_task(status_text("Low battery"))
+            warning = asyncio.create_task(status_text(telemetry, "Low battery"))
             await ActionAsync(system).arm()
             await mission.start_mission()
             async for mode in telemetry.subscribe_flight_mode():
                 if mode == FlightMode.RETURN_TO_LAUNCH:
                     break
             await warning
-            async for landed in telemetry.subscribe_landed_state():
-                if landed == LandedState.ON_GROUND:
-                    break
-            async for armed in telemetry.subscribe_armed():
-                if not armed:
-                    break
+            await wait_landed_and_disarmed(telemetry)
         assert not await mission.is_mission_finished()
         position = await telemetry.position()
         assert (

@@ -11,21 +11,21 @@ from mavsdk.asyncio.plugins.mission import MissionAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from sitl_helpers import (
     HOME,
+    closest_m,
     distance_m,
+    fly_and_track,
     lawnmower,
     mavsdk_autopilot,
     mission_finished,
     mission_plan,
+    positions_around,
+    status_text,
     wait_healthy,
 )
 
 from sitl_stub import PX4
 
 pytestmark = pytest.mark.sitl
-
-# MAVSDK delivers position and progress callbacks on different threads, so their relative order
-# is not exact: look for the closest approach among the positions around each progress event.
-WINDOW = 10
 
 MISSION_WALL_LIMIT_S = 60.0
 ACCEPTANCE_RADIUS_M = 2.0
@@ -41,46 +41,14 @@ async def test_mavsdk_sees_px4_autopilot(start_stub, port):
     assert stub.vehicle.home is not None
 
 
-async def fly_and_track(system, mission, telemetry, waypoints, timeout_s: float):
-    """Start the uploaded mission; return (positions, progress events with position index).
-
-    ``mission`` must be the MissionAsync that uploaded: a second MissionAsync on the same system
-    gets no progress from MAVSDK.
-    """
-    positions = []
-    reached = []  # (progress.current, index of the newest position when it arrived)
-
-    async def track_positions():
-        async for pos in telemetry.subscribe_position():
-            positions.append((pos.latitude_deg, pos.longitude_deg, pos.relative_altitude_m))
-
-    async def track_progress():
-        last = 0
-        async for progress in mission.subscribe_mission_progress():
-            if progress.current > last:
-                reached.append((progress.current, len(positions) - 1))
-                last = progress.current
-            if progress.current == progress.total == len(waypoints):
-                return
-
-    async with asyncio.timeout(timeout_s), asyncio.TaskGroup() as tg:
-        pos_task = tg.create_task(track_positions())
-        progress_task = tg.create_task(track_progress())
-        await ActionAsync(system).arm()
-        await mission.start_mission()
-        await progress_task
-        pos_task.cancel()
-    return positions, reached
-
-
 def assert_passed_every_waypoint(waypoints, positions, reached, radius_m):
     currents = [current for current, _ in reached]
     assert currents == list(range(1, len(waypoints) + 1)), "progress must run 1..N"
     for current, newest in reached:
         wp = waypoints[current - 1]
-        window = positions[max(0, newest - WINDOW) : newest + WINDOW + 1]
-        closest_m = min(distance_m(wp.lat_deg, wp.lon_deg, la, lo) for la, lo, _ in window)
-        assert closest_m <= radius_m + 0.5, f"item {current - 1}: closest {closest_m:.1f} m"
+        window = positions_around(positions, newest)
+        closest = closest_m(wp, window)
+        assert closest <= radius_m + 0.5, f"item {current - 1}: closest {closest:.1f} m"
         assert min(abs(alt - wp.alt_rel_m) for *_, alt in window) < 1.0
 
 
@@ -105,9 +73,13 @@ async def test_121_waypoint_survey_uploads_downloads_and_flies(start_stub, port)
             assert got.acceptance_radius_m == pytest.approx(sent.acceptance_radius_m)
             assert got.is_fly_through == sent.is_fly_through
 
+        async def start():
+            await ActionAsync(system).arm()
+            await mission.start_mission()
+
         t0 = time.monotonic()
         positions, reached = await fly_and_track(
-            system, mission, telemetry, waypoints, MISSION_WALL_LIMIT_S
+            start, mission, telemetry, len(waypoints), MISSION_WALL_LIMIT_S
         )
         wall_s = time.monotonic() - t0
         assert await mission_finished(mission)
@@ -123,15 +95,8 @@ async def test_mission_check_delay_acks_start_but_stays_in_hold(start_stub, port
         mission, telemetry = MissionAsync(system), TelemetryAsync(system)
         await wait_healthy(telemetry)
         await mission.upload_mission(mission_plan(lawnmower()[:3]))
-
-        async def status_text(needle: str) -> str:
-            async for status in telemetry.subscribe_status_text():
-                if needle in status.text:
-                    return status.text
-            raise AssertionError("status text stream ended")
-
         async with asyncio.timeout(30):
-            refusal = asyncio.create_task(status_text("currently not available"))
+            refusal = asyncio.create_task(status_text(telemetry, "currently not available"))
             await ActionAsync(system).arm()
             await mission.start_mission()  # ACKed, as PX4 does, but not done
             await refusal
