@@ -18,8 +18,9 @@ from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from conformance_flight import fly_through_item
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-from mavsdk.asyncio.plugins.mission import MissionItem, MissionPlan
+from mavsdk.asyncio.plugins.mission import MissionPlan
 from mavsdk.asyncio.plugins.telemetry import LandedState
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -78,26 +79,12 @@ def mission_plan(
     waypoints: list[Waypoint], *, speed_m_s: float = 10.0, acceptance_radius_m: float = 2.0
 ) -> MissionPlan:
     """A MAVSDK MissionPlan flying through every waypoint."""
-    items = [
-        MissionItem(
-            latitude_deg=wp.lat_deg,
-            longitude_deg=wp.lon_deg,
-            relative_altitude_m=wp.alt_rel_m,
-            speed_m_s=speed_m_s,
-            is_fly_through=True,
-            gimbal_pitch_deg=math.nan,
-            gimbal_yaw_deg=math.nan,
-            camera_action=MissionItem.CameraAction.NONE,
-            loiter_time_s=math.nan,
-            camera_photo_interval_s=math.nan,
-            acceptance_radius_m=acceptance_radius_m,
-            yaw_deg=math.nan,
-            camera_photo_distance_m=math.nan,
-            vehicle_action=MissionItem.VehicleAction.NONE,
-        )
-        for wp in waypoints
-    ]
-    return MissionPlan(items)
+    return MissionPlan(
+        [
+            fly_through_item(wp.lat_deg, wp.lon_deg, wp.alt_rel_m, speed_m_s, acceptance_radius_m)
+            for wp in waypoints
+        ]
+    )
 
 
 def distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
