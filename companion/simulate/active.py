@@ -83,11 +83,14 @@ def simulate_active(spec: SimulationSpec, setup: ActiveSetup, workers: int = 1,
     n_targets = len(spec.targets_enu_m)
     fields = [np.zeros(n_targets) for _ in range(6)]
 
-    def merge(targets: list[int], part: tuple[FloatArray, ...]) -> None:
-        for out, values in zip(fields, part, strict=True):
-            out[targets] = values
+    chunks = target_chunks(n_targets)
 
-    run_chunks(_ActiveChunk(setup), spec, target_chunks(n_targets), workers, merge, on_chunk)
+    def merge(i: int, part: tuple[FloatArray, ...]) -> None:
+        for out, values in zip(fields, part, strict=True):
+            out[chunks[i]] = values
+
+    run_chunks(_ActiveChunk(setup), [(spec, targets) for targets in chunks], workers, merge,
+               on_chunk)
     rmse, lawn, bound, distance, replanned, fell_back = fields
     return ActiveResult(rmse, lawn, bound, distance, replanned, fell_back,
                         float(flight_distance_m(spec.waypoints_enu_m)[-1]))

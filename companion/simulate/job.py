@@ -17,7 +17,12 @@ from companion.localization.strategies import PAPER_STRATEGIES
 from companion.mission import area_corners_enu_m, parallel_track_enu_m, target_grid_enu_m
 from companion.simulate.active import ActiveResult, ActiveSetup, check_strategy, simulate_active
 from companion.simulate.active_output import format_active_table, write_active_csv
-from companion.simulate.monte_carlo import SimulationResult, SimulationSpec, simulate, target_chunks
+from companion.simulate.monte_carlo import (
+    SimulationResult,
+    SimulationSpec,
+    simulate_experiments,
+    target_chunks,
+)
 from companion.simulate.output import (
     SummaryRow,
     format_table,
@@ -105,7 +110,7 @@ def run_simulate_job(
         if on_chunk:
             on_chunk(done, total)
 
-    results = {label: simulate(spec, workers, progress) for label, spec in specs.items()}
+    results = simulate_experiments(specs, workers, progress)
     active = None
     if mission.search.mode == "active":
         setup = active_setup(mission, primary or mission.localization.strategy)

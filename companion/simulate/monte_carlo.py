@@ -13,7 +13,7 @@ has no fix (the estimate is held), and LLS-CUM leaves it out of its sums.
 from __future__ import annotations
 
 import multiprocessing
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import TypeVar
@@ -149,24 +149,84 @@ def target_chunks(n_targets: int) -> list[list[int]]:
             for i in range(0, n_targets, TARGETS_PER_CHUNK)]
 
 
-def run_chunks(work: Callable[[SimulationSpec, list[int]], T], spec: SimulationSpec,
-               chunks: list[list[int]], workers: int, merge: Callable[[list[int], T], None],
+Task = tuple[SimulationSpec, list[int]]
+"""One unit of work: an experiment and the indices of the targets of one chunk."""
+
+
+def run_chunks(work: Callable[[SimulationSpec, list[int]], T], tasks: Sequence[Task],
+               workers: int, merge: Callable[[int, T], None],
                on_chunk: Callable[[int, int], None] | None = None) -> None:
-    """``merge(targets, work(spec, targets))`` for every chunk, in order, on ``workers``
-    spawned processes (in this one for a single worker or chunk); ``on_chunk(done, total)``."""
-    if workers <= 1 or len(chunks) == 1:
-        for i, targets in enumerate(chunks):
-            merge(targets, work(spec, targets))
+    """``merge(i, work(*tasks[i]))`` for every task, in order, on ``workers`` spawned processes
+    (in this one for a single worker or task); ``on_chunk(done, total)`` after each."""
+    if workers <= 1 or len(tasks) == 1:
+        for i, task in enumerate(tasks):
+            merge(i, work(*task))
             if on_chunk:
-                on_chunk(i + 1, len(chunks))
+                on_chunk(i + 1, len(tasks))
         return
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(work, spec, targets) for targets in chunks]
-        for i, (targets, future) in enumerate(zip(chunks, futures, strict=True)):
-            merge(targets, future.result())
+        futures = [pool.submit(work, *task) for task in tasks]
+        for i, future in enumerate(futures):
+            merge(i, future.result())
             if on_chunk:
-                on_chunk(i + 1, len(chunks))
+                on_chunk(i + 1, len(tasks))
+
+
+class _Totals:
+    """One experiment's sums over its chunks, and the result they make."""
+
+    def __init__(self, spec: SimulationSpec) -> None:
+        self.spec = spec
+        n_targets, n_wp = len(spec.targets_enu_m), len(spec.waypoints_enu_m)
+        self.squared = {k: np.zeros((n_targets, n_wp)) for k in spec.keys}
+        self.estimates = {k: np.zeros((n_targets, n_wp), dtype=np.int64) for k in spec.keys}
+        self.no_fix = dict.fromkeys(spec.keys, 0)
+        self.missing = 0
+
+    def add(self, targets: list[int], part: _ChunkSums) -> None:
+        self.missing += part.missing_readings
+        for k in self.spec.keys:
+            self.squared[k][targets] = part.squared_error_m2[k]
+            self.estimates[k][targets] = part.estimates[k]
+            self.no_fix[k] += part.no_fix[k]
+
+    def result(self) -> SimulationResult:
+        spec = self.spec
+        n_targets, n_wp = len(spec.targets_enu_m), len(spec.waypoints_enu_m)
+        steps = n_targets * spec.trials * max(n_wp - 2, 0)
+        curves = {
+            k: StrategyCurves(
+                rmse_m=rmse_m(self.squared[k], self.estimates[k]),
+                coverage=self.estimates[k] / spec.trials,
+                no_fix_fraction=self.no_fix[k] / steps if steps else float("nan"),
+            )
+            for k in spec.keys
+        }
+        crlb = prefix_crlb_m(spec.waypoints_enu_m, spec.targets_enu_m, spec.channel.exponent,
+                             spec.channel.shadowing_sigma_db)
+        return SimulationResult(spec, flight_distance_m(spec.waypoints_enu_m), curves, crlb,
+                                self.missing)
+
+
+def simulate_experiments(
+    specs: Mapping[str, SimulationSpec],
+    workers: int = 1,
+    on_chunk: Callable[[int, int], None] | None = None,
+) -> dict[str, SimulationResult]:
+    """Run every experiment, the chunks of all of them on one pool of ``workers`` processes (so
+    a small experiment does not leave a core idle); ``on_chunk(done, total)`` reports progress."""
+    totals = {label: _Totals(spec) for label, spec in specs.items()}
+    tasks = [(label, spec, targets) for label, spec in specs.items()
+             for targets in target_chunks(len(spec.targets_enu_m))]
+
+    def merge(i: int, part: _ChunkSums) -> None:
+        label, _, targets = tasks[i]
+        totals[label].add(targets, part)
+
+    run_chunks(_simulate_chunk, [(spec, targets) for _, spec, targets in tasks], workers, merge,
+               on_chunk)
+    return {label: t.result() for label, t in totals.items()}
 
 
 def simulate(
@@ -174,32 +234,5 @@ def simulate(
     workers: int = 1,
     on_chunk: Callable[[int, int], None] | None = None,
 ) -> SimulationResult:
-    """Run the experiment on ``workers`` processes; ``on_chunk(done, total)`` reports progress."""
-    n_targets, n_wp = len(spec.targets_enu_m), len(spec.waypoints_enu_m)
-    chunks = target_chunks(n_targets)
-    squared = {k: np.zeros((n_targets, n_wp)) for k in spec.keys}
-    estimates = {k: np.zeros((n_targets, n_wp), dtype=np.int64) for k in spec.keys}
-    no_fix = dict.fromkeys(spec.keys, 0)
-    missing = 0
-
-    def merge(targets: list[int], part: _ChunkSums) -> None:
-        nonlocal missing
-        missing += part.missing_readings
-        for k in spec.keys:
-            squared[k][targets] = part.squared_error_m2[k]
-            estimates[k][targets] = part.estimates[k]
-            no_fix[k] += part.no_fix[k]
-
-    run_chunks(_simulate_chunk, spec, chunks, workers, merge, on_chunk)
-    steps = n_targets * spec.trials * max(n_wp - 2, 0)
-    curves = {
-        k: StrategyCurves(
-            rmse_m=rmse_m(squared[k], estimates[k]),
-            coverage=estimates[k] / spec.trials,
-            no_fix_fraction=no_fix[k] / steps if steps else float("nan"),
-        )
-        for k in spec.keys
-    }
-    crlb = prefix_crlb_m(spec.waypoints_enu_m, spec.targets_enu_m, spec.channel.exponent,
-                         spec.channel.shadowing_sigma_db)
-    return SimulationResult(spec, flight_distance_m(spec.waypoints_enu_m), curves, crlb, missing)
+    """Run one experiment on ``workers`` processes; ``on_chunk(done, total)`` reports progress."""
+    return simulate_experiments({"": spec}, workers, on_chunk)[""]
