@@ -39,7 +39,7 @@ def _reader(args: argparse.Namespace) -> Callable[[Path], FieldLog]:
     from companion.analysis.importers import import_log
     from companion.commands._common import mission_home
     from companion.config import load_mission
-    from companion.flight.runner import resolve_origin
+    from companion.flight.waypoints import resolve_origin
 
     if args.mission is None:
         raise ConfigError("--mission", "logs that are not field logs (.jsonl) need the "

@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from companion.config import load_mission
-    from companion.flight.runner import plan_waypoints, resolve_origin
+    from companion.flight.waypoints import plan_waypoints, resolve_origin
     from companion.geo import enu_to_wgs84, wgs84_to_enu
     from companion.mission import area_corners_enu_m, flight_distance_m
     from companion.mission.export import PlannedMission, write_plan_files
