@@ -1,14 +1,15 @@
 """The live loop: telemetry -> waypoint arrival -> RSSI -> every strategy -> field log.
 
-One ``asyncio.TaskGroup`` owns the position reader, the mission-progress reader and the
-measurement consumer. An arrival is a waypoint of the current segment (companion.flight.search)
-the mission progress has passed; its measurement is taken at the recorded position closest to
-that waypoint since the segment began (so an arrival noticed late, after a telemetry gap or a
-progress jump, is still placed where the vehicle was). A radio that raises, times out or
-returns NaN or a saturated value gives a logged event and no measurement; the flight goes on.
-In active search (``search.mode: active``) a measurement can replace the segment: the pattern
-around the estimate, or after a fallback the rest of the lawnmower; mission control uploads it
-mid-flight, guided control flies it as gotos.
+One ``asyncio.TaskGroup`` owns the position reader, the link and state watchers, the tasks of
+the control mode (companion.flight.control: they announce arrivals) and the measurement
+consumer. An arrival is a waypoint of the current segment (companion.flight.search) the vehicle
+has reached; its measurement is taken at the recorded position closest to that waypoint since
+the segment began (so an arrival noticed late, after a telemetry gap or a progress jump, is
+still placed where the vehicle was). A radio that raises, times out or returns NaN or a
+saturated value gives a logged event and no measurement; the flight goes on. In active search
+(``search.mode: active``) a measurement can replace the segment: the pattern around the
+estimate, or after a fallback the rest of the lawnmower; the control mode takes it up (mission
+control uploads it mid-flight, guided control flies it as gotos).
 """
 
 from __future__ import annotations
@@ -29,12 +30,16 @@ from companion import __version__
 from companion.config import Mission
 from companion.errors import ConfigError, VehicleError
 from companion.fieldlog import Estimate, Event, FieldLogWriter, Measurement
+from companion.flight.control.base import Arrival, ControlMode
+from companion.flight.control.guided import GuidedControl
+from companion.flight.control.mission import MissionControl
+from companion.flight.control.observe import ObserveControl
 from companion.flight.localizer import LiveEstimate, LiveLocalizer
 from companion.flight.search import Change, SearchPlan, Segment
 from companion.flight.track import PositionTrack
-from companion.flight.types import Home, Position
+from companion.flight.types import Home
 from companion.flight.vehicle import MavsdkVehicle
-from companion.flight.waypoints import plan_waypoints, resolve_origin, to_waypoints
+from companion.flight.waypoints import plan_waypoints, position_enu_m, resolve_origin
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
 from companion.localization import REFERENCES, STRATEGIES, Reference
 from companion.localization.area import AreaBox
@@ -53,6 +58,8 @@ LOW_BATTERY_PCT = 20.0
 
 
 Control = Literal["mission", "guided", "observe"]
+CONTROLS: dict[Control, type[ControlMode]] = {
+    "mission": MissionControl, "guided": GuidedControl, "observe": ObserveControl}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -120,9 +127,12 @@ class _Flight:
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
                       if getattr(radio, "knows_truth", False) else None)
         self.positions = PositionTrack()
-        self.arrivals: asyncio.Queue[tuple[Segment, int, float]] = asyncio.Queue()
+        self.arrivals: asyncio.Queue[Arrival] = asyncio.Queue()
         self._position_seen = asyncio.Event()
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
+        self.control = CONTROLS[options.control](
+            vehicle=vehicle, plan=self.plan, flight=mission.flight, origin=origin, home=home,
+            arrivals=self.arrivals, event=self.event)
 
     def event(self, name: str, **detail: Any) -> None:
         """Log an event to the field log and the summary."""
@@ -131,15 +141,10 @@ class _Flight:
         self.summary.events.append(name)
         log.info("event %s %s", name, detail)
 
-    def to_enu(self, p: Position) -> tuple[float, float, float]:
-        """A position report in the mission's ENU frame (up from the height above home)."""
-        e, n, _ = wgs84_to_enu(p.lat_deg, p.lon_deg, self.origin.alt_m, self.origin)
-        return float(e), float(n), p.alt_rel_m + self.home.alt_amsl_m - self.origin.alt_m
-
     async def read_positions(self) -> None:
         """Keep the recent position track."""
         async for p in self.vehicle.positions():
-            self.positions.append(p, self.to_enu(p))
+            self.positions.append(p, position_enu_m(p, self.origin, self.home))
             self._position_seen.set()
 
     async def watch_link(self) -> None:
@@ -180,86 +185,6 @@ class _Flight:
             tg.create_task(changes("armed", self.vehicle.armed_states()))
             tg.create_task(changes("landed_state", self.vehicle.landed_states()))
             tg.create_task(battery())
-
-    async def read_progress(self) -> None:
-        """Turn mission progress into one arrival per waypoint of the segment passed. After a
-        mid-flight upload, progress counts only once it reports the new mission from its start
-        (a report of the replaced mission still in flight would announce the new one done)."""
-        async for state in self.vehicle.mission_states():
-            seg = self.plan.segment
-            if not seg.synced:
-                if state.reached != 0 or state.total != len(seg):
-                    continue
-                seg.synced = True
-            if state.reached - seg.announced > 1:
-                self.event("progress_jump", from_reached=seg.announced,
-                           to_reached=state.reached)
-            await self._announce_up_to(seg, state.reached)
-
-    async def arrivals_by_position(self) -> None:
-        """The same arrivals from the position track, for when progress messages are lost:
-        within the acceptance radius of a waypoint not yet announced, every waypoint up to it
-        has been passed (the mission flies them in order)."""
-        radius = self.mission.flight.acceptance_radius_m
-        lookahead = 3
-        async for p in self.vehicle.positions():
-            seg = self.plan.segment
-            if p.t_mono_s < seg.since_s:
-                continue
-            here = self.to_enu(p)
-            for position in range(seg.announced, min(seg.announced + lookahead, len(seg))):
-                if math.dist(here, tuple(seg.enu_m[position])) <= radius:
-                    await self._announce_up_to(seg, position + 1)
-                    break
-
-    async def _announce_up_to(self, seg: Segment, reached: int) -> None:
-        """Queue arrivals for every waypoint of ``seg`` below ``reached`` not announced yet."""
-        while seg.announced < min(reached, len(seg)):
-            await self.arrivals.put((seg, seg.announced, time.monotonic()))
-            seg.announced += 1
-
-    async def fly_guided(self) -> None:
-        """Guided control: a goto per waypoint of the segment, the next once the vehicle is
-        within the acceptance radius of the current one; a new segment is taken up at once."""
-        await self.vehicle.take_off(self.mission.flight.altitude_m)
-        self.event("took_off", alt_rel_m=self.mission.flight.altitude_m)
-        while True:
-            seg = self.plan.segment
-            waypoints = to_waypoints(seg.enu_m, self.origin, self.mission.flight.altitude_m)
-            for position in range(seg.announced, len(seg)):
-                await self.vehicle.goto(waypoints[position], self.home)
-                if not await self._until_within(seg, position):
-                    break  # replaced
-                await self._announce_up_to(seg, position + 1)
-            else:
-                await self._until_within(seg, None)  # hold until a new segment
-
-    async def observe(self) -> None:
-        """Observe control: an arrival whenever the vehicle is within the acceptance radius of a
-        waypoint not yet measured (the pilot chooses the order; the plan never changes)."""
-        seg = self.plan.segment
-        pending = set(range(len(seg)))
-        radius = self.mission.flight.acceptance_radius_m
-        async for p in self.vehicle.positions():
-            here = self.to_enu(p)
-            near = [i for i in pending if math.dist(here, tuple(seg.enu_m[i])) <= radius]
-            for position in sorted(near):
-                pending.discard(position)
-                await self.arrivals.put((seg, position, p.t_mono_s))
-            if not pending:
-                return
-
-    async def _until_within(self, seg: Segment, position: int | None) -> bool:
-        """Wait for the vehicle within the acceptance radius of waypoint ``position`` of
-        ``seg`` (True), or for ``seg`` to be replaced (False); None waits only for that."""
-        radius = self.mission.flight.acceptance_radius_m
-        async for p in self.vehicle.positions():
-            if self.plan.segment is not seg:
-                return False
-            if position is not None and math.dist(
-                    self.to_enu(p), tuple(seg.enu_m[position])) <= radius:
-                return True
-        return False
 
     async def measure(self) -> None:
         """Consume arrivals until the last waypoint of the last segment: read, localize, log,
@@ -333,15 +258,7 @@ class _Flight:
         self.plan.change(change.segment)
         self.event(change.event, **change.detail)
         self.console(change.console)
-        if self.options.control != "mission" or not len(change.segment):
-            return
-        flight = self.mission.flight
-        await self.vehicle.replace_mission(
-            to_waypoints(change.segment.enu_m, self.origin, flight.altitude_m), self.home,
-            flight.speed_m_s, flight.acceptance_radius_m)
-        self.event("uploaded", waypoints=len(change.segment),
-                   first_waypoint_index=change.segment.indices[0])
-        self.event("mission_started")
+        await self.control.take_up(change.segment)
 
     def _estimate_record(self, measurement_index: int, est: LiveEstimate) -> Estimate:
         position = est.step.estimate_enu_m
@@ -389,19 +306,12 @@ class _Flight:
 
         A failure inside is re-raised as itself, not as an ExceptionGroup, so the CLI can turn
         it into one line; the timeout covers the whole group."""
-        control = self.options.control
         try:
             async with asyncio.timeout(self.options.mission_timeout_s), \
                     asyncio.TaskGroup() as tg:
                 readers = [tg.create_task(self.read_positions()),
                            tg.create_task(self.watch_link()), tg.create_task(self.watch_state())]
-                if control == "mission":
-                    readers += [tg.create_task(self.read_progress()),
-                                tg.create_task(self.arrivals_by_position())]
-                elif control == "guided":
-                    readers.append(tg.create_task(self.fly_guided()))
-                else:
-                    readers.append(tg.create_task(self.observe()))
+                readers += [tg.create_task(task) for task in self.control.tasks()]
                 await self.measure()
                 for task in readers:
                     task.cancel()
@@ -424,9 +334,10 @@ async def fly(mission: Mission, options: FlightOptions,
     """Plan, upload, fly the mission and localize live; writes the field log.
 
     ``radio`` overrides the mission's driver (an instance already built)."""
-    if mission.search.mode == "active" and options.control == "observe":
-        raise ConfigError("search.mode", "active search re-plans the flight, which observe "
-                                         "control cannot; use --control mission or guided")
+    if mission.search.mode == "active" and not CONTROLS[options.control].can_replan:
+        raise ConfigError("search.mode", f"active search re-plans the flight, which "
+                                         f"{options.control} control cannot; use --control "
+                                         "mission or guided")
     radio = radio or radio_for(mission)
     try:
         async with MavsdkVehicle(options.url) as vehicle:
@@ -448,19 +359,12 @@ async def fly(mission: Mission, options: FlightOptions,
                                  origin)
                 flight.event("connected", url=options.url, autopilot=vehicle.autopilot.value)
                 try:
-                    if options.control == "mission":
-                        await vehicle.upload(waypoints, home, mission.flight.speed_m_s,
-                                             mission.flight.acceptance_radius_m)
-                        flight.event("uploaded", waypoints=len(waypoints))
-                        await vehicle.arm_and_start()
-                        flight.event("mission_started")
+                    await flight.control.start(waypoints)
                     await flight.run()
                     flight.summary.waypoints = flight.plan.planned_waypoints
                     flight.event("survey_complete", measurements=flight.summary.measurements,
                                  search=flight.plan.phase)
-                    if options.control != "observe":  # the pilot flies; we never command
-                        await vehicle.return_to_launch()
-                        flight.event("return_to_launch")
+                    await flight.control.finish()
                 except VehicleError as e:
                     flight.event("error", error=str(e))
                     raise

@@ -1,5 +1,5 @@
-"""Where the survey is flown: the mission's ENU origin and the survey as WGS84 waypoints,
-checked against the flight limits before any upload.
+"""Where the survey is flown: the mission's ENU origin, the survey as WGS84 waypoints checked
+against the flight limits before any upload, and position reports back in ENU.
 
 No mavsdk here, so ``companion plan`` and ``companion analyze`` plan without a vehicle library.
 """
@@ -10,7 +10,7 @@ import numpy as np
 
 from companion.config import Mission
 from companion.errors import ConfigError
-from companion.flight.types import Home, Waypoint
+from companion.flight.types import Home, Position, Waypoint
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
 from companion.mission import parallel_track_enu_m
 
@@ -54,3 +54,9 @@ def to_waypoints(enu_m: np.ndarray, origin: GeoOrigin, alt_rel_m: float) -> list
     geo = enu_to_wgs84(np.column_stack([enu_m[:, :2], np.zeros(len(enu_m))]), origin)
     return [Waypoint(lat_deg=float(g[0]), lon_deg=float(g[1]), alt_rel_m=alt_rel_m)
             for g in geo]
+
+
+def position_enu_m(p: Position, origin: GeoOrigin, home: Home) -> tuple[float, float, float]:
+    """A position report in the mission's ENU frame, metres (up from the height above home)."""
+    e, n, _ = wgs84_to_enu(p.lat_deg, p.lon_deg, origin.alt_m, origin)
+    return float(e), float(n), p.alt_rel_m + home.alt_amsl_m - origin.alt_m
