@@ -191,12 +191,13 @@ class _Flight:
         print. Arrivals of a segment already replaced are dropped (the rules of the search
         name the waypoints measured, so that the simulation can reproduce them)."""
         while len(self.plan.segment):
-            seg, position, noticed_s = await self.arrivals.get()
+            arrival = await self.arrivals.get()
+            seg = arrival.segment
             if seg is not self.plan.segment:
                 continue
             seg.consumed += 1
-            if await self.measure_at(seg, position):
-                self.summary.latencies_s.append(time.monotonic() - noticed_s)
+            if await self.measure_at(seg, arrival.position):
+                self.summary.latencies_s.append(time.monotonic() - arrival.noticed_s)
             if self.plan.segment is seg and seg.consumed == len(seg):
                 return
 

@@ -12,6 +12,7 @@ import abc
 import asyncio
 import time
 from collections.abc import Coroutine
+from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
 from companion.config import Flight
@@ -28,9 +29,14 @@ class EventLog(Protocol):
     def __call__(self, name: str, **detail: Any) -> None: ...
 
 
-Arrival = tuple[Segment, int, float]
-"""Waypoint ``position`` of the segment reached, and the monotonic time (seconds) of the
-telemetry that showed it."""
+@dataclass(frozen=True, kw_only=True)
+class Arrival:
+    """Waypoint ``position`` (an index into ``segment``) reached; ``noticed_s``: the monotonic
+    time (seconds) of the telemetry that showed it."""
+
+    segment: Segment
+    position: int
+    noticed_s: float
 
 
 class ControlMode(abc.ABC):
@@ -70,5 +76,6 @@ class ControlMode(abc.ABC):
     async def _announce_up_to(self, seg: Segment, reached: int) -> None:
         """Queue arrivals for every waypoint of ``seg`` below ``reached`` not announced yet."""
         while seg.announced < min(reached, len(seg)):
-            await self.arrivals.put((seg, seg.announced, time.monotonic()))
+            await self.arrivals.put(Arrival(segment=seg, position=seg.announced,
+                                            noticed_s=time.monotonic()))
             seg.announced += 1

@@ -7,7 +7,7 @@ import math
 from collections.abc import Coroutine
 from typing import Any, ClassVar
 
-from companion.flight.control.base import ControlMode
+from companion.flight.control.base import Arrival, ControlMode
 
 
 class ObserveControl(ControlMode):
@@ -30,7 +30,8 @@ class ObserveControl(ControlMode):
             near = [i for i in pending if math.dist(here, tuple(seg.enu_m[i])) <= radius]
             for position in sorted(near):
                 pending.discard(position)
-                await self.arrivals.put((seg, position, p.t_mono_s))
+                await self.arrivals.put(Arrival(segment=seg, position=position,
+                                                noticed_s=p.t_mono_s))
             if not pending:
                 return
 
