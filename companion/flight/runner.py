@@ -18,7 +18,7 @@ import asyncio
 import logging
 import math
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -39,6 +39,7 @@ from companion.flight.search import Change, SearchPlan, Segment
 from companion.flight.track import PositionTrack
 from companion.flight.types import Home
 from companion.flight.vehicle import MavsdkVehicle
+from companion.flight.watch import watch_link, watch_state
 from companion.flight.waypoints import plan_waypoints, position_enu_m, resolve_origin
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
 from companion.localization import REFERENCES, STRATEGIES, Reference
@@ -49,12 +50,10 @@ from companion.radio.driver import RadioContext
 
 log = logging.getLogger(__name__)
 
-LINK_TIMEOUT_S = 3.0
 MISSED_FACTOR = 3.0
 """A waypoint whose closest recorded position is farther than MISSED_FACTOR x the acceptance
 radius (at least MISSED_MIN_M) was passed without telemetry: reported, not measured."""
 MISSED_MIN_M = 10.0
-LOW_BATTERY_PCT = 20.0
 
 
 Control = Literal["mission", "guided", "observe"]
@@ -146,45 +145,6 @@ class _Flight:
         async for p in self.vehicle.positions():
             self.positions.append(p, position_enu_m(p, self.origin, self.home))
             self._position_seen.set()
-
-    async def watch_link(self) -> None:
-        """Log link loss after LINK_TIMEOUT_S without a position, and its recovery. (A timeout
-        around the telemetry iterator itself would close it: waiting is on an Event.)"""
-        lost = False
-        while True:
-            try:
-                async with asyncio.timeout(None if lost else LINK_TIMEOUT_S):
-                    await self._position_seen.wait()
-            except TimeoutError:
-                lost = True
-                self.event("link_lost", silent_s=LINK_TIMEOUT_S)
-                continue
-            self._position_seen.clear()
-            if lost:
-                lost = False
-                self.event("link_regained")
-
-    async def watch_state(self) -> None:
-        """Log every change of flight mode, armed and landed state, and a low battery."""
-        async def changes(name: str, stream: AsyncIterator[Any]) -> None:
-            last = None
-            async for value in stream:
-                if value != last:
-                    self.event(name, value=value)
-                    last = value
-
-        async def battery() -> None:
-            warned = False
-            async for pct in self.vehicle.battery_percentages():
-                if not warned and pct < LOW_BATTERY_PCT:
-                    warned = True
-                    self.event("battery_low", remaining_pct=pct)
-
-        async with asyncio.TaskGroup() as tg:
-            tg.create_task(changes("flight_mode", self.vehicle.flight_modes()))
-            tg.create_task(changes("armed", self.vehicle.armed_states()))
-            tg.create_task(changes("landed_state", self.vehicle.landed_states()))
-            tg.create_task(battery())
 
     async def measure(self) -> None:
         """Consume arrivals until the last waypoint of the last segment: read, localize, log,
@@ -311,7 +271,8 @@ class _Flight:
             async with asyncio.timeout(self.options.mission_timeout_s), \
                     asyncio.TaskGroup() as tg:
                 readers = [tg.create_task(self.read_positions()),
-                           tg.create_task(self.watch_link()), tg.create_task(self.watch_state())]
+                           tg.create_task(watch_link(self._position_seen, self.event)),
+                           tg.create_task(watch_state(self.vehicle, self.event))]
                 readers += [tg.create_task(task) for task in self.control.tasks()]
                 await self.measure()
                 for task in readers:

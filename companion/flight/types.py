@@ -1,4 +1,5 @@
-"""Value types of the flight: planned waypoints, position reports, home, mission progress.
+"""Value types of the flight: planned waypoints, position reports, home, mission progress; and
+the event log the flight's parts report through.
 
 They carry no MAVSDK objects, so planning and analysis can use them without importing mavsdk.
 """
@@ -6,6 +7,7 @@ They carry no MAVSDK objects, so planning and analysis can use them without impo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,3 +46,9 @@ class MissionState:
 
     reached: int
     total: int
+
+
+class EventLog(Protocol):
+    """Logs a flight event: its name and JSON-ready details."""
+
+    def __call__(self, name: str, **detail: Any) -> None: ...

@@ -13,20 +13,14 @@ import asyncio
 import time
 from collections.abc import Coroutine
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol
+from typing import Any, ClassVar
 
 from companion.config import Flight
 from companion.flight.search import SearchPlan, Segment
-from companion.flight.types import Home, Position, Waypoint
+from companion.flight.types import EventLog, Home, Position, Waypoint
 from companion.flight.vehicle import MavsdkVehicle
 from companion.flight.waypoints import position_enu_m
 from companion.geo import GeoOrigin
-
-
-class EventLog(Protocol):
-    """Logs a flight event: its name and JSON-ready details."""
-
-    def __call__(self, name: str, **detail: Any) -> None: ...
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,0 +1,58 @@
+"""The flight's telemetry watchers: each change they see is a logged event, nothing more.
+
+Link loss and recovery (from the position reports), flight mode, armed and landed state, and a
+low battery.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator
+from typing import Any
+
+from companion.flight.types import EventLog
+from companion.flight.vehicle import MavsdkVehicle
+
+LINK_TIMEOUT_S = 3.0
+LOW_BATTERY_PCT = 20.0
+
+
+async def watch_link(position_seen: asyncio.Event, event: EventLog) -> None:
+    """Log link loss after LINK_TIMEOUT_S without a position, and its recovery. (A timeout
+    around the telemetry iterator itself would close it: waiting is on an Event.)"""
+    lost = False
+    while True:
+        try:
+            async with asyncio.timeout(None if lost else LINK_TIMEOUT_S):
+                await position_seen.wait()
+        except TimeoutError:
+            lost = True
+            event("link_lost", silent_s=LINK_TIMEOUT_S)
+            continue
+        position_seen.clear()
+        if lost:
+            lost = False
+            event("link_regained")
+
+
+async def watch_state(vehicle: MavsdkVehicle, event: EventLog) -> None:
+    """Log every change of flight mode, armed and landed state, and a low battery."""
+    async def changes(name: str, stream: AsyncIterator[Any]) -> None:
+        last = None
+        async for value in stream:
+            if value != last:
+                event(name, value=value)
+                last = value
+
+    async def battery() -> None:
+        warned = False
+        async for pct in vehicle.battery_percentages():
+            if not warned and pct < LOW_BATTERY_PCT:
+                warned = True
+                event("battery_low", remaining_pct=pct)
+
+    async with asyncio.TaskGroup() as tg:
+        tg.create_task(changes("flight_mode", vehicle.flight_modes()))
+        tg.create_task(changes("armed", vehicle.armed_states()))
+        tg.create_task(changes("landed_state", vehicle.landed_states()))
+        tg.create_task(battery())
