@@ -7,7 +7,7 @@ import asyncio
 import time
 from pathlib import Path
 
-from companion.commands._common import names
+from companion.choices import names
 from companion.config import load_mission, with_overrides
 from companion.errors import ConfigError
 from companion.localization import REFERENCES, STRATEGIES

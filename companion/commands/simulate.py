@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from companion.commands._common import names
+from companion.choices import names
 from companion.config import load_mission, with_overrides
 from companion.errors import ConfigError
 from companion.localization import REFERENCES, STRATEGIES

@@ -26,7 +26,7 @@ from typing import Any
 
 import yaml
 
-from companion.commands._common import names
+from companion.choices import names
 from companion.config import Mission, load_mission, with_overrides
 from companion.errors import ConfigError
 from companion.localization import REFERENCES, STRATEGIES
