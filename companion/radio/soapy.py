@@ -30,7 +30,7 @@ from companion.radio.iq_power import (
     check_options,
     missing_package,
 )
-from companion.radio.rtlsdr import TunerSettings
+from companion.radio.tuner import TunerSettings
 
 log = logging.getLogger(__name__)
 
