@@ -24,14 +24,8 @@ import numpy as np
 
 from companion.errors import ConfigError, ReceiverError
 from companion.radio.driver import RadioContext
-from companion.radio.iq_power import (
-    ComplexArray,
-    IqRadio,
-    MeasureSettings,
-    check_options,
-    missing_package,
-)
-from companion.radio.tuner import TunerSettings
+from companion.radio.iq_power import ComplexArray, IqRadio, missing_package
+from companion.radio.tuner import TunerSettings, tuned_options
 
 log = logging.getLogger(__name__)
 
@@ -165,10 +159,7 @@ class PyRtlSdrSource:
 
 def from_options(options: dict[str, Any], context: RadioContext) -> IqRadio:
     """Factory for the registry (see the module docstring for the options)."""
-    check_options(options, "rtlsdr", OPTIONS)
-    settings = MeasureSettings.from_options(options)
-    tuner = TunerSettings.from_options(options)
-    settings.check_band(tuner.sample_rate_hz)
+    settings, tuner = tuned_options(options, "rtlsdr", OPTIONS)
     if "host" in options:
         port = options.get("port", DEFAULT_RTL_TCP_PORT)
         if not isinstance(port, int) or not 0 < port < 65536:

@@ -23,14 +23,8 @@ import numpy as np
 
 from companion.errors import ConfigError, ReceiverError
 from companion.radio.driver import RadioContext
-from companion.radio.iq_power import (
-    ComplexArray,
-    IqRadio,
-    MeasureSettings,
-    check_options,
-    missing_package,
-)
-from companion.radio.tuner import TunerSettings
+from companion.radio.iq_power import ComplexArray, IqRadio, missing_package
+from companion.radio.tuner import TunerSettings, tuned_options
 
 log = logging.getLogger(__name__)
 
@@ -96,10 +90,7 @@ class SoapySource:
 
 def from_options(options: dict[str, Any], context: RadioContext) -> IqRadio:
     """Factory for the registry (see the module docstring for the options)."""
-    check_options(options, "soapy", OPTIONS)
-    settings = MeasureSettings.from_options(options)
-    tuner = TunerSettings.from_options(options)
-    settings.check_band(tuner.sample_rate_hz)
+    settings, tuner = tuned_options(options, "soapy", OPTIONS)
     channel = options.get("channel", 0)
     if not isinstance(channel, int) or channel < 0:
         raise ConfigError("radio.options.channel", "must be an integer >= 0")

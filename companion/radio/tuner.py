@@ -1,4 +1,5 @@
-"""What a tuned receiver (``rtlsdr``, ``soapy``) is set to: centre, sample rate, gain, ppm."""
+"""What a tuned receiver (``rtlsdr``, ``soapy``) is set to, and its ``radio.options`` read once
+for both drivers: the tuner settings and the IQ measurement settings."""
 
 from __future__ import annotations
 
@@ -6,13 +7,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from companion.errors import ConfigError
+from companion.radio.iq_power import MeasureSettings, check_options
 
 DEFAULT_SAMPLE_RATE_HZ = 1.024e6
 
 
 @dataclass(frozen=True, kw_only=True)
 class TunerSettings:
-    """What the dongle is tuned to: centre and sample rate (Hz), gain (dB, None = automatic)
+    """What the receiver is tuned to: centre and sample rate (Hz), gain (dB, None = automatic)
     and the crystal correction (ppm)."""
 
     center_hz: float
@@ -37,3 +39,15 @@ class TunerSettings:
             raise ConfigError("radio.options.ppm", "must be an integer (ppm)")
         return TunerSettings(center_hz=float(center), sample_rate_hz=float(rate),
                              gain_db=None if gain == "auto" else float(gain), ppm=ppm)
+
+
+def tuned_options(options: dict[str, Any], driver: str,
+                  known: tuple[str, ...]) -> tuple[MeasureSettings, TunerSettings]:
+    """The measurement and tuner settings in ``driver``'s radio.options (``known``: its own
+    option names), the measured channel checked to fit the sample rate; ConfigError naming the
+    first option unknown or wrong."""
+    check_options(options, driver, known)
+    settings = MeasureSettings.from_options(options)
+    tuner = TunerSettings.from_options(options)
+    settings.check_band(tuner.sample_rate_hz)
+    return settings, tuner
