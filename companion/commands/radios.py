@@ -29,7 +29,7 @@ def _builtin_status() -> dict[str, Callable[[], tuple[bool, str]]]:
 
 def driver_status() -> list[DriverStatus]:
     """The status of every registered driver; a plug-in is usable when its factory loads."""
-    from companion.radio.driver import ENTRY_POINT_GROUP, driver_names
+    from companion.radio.registry import ENTRY_POINT_GROUP, driver_names
 
     checks = _builtin_status()
     plugins = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}

@@ -1,5 +1,6 @@
-"""Radio drivers: one small async interface, a registry, and the built-in drivers."""
+"""Radio drivers: one small async interface, the built-in drivers, and a registry above them."""
 
-from companion.radio.driver import RadioDriver, RadioReading, driver_names, make_driver
+from companion.radio.driver import RadioDriver, RadioReading
+from companion.radio.registry import driver_names, make_driver
 
 __all__ = ["RadioDriver", "RadioReading", "driver_names", "make_driver"]

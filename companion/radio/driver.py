@@ -1,9 +1,8 @@
-"""The radio driver interface and its registry.
+"""The radio driver interface.
 
-A driver turns "take a reading now, here" into an RSSI in dBm. The simulated driver is built in;
-third-party drivers register a factory under the entry-point group ``companion.radio_drivers``
-(``name = "package.module:factory"``), called as ``factory(options: dict, context:
-RadioContext) -> RadioDriver``.
+A driver turns "take a reading now, here" into an RSSI in dBm. A driver is built by a factory
+``factory(options: dict, context: RadioContext) -> RadioDriver``, found by name in the registry
+(:mod:`companion.radio.registry`). This module imports no driver.
 """
 
 from __future__ import annotations
@@ -11,13 +10,9 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 from typing import Any, Protocol
 
 from companion.channel import PathLossModel
-from companion.errors import ConfigError
-
-ENTRY_POINT_GROUP = "companion.radio_drivers"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -62,30 +57,3 @@ class RadioDriver(Protocol):
 
 
 DriverFactory = Callable[[dict[str, Any], RadioContext], RadioDriver]
-
-
-def _builtin() -> dict[str, DriverFactory]:
-    from companion.radio import rtlsdr, soapy
-    from companion.radio.sigmf_replay import SigMFReplay
-    from companion.radio.simulated import SimulatedRadio
-
-    return {"simulated": SimulatedRadio.from_options, "rtlsdr": rtlsdr.from_options,
-            "sigmf": SigMFReplay.from_options, "soapy": soapy.from_options}
-
-
-def _plugins() -> dict[str, DriverFactory]:
-    return {ep.name: ep.load() for ep in entry_points(group=ENTRY_POINT_GROUP)}
-
-
-def driver_names() -> list[str]:
-    """Every driver name available here: built in first, then plug-ins."""
-    return [*_builtin(), *(n for n in _plugins() if n not in _builtin())]
-
-
-def make_driver(name: str, options: dict[str, Any], context: RadioContext) -> RadioDriver:
-    """Build the driver ``name``; ConfigError naming ``radio.driver`` when unknown."""
-    factories = {**_plugins(), **_builtin()}
-    if name not in factories:
-        raise ConfigError("radio.driver", f"unknown driver {name!r}; available: "
-                                          f"{', '.join(driver_names())}")
-    return factories[name](options, context)
