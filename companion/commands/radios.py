@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
+import sys
 from dataclasses import dataclass
-from importlib.metadata import entry_points
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from companion.radio.registry import Driver
 
 NAME = "radios"
 HELP = "list the radio drivers and whether each is usable on this machine"
@@ -20,30 +23,39 @@ class DriverStatus:
     reason: str
 
 
-def _builtin_status() -> dict[str, Callable[[], tuple[bool, str]]]:
-    from companion.radio import rtlsdr, sigmf_replay, soapy
+def _status(driver: Driver) -> tuple[bool, str]:
+    """Usable and why: the driver module's ``status()`` when it has one; a plug-in without one
+    is usable when its factory loads."""
+    from companion.radio.registry import LOAD_ERRORS
 
-    return {"simulated": lambda: (True, "built in (channel model of eq. 1)"),
-            "rtlsdr": rtlsdr.status, "sigmf": sigmf_replay.status, "soapy": soapy.status}
+    plugin = "" if driver.builtin else f"plug-in {driver.value}"
+    try:
+        driver.entry_point.load()
+    except LOAD_ERRORS as e:  # the entry point does not load
+        return False, f"{plugin or driver.value} does not load: {e}"
+    check = getattr(sys.modules[driver.entry_point.module], "status", None)
+    if check is None:
+        return True, plugin or driver.value
+    usable, reason = check()
+    return usable, f"{plugin}: {reason}" if plugin else reason
 
 
 def driver_status() -> list[DriverStatus]:
-    """The status of every registered driver; a plug-in is usable when its factory loads."""
-    from companion.radio.registry import ENTRY_POINT_GROUP, driver_names
+    """The status of every registered driver, built-ins first; then every entry point a
+    driver of the same name shadows (unusable: never loaded)."""
+    from companion.radio.registry import registry
 
-    checks = _builtin_status()
-    plugins = {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    found = registry()
     out = []
-    for name in [*checks, *(n for n in driver_names() if n not in checks)]:
-        if name in checks:
-            usable, reason = checks[name]()
-        else:
-            try:
-                plugins[name].load()
-                usable, reason = True, f"plug-in {plugins[name].value}"
-            except (ImportError, AttributeError) as e:  # the entry point does not load
-                usable, reason = False, f"plug-in {plugins[name].value} does not load: {e}"
+    for name, driver in found.drivers.items():
+        usable, reason = _status(driver)
         out.append(DriverStatus(name=name, usable=usable, reason=reason))
+    for other in found.shadowed:
+        winner = found.drivers[other.name]
+        out.append(DriverStatus(
+            name=other.name, usable=False,
+            reason=f"plug-in {other.value} ({other.distribution}) is shadowed by "
+                   f"{winner.value} ({winner.distribution}) and never loaded; rename it"))
     return out
 
 

@@ -2,7 +2,9 @@
 
 A driver turns "take a reading now, here" into an RSSI in dBm. A driver is built by a factory
 ``factory(options: dict, context: RadioContext) -> RadioDriver``, found by name in the registry
-(:mod:`companion.radio.registry`). This module imports no driver.
+(:mod:`companion.radio.registry`); its module may define ``status() -> tuple[bool, str]``,
+whether it is usable on this machine and why, which ``companion radios`` shows. This module
+imports no driver.
 """
 
 from __future__ import annotations

@@ -61,3 +61,8 @@ class SimulatedRadio:
 
     async def close(self) -> None:
         """Nothing to release."""
+
+
+def status() -> tuple[bool, str]:
+    """Always usable: it needs no receiver and no library."""
+    return True, "built in (channel model of eq. 1)"
