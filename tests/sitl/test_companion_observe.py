@@ -8,7 +8,6 @@ import asyncio
 import math
 from pathlib import Path
 
-import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 from sitl_helpers import HOME
@@ -16,8 +15,8 @@ from sitl_helpers import HOME
 from companion.config import load_mission, with_overrides
 from companion.fieldlog import read_field_log
 from companion.flight.runner import FlightOptions, fly
-from companion.geo import GeoOrigin, enu_to_wgs84
-from companion.simulate_job import experiments
+from companion.flight.types import Home, Waypoint
+from companion.flight.waypoints import plan_waypoints, resolve_origin
 from sitl_stub import PX4
 
 pytestmark = pytest.mark.sitl
@@ -37,7 +36,7 @@ def _command(command: int, *params: float) -> mavlink.MAVLink_command_long_messa
     return msg
 
 
-async def _pilot(stub, handle, waypoints_geo: np.ndarray, alt_rel_m: float) -> None:
+async def _pilot(stub, handle, waypoints: list[Waypoint], alt_rel_m: float) -> None:
     """Arm, take off and reposition through the waypoints, last to first."""
     async with asyncio.timeout(60):
         # the stub's ground truth has no stream to await: the pilot watches it
@@ -47,7 +46,7 @@ async def _pilot(stub, handle, waypoints_geo: np.ndarray, alt_rel_m: float) -> N
                         alt_rel_m))
         while stub.vehicle.snapshot().alt_rel_m < 0.95 * alt_rel_m:  # noqa: ASYNC110
             await asyncio.sleep(0.05)
-        for lat, lon in waypoints_geo[::-1, :2]:
+        for lat, lon in [(w.lat_deg, w.lon_deg) for w in reversed(waypoints)]:
             handle(_command(mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0, math.nan, lat, lon,
                             HOME.alt_amsl_m + alt_rel_m))
             while True:
@@ -79,12 +78,11 @@ async def test_observe_measures_as_the_pilot_flies_and_commands_nothing(
         handle(msg)
 
     stub.vehicle.handle = recording
-    enu = experiments(mission, ("CUM",))["fixed"].waypoints_enu_m
-    geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(len(enu))]),
-                       GeoOrigin(lat_deg=HOME.lat_deg, lon_deg=HOME.lon_deg))
+    home = Home(lat_deg=HOME.lat_deg, lon_deg=HOME.lon_deg, alt_amsl_m=HOME.alt_amsl_m)
+    _, waypoints = plan_waypoints(mission, resolve_origin(mission, home), home)
     log_path = tmp_path / "observed.jsonl"
     async with asyncio.TaskGroup() as tg:
-        tg.create_task(_pilot(stub, handle, geo, mission.flight.altitude_m))
+        tg.create_task(_pilot(stub, handle, waypoints, mission.flight.altitude_m))
         summary = await fly(mission, FlightOptions(url=f"udpin://127.0.0.1:{port}",
                                                    log_path=log_path, strategy="CUM",
                                                    reference="DRL", control="observe",

@@ -12,16 +12,15 @@ import pytest
 from test_companion_fly import fly_stub, paper_mission
 
 from companion.analysis.pipeline import analyze_logs
-from companion.config import Mission
+from companion.config import Mission, with_overrides
 from companion.errors import ConfigError
 from companion.fieldlog import FieldLog, read_field_log
 from companion.flight.runner import FlightOptions, fly, radio_for
-from companion.geo import GeoOrigin, enu_to_wgs84
+from companion.flight.waypoints import to_waypoints
+from companion.geo import GeoOrigin
 from companion.localization.area import AreaBox
 from companion.mission import area_corners_enu_m, parallel_track_enu_m
 from companion.radio import RadioReading
-from companion.radio.driver import RadioContext
-from companion.radio.simulated import SimulatedRadio
 
 pytestmark = pytest.mark.sitl
 
@@ -92,10 +91,10 @@ def check_active_log(log_path: Path, mission: Mission) -> dict:
     enu = np.array(detail["waypoints_enu_m"])
     assert enu.shape == (PATTERN, 3)
     assert np.all(area.contains(enu, margin_m=1e-6))
-    origin = GeoOrigin(**log.header["origin"])
-    geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(len(enu))]), origin)
-    np.testing.assert_allclose(np.array(detail["waypoints_wgs84"])[:, :2], geo[:, :2],
-                               atol=1e-9)
+    # the WGS84 logged is what mission control uploads and guided control flies to
+    sent = to_waypoints(enu, GeoOrigin(**log.header["origin"]), mission.flight.altitude_m)
+    np.testing.assert_allclose(np.array(detail["waypoints_wgs84"]),
+                               [[w.lat_deg, w.lon_deg, w.alt_rel_m] for w in sent], atol=1e-9)
     # the lawnmower to the trigger, then the pattern: every waypoint measured or reported lost
     sequence = flown_sequence(log_path)
     expected = [*range(trigger + 1), *range(LAWNMOWER, LAWNMOWER + PATTERN)]
@@ -169,12 +168,9 @@ class MovedEmitter:
     knows_truth = False  # the truth changes, so no error against it is logged
 
     def __init__(self, mission: Mission, moved_to_enu_m: tuple[float, float, float]) -> None:
-        channel = mission.radio.channel()
-        seed = mission.simulation.seed
-        self._here = SimulatedRadio(RadioContext(
-            channel=channel, target_enu_m=mission.radio.simulated_target_enu_m, seed=seed))
-        self._there = SimulatedRadio(RadioContext(channel=channel, target_enu_m=moved_to_enu_m,
-                                                  seed=seed))
+        self._here = radio_for(mission)
+        self._there = radio_for(with_overrides(
+            mission, {"radio.simulated_target_enu_m": moved_to_enu_m}))
         self.moved_at_read: int | None = None
         self.reads = 0
 
