@@ -64,8 +64,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from companion.errors import CompanionError
+    from companion.radio.registry import registry
+
     rows = driver_status()
-    width = max(len(r.name) for r in rows)
+    width = max((len(r.name) for r in rows), default=0)
     for r in rows:
         print(f"{r.name:<{width}}  {'usable' if r.usable else 'UNUSABLE':<8}  {r.reason}")
+    missing = registry().unregistered()
+    if missing is not None:
+        raise CompanionError(missing)
     return 0

@@ -80,6 +80,13 @@ class Registry:
     drivers: dict[str, Driver]
     shadowed: list[Driver]
 
+    def unregistered(self) -> str | None:
+        """Why none of this package's own drivers is here (None: they are)."""
+        if any(d.builtin for d in self.drivers.values()):
+            return None
+        return (f"none of {DISTRIBUTION}'s own drivers is registered: its installed metadata "
+                "predates them or it is not installed; run `pip install -e .` in the checkout")
+
 
 def registry() -> Registry:
     """Every driver entry point installed now (read afresh: a plug-in installed since counts)."""
@@ -108,11 +115,10 @@ def make_driver(name: str, options: dict[str, Any], context: RadioContext) -> Ra
     found = registry()
     driver = found.drivers.get(name)
     if driver is None:
-        missing = "" if any(d.builtin for d in found.drivers.values()) else (
-            f" (none of {DISTRIBUTION}'s own drivers is registered: its installed metadata "
-            f"predates them; run `pip install -e .` in the checkout again)")
+        missing = found.unregistered()
         raise ConfigError("radio.driver", f"unknown driver {name!r}; available: "
-                                          f"{', '.join(found.drivers) or 'none'}{missing}")
+                                          f"{', '.join(found.drivers) or 'none'}"
+                                          f"{'' if missing is None else f' ({missing})'}")
     for other in found.shadowed:
         if other.name == name:
             log.warning("radio driver %r: %s (%s) shadows %s (%s), which is never loaded",

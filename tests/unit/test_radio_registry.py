@@ -101,13 +101,16 @@ def test_an_unknown_driver_names_the_available_ones() -> None:
     assert error.value.problem == f"unknown driver 'hackrf'; available: {', '.join(driver_names())}"
 
 
-def test_without_its_own_entry_points_the_error_says_to_reinstall(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    # what a checkout installed before the built-ins became entry points sees
+def test_without_its_own_entry_points_the_errors_say_to_install(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    # what a checkout sees that is not installed, or installed before the built-ins became
+    # entry points (its metadata names another distribution's here)
     monkeypatch.setattr(registry_module, "DISTRIBUTION", "another-distribution")
     with pytest.raises(ConfigError, match=r"none of another-distribution's own drivers is "
                                           r"registered.*run `pip install -e \.`"):
         make_driver("hackrf", {}, CONTEXT)
+    assert main(["radios"]) == 1
+    assert "run `pip install -e .` in the checkout" in capsys.readouterr().err
 
 
 NEVER_IMPORTED = "raise RuntimeError('a shadowed driver must never be imported')\n"
