@@ -1,6 +1,6 @@
 """Flying the stored mission: stepping through its items, holds and fly-through corners, and
 MISSION_ITEM_REACHED / MISSION_CURRENT as items complete. The mission protocol that stores the
-items is mission_protocol.py.
+items is mission_protocol.py (their fields: mission_items.py).
 
 Positions are in the vehicle's frame: flat-earth East-North-Up metres about the configured home.
 """
@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from .guidance import ALT_ACCEPT_M, land_setpoint, rtl_setpoint
 from .identity import Behaviour
 from .kinematics import Setpoint
-from .mission_protocol import NAV_COMMANDS, MissionItem
+from .mission_items import NAV_COMMANDS, MissionItem
 from .mode_rules import enter
 from .state import RtlPhase, VehicleState
 

@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .identity import Behaviour, FlightMode
 from .kinematics import Setpoint
-from .mission_protocol import NAV_COMMANDS
+from .mission_items import NAV_COMMANDS
 from .state import RtlPhase, VehicleState
 
 logger = logging.getLogger(__name__)

@@ -14,7 +14,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .identity import AutopilotProfile, Behaviour, FlightMode
 from .kinematics import FlightLimits, GeoPoint, LocalFrame, PointMass, Setpoint
-from .mission_protocol import MissionItem, MissionServer
+from .mission_items import MissionItem
+from .mission_protocol import MissionServer
 from .params import ParamServer
 from .sensors import BatteryConfig, BatteryModel, GpsConfig, GpsModel
 from .telemetry import TelemetryScheduler

@@ -20,7 +20,8 @@ from .identity import Behaviour
 from .kinematics import Setpoint
 from .messages import BUILDERS
 from .mission_execution import home_item, mission_setpoint, on_mission_changed, set_mission_current
-from .mission_protocol import AMSL_FRAMES, MissionServer
+from .mission_items import AMSL_FRAMES
+from .mission_protocol import MissionServer
 from .mode_rules import failsafes, request_mode
 from .state import VehicleConfig, VehicleState
 from .telemetry import DEFAULT_RATES_HZ, TelemetryScheduler
