@@ -37,6 +37,16 @@ MIN_DISTANCE_SQ_M2 = 1e-6
 _jit = numba.njit(cache=True, error_model="numpy", nogil=True)
 
 
+@numba.njit(inline="always", error_model="numpy")  # a call here cost a third of the speed
+def _anchor_residual(a: FloatArray, i: int, log_range: float, z_t: float, x: float,
+                     y: float) -> tuple[float, float, float, float]:
+    """Anchor ``a[i]`` seen from (x, y, z_t): the east and north offsets (metres), the floored
+    squared distance (m^2) and the residual ln d_i - ln rho_i before the offset c."""
+    dx, dy, dz = x - a[i, 0], y - a[i, 1], z_t - a[i, 2]
+    d2 = max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2)
+    return dx, dy, d2, 0.5 * math.log(d2) - log_range
+
+
 @_jit
 def _offset(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatArray,
             z_t: float, x: float, y: float, unknown_pl0: bool, count: int) -> float:
@@ -49,10 +59,8 @@ def _offset(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatArr
         w = weight[b, i]
         if w == 0.0:
             continue
-        dx, dy, dz = x - a[i, 0], y - a[i, 1], z_t - a[i, 2]
-        d2 = max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2)
         total += w
-        weighted += w * (0.5 * math.log(d2) - log_range[b, i])
+        weighted += w * _anchor_residual(a, i, log_range[b, i], z_t, x, y)[3]
     return weighted / max(total, 1e-300)
 
 
@@ -67,9 +75,7 @@ def row_cost(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatAr
         w = weight[b, i]
         if w == 0.0:
             continue
-        dx, dy, dz = x - a[i, 0], y - a[i, 1], z_t - a[i, 2]
-        d2 = max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2)
-        r = 0.5 * math.log(d2) - log_range[b, i] - c
+        r = _anchor_residual(a, i, log_range[b, i], z_t, x, y)[3] - c
         cost += w * r * r
     return cost
 
@@ -90,10 +96,9 @@ def row_local(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatA
         w = weight[b, i]
         if w == 0.0:
             continue
-        dx, dy, dz = x - a[i, 0], y - a[i, 1], z_t - a[i, 2]
-        d2 = max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2)
+        dx, dy, d2, r = _anchor_residual(a, i, log_range[b, i], z_t, x, y)
+        r -= c
         inv = 1.0 / d2
-        r = 0.5 * math.log(d2) - log_range[b, i] - c
         jx, jy = dx * inv, dy * inv  # d r_i / d (east, north)
         wr = w * r
         cost += wr * r
