@@ -81,8 +81,8 @@ class MlProblem:
         if weights is not None:
             weight = weight * np.broadcast_to(weights, ranges_m.shape).reshape(-1, size)
         anchors = anchors_enu_m.reshape(-1 if anchors_enu_m.ndim > 2 else 1, size, 3)
-        return MlProblem(np.ascontiguousarray(anchors, dtype=float), log_range,
-                         np.ascontiguousarray(weight), _rows(target_up_m, batch), batch, size)
+        return MlProblem(_kernel_array(anchors), log_range, _kernel_array(weight),
+                         _rows(target_up_m, batch), batch, size)
 
     @staticmethod
     def growing(batch: tuple[int, ...], target_up_m: npt.ArrayLike,
@@ -127,7 +127,7 @@ class MlProblem:
         box = np.empty(0) if area is None else np.array([*area.corner_enu_m, *area.along,
                                                          area.width_m, area.height_m])
         ml_kernel.solve_rows(self._anchors, self._log_range, self._weight, self.z_t,
-                             self.count, np.ascontiguousarray(starts), no_fix == NoFix.FIX,
+                             self.count, _kernel_array(starts), no_fix == NoFix.FIX,
                              unknown_pl0, box, xy, cost, bias, singular)
         no_fix[singular] = NoFix.COLLINEAR
         ok = no_fix == NoFix.FIX
@@ -140,7 +140,7 @@ class MlProblem:
     def cost(self, position_enu_m: FloatArray, unknown_pl0: bool = False) -> FloatArray:
         """The sum of squared log residuals (batch) at ``position_enu_m`` (batch, 3), its
         (east, north); NaN where the position is."""
-        xy = np.ascontiguousarray(np.nan_to_num(
+        xy = _kernel_array(np.nan_to_num(
             np.broadcast_to(position_enu_m[..., :2], (*self.batch, 2))).reshape(-1, 2))
         cost = np.empty(len(self.z_t))
         ml_kernel.costs(self._anchors, self._log_range, self._weight, self.z_t, self.count, xy,
@@ -173,6 +173,17 @@ def refine_ml(anchors_enu_m: FloatArray, ranges_m: FloatArray,
     return problem.solve(starts_enu_m, area=area, unknown_pl0=unknown_pl0)
 
 
+def warm_up() -> None:
+    """Compile (on a cold numba cache, seconds) or load (tenths of a second) the solver, so
+    that a live flight does not pay it at its first ML estimate."""
+    anchors = np.array([[0.0, 0.0, 10.0], [50.0, 0.0, 10.0], [0.0, 50.0, 10.0],
+                        [50.0, 50.0, 10.0]])
+    ranges = np.linalg.norm(anchors - np.array([20.0, 30.0, 0.0]), axis=1)
+    start = np.array([25.0, 25.0, 0.0])
+    refine_ml(anchors, ranges, (start,), 0.0, area=AreaBox((0.0, 0.0), (1.0, 0.0), 50.0, 50.0))
+    log_cost(anchors, ranges, start)
+
+
 def misfit(anchors_enu_m: FloatArray, ranges_m: FloatArray, position_enu_m: FloatArray,
            exponent: float, sigma_db: float) -> FloatArray:
     """Mean squared dB residual of the readings at ``position_enu_m`` in units of sigma^2 (...):
@@ -195,10 +206,16 @@ def _log_ranges(ranges_m: FloatArray) -> tuple[FloatArray, FloatArray]:
     """ln rho (B, S) and the weight 1 where a range is finite, 0 (and ln 1) where it is NaN."""
     weight = (~np.isnan(ranges_m)).astype(float)
     safe = np.where(weight > 0, ranges_m, 1.0)
-    return np.ascontiguousarray(np.log(np.maximum(safe, 1e-6))), weight
+    return _kernel_array(np.log(np.maximum(safe, 1e-6))), weight
 
 
 def _rows(target_up_m: npt.ArrayLike, batch: tuple[int, ...]) -> FloatArray:
     """The target altitude per row (B,)."""
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(target_up_m, dtype=float),
-                                                batch).reshape(-1))
+    return _kernel_array(np.broadcast_to(np.asarray(target_up_m, dtype=float), batch)
+                         .reshape(-1))
+
+
+def _kernel_array(values: npt.ArrayLike) -> FloatArray:
+    """``values`` as the kernels take every array: float64, C-contiguous and writable (numba
+    compiles a kernel again for each layout or a read-only array), copied only if need be."""
+    return np.require(values, dtype=float, requirements=["C", "W"])

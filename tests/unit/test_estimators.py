@@ -168,3 +168,20 @@ def test_hybrid_names_the_chosen_candidates_anchors_live(lawnmower: np.ndarray) 
     assert "ML" in chosen
     assert np.linalg.norm(step.estimate_enu_m - TARGET) < 3 * float(
         crlb_m(lawnmower, TARGET, 2.0, 4.0))
+
+
+def test_the_warmed_up_solver_compiles_nothing_more_in_flight_or_in_batch(
+        lawnmower: np.ndarray) -> None:
+    # fly warms the compiled solver up before the vehicle streams; a second specialisation
+    # (a read-only or strided array) would compile again at the first live estimate
+    from companion.localization import ml, ml_kernel
+
+    ml.warm_up()
+    kernels = (ml_kernel.solve_rows, ml_kernel.costs)
+    compiled = [len(k.signatures) for k in kernels]
+    ranges = np.linalg.norm(lawnmower[:20] - TARGET, axis=1)
+    _fly("ML-PL0", lawnmower[:20], ranges, SolverOptions(area=AREA))  # live: batch ()
+    _fly("HYBRID", lawnmower[:20], np.tile(ranges, (3, 1)), SolverOptions())  # a batch
+    refine_ml(np.broadcast_to(lawnmower[:20], (3, 20, 3)), np.tile(ranges, (3, 1)),
+              (np.broadcast_to(TARGET, (3, 3)),), np.zeros(3), weights=np.ones((3, 20)))
+    assert [len(k.signatures) for k in kernels] == compiled
