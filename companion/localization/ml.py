@@ -56,9 +56,9 @@ class MlFit:
 
 
 class MlProblem:
-    """A batch of ML problems as the compiled solver takes them: anchors shared by the batch
-    (1, S, 3) or one set per row (B, S, 3), log measured ranges and weights (B, S), the known
-    target altitude (B,); rows B = prod(batch), contiguous float64.
+    """A batch of ML problems as the compiled solver takes them: anchors (ENU metres) shared by
+    the batch (1, S, 3) or one set per row (B, S, 3), log measured ranges and weights (B, S), the
+    known target altitude (B,, ENU up metres); rows B = prod(batch), contiguous float64.
 
     Built whole (:meth:`of`), or grown one anchor at a time (:meth:`growing`, :meth:`add`), as
     the ML estimators do over a flight: each new reading's log is then taken once, not at every

@@ -1,9 +1,10 @@
 """The compiled core of :mod:`companion.localization.ml`: the dB-domain cost and its derivatives,
 and a Levenberg-Marquardt solve, one batch row at a time.
 
-Each row is one estimate: anchors ``(A, S, 3)`` (A = 1 shared by the batch, or one set per row),
-log measured ranges ``ln rho_i`` and weights ``(B, S)``, the known target altitude ``z_t (B,)``.
-The residual of anchor i at a horizontal position (x, y) is
+Each row is one estimate: anchors ``(A, S, 3)`` in ENU metres (A = 1 shared by the batch, or one
+set per row), log measured ranges ``ln rho_i`` and weights ``(B, S)``, the known target altitude
+``z_t (B,)``; only the first ``count`` of the S anchors are used (the buffers of a problem grown
+anchor by anchor are longer). The residual of anchor i at a horizontal position (x, y) is
 
     r_i = ln d_i - ln rho_i - c,   d_i = |(x, y, z_t) - a_i|
 
