@@ -114,6 +114,8 @@ def main() -> None:
                          "runs and prints its figures; the figures mean nothing)")
     args = ap.parse_args()
     trials = 4 if args.smoke else args.trials
+    if args.smoke:
+        print("smoke run: it checks that the script runs; its figures and verdicts mean nothing")
     cum_update_cost(1_000 if args.smoke else 10_000)
     rate = full_run(trials, args.workers)
     batched_vs_loop(min(trials, 200), rate)

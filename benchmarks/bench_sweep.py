@@ -63,6 +63,8 @@ def main() -> None:
     args = ap.parse_args()
     axes = ((1.0,), (20.0, 30.0)) if args.smoke else (SIGMAS_DB, ALTITUDES_M)
     trials = 2 if args.smoke else args.trials
+    if args.smoke:
+        print("smoke run: it checks that the script runs; its figures and verdicts mean nothing")
     with tempfile.TemporaryDirectory() as tmp:
         path = sweep_file(Path(tmp), trials, *axes)
         sweep = load_sweep(path)

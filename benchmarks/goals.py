@@ -232,6 +232,8 @@ def main() -> None:
                          "script runs and prints its figures; they mean nothing)")
     args = ap.parse_args()
     trials, grid = (4, 3) if args.smoke else (args.trials, args.grid)
+    if args.smoke:
+        print("smoke run: it checks that the script runs; its figures and verdicts mean nothing")
     held_out_grid = 4 if args.smoke else HELD_OUT_GRID
     batch, draws = (50, 3) if args.smoke else (2000, 100)
     for path in MISSIONS:
