@@ -62,13 +62,17 @@ class MlProblem:
 
     Built whole (:meth:`of`), or grown one anchor at a time (:meth:`growing`, :meth:`add`), as
     the ML estimators do over a flight: each new reading's log is then taken once, not at every
-    later waypoint."""
+    later waypoint, and (PL0 known) the local model at the previous estimate is the one kept
+    from the last solve plus the new anchor's share."""
 
     def __init__(self, anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
                  z_t: FloatArray, batch: tuple[int, ...], count: int) -> None:
         self._anchors, self._log_range, self._weight = anchors, log_range, weight
         self.z_t, self.batch, self.count = z_t, batch, count
         self._usable = (weight[:, :count] > 0).sum(axis=1)
+        # each row's last local model and position, and how many anchors it holds (-1: none)
+        self._cache = np.zeros((len(z_t), 12))
+        self._cache_count = np.full(len(z_t), -1, dtype=np.int64)
 
     @staticmethod
     def of(anchors_enu_m: FloatArray, ranges_m: FloatArray, target_up_m: npt.ArrayLike,
@@ -105,6 +109,8 @@ class MlProblem:
         self._log_range[:, self.count] = log_range[:, 0]
         self._weight[:, self.count] = weight[:, 0]
         self._usable += weight[:, 0] > 0
+        ml_kernel.extend_cache(self._anchors, self._log_range, self._weight, self.z_t,
+                               self.count, self._cache, self._cache_count)
         self.count += 1
 
     def solve(self, starts_enu_m: Sequence[FloatArray], *, area: AreaBox | None = None,
@@ -128,7 +134,8 @@ class MlProblem:
                                                          area.width_m, area.height_m])
         ml_kernel.solve_rows(self._anchors, self._log_range, self._weight, self.z_t,
                              self.count, _kernel_array(starts), no_fix == NoFix.FIX,
-                             unknown_pl0, box, xy, cost, bias, singular)
+                             unknown_pl0, box, xy, cost, bias, singular, self._cache,
+                             self._cache_count)
         no_fix[singular] = NoFix.COLLINEAR
         ok = no_fix == NoFix.FIX
         position = np.column_stack([np.where(ok[:, None], xy, np.nan),

@@ -29,6 +29,8 @@ STEP_TOLERANCE_M = 1e-3
 """A row has converged once an accepted step moves it less than this (metres) ..."""
 RELATIVE_COST_TOLERANCE = 1e-10
 """... or lowers its cost by less than this fraction."""
+SAME_POINT_M = 1e-9
+"""A start this close (metres, each axis) to a cached position is that position."""
 UNDAMPED = 1e-2
 """A step damped at most this much (mu) is all but Newton's own: one shorter than
 ``STEP_TOLERANCE_M`` ends the iteration without another evaluation."""
@@ -46,6 +48,22 @@ def _anchor_residual(a: FloatArray, i: int, log_range: float, z_t: float, x: flo
     dx, dy, dz = x - a[i, 0], y - a[i, 1], z_t - a[i, 2]
     d2 = max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2)
     return dx, dy, d2, 0.5 * math.log(d2) - log_range
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _anchor_terms(w: float, dx: float, dy: float, d2: float,
+                  r: float) -> tuple[float, float, float, float, float, float, float, float,
+                                  float]:
+    """One anchor's additive share of the local model (weight ``w``, offsets and squared
+    distance from it, residual ``r``): w r^2, w r J (2), w J J^T (xx, xy, yy), w r d^2r/dp^2
+    (xx, xy, yy), with J = d r / d (east, north)."""
+    inv = 1.0 / d2
+    jx, jy = dx * inv, dy * inv
+    wr = w * r
+    # second derivatives of r: (d^2 I - 2 g g^T) / d^4 horizontally
+    return (wr * r, wr * jx, wr * jy, w * jx * jx, w * jx * jy, w * jy * jy,
+            wr * inv * (1.0 - 2.0 * dx * jx), -2.0 * wr * inv * dx * jy,
+            wr * inv * (1.0 - 2.0 * dy * jy))
 
 
 @_jit
@@ -98,23 +116,19 @@ def row_local(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatA
         if w == 0.0:
             continue
         dx, dy, d2, r = _anchor_residual(a, i, log_range[b, i], z_t, x, y)
-        r -= c
-        inv = 1.0 / d2
-        jx, jy = dx * inv, dy * inv  # d r_i / d (east, north)
-        wr = w * r
-        cost += wr * r
-        gx += wr * jx
-        gy += wr * jy
-        fxx += w * jx * jx
-        fxy += w * jx * jy
-        fyy += w * jy * jy
-        sx += w * jx
-        sy += w * jy
+        t = _anchor_terms(w, dx, dy, d2, r - c)
+        cost += t[0]
+        gx += t[1]
+        gy += t[2]
+        fxx += t[3]
+        fxy += t[4]
+        fyy += t[5]
+        hxx += t[6]
+        hxy += t[7]
+        hyy += t[8]
+        sx += w * dx / d2
+        sy += w * dy / d2
         total += w
-        # second derivatives of r_i: (d^2 I - 2 g g^T) / d^4 horizontally
-        hxx += wr * inv * (1.0 - 2.0 * dx * jx)
-        hxy -= 2.0 * wr * inv * dx * jy
-        hyy += wr * inv * (1.0 - 2.0 * dy * jy)
     if unknown_pl0:
         # variable projection of c: the Jacobian centred on its weighted mean
         total = max(total, 1e-300)
@@ -193,10 +207,16 @@ def _singular(local: FloatArray) -> bool:
 def solve_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray, z_t: FloatArray,
                count: int, starts: FloatArray, active: npt.NDArray[np.bool_],
                unknown_pl0: bool, area: FloatArray, xy: FloatArray, cost: FloatArray,
-               bias: FloatArray, singular: npt.NDArray[np.bool_]) -> None:
+               bias: FloatArray, singular: npt.NDArray[np.bool_], cache: FloatArray,
+               cache_count: npt.NDArray[np.int64]) -> None:
     """Levenberg-Marquardt (Marquardt's diagonal scaling) for every ``active`` row, from the
     likeliest of its ``starts`` (C, B, 2) (NaN = none; an active row has one), into ``xy``
     (B, 2), ``cost``, ``bias`` and ``singular`` (B,).
+
+    With PL0 known, each row's final local model and position are kept in ``cache`` (B, 12),
+    valid for its first ``cache_count`` anchors (:func:`extend_cache` adds one): when the
+    first start is that position (the previous estimate, as the estimators pass it), its local
+    model is taken from there instead of from every anchor again.
 
     Steps are Newton's (exact second derivatives: the residuals are large under shadowing,
     where Gauss-Newton converges only linearly) where its Hessian is positive definite, else
@@ -208,8 +228,16 @@ def solve_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray, z
     for b in range(log_range.shape[0]):
         if not active[b]:
             continue
-        _likeliest_start(anchors, b, log_range, weight, z_t[b], starts, unknown_pl0, count,
-                         local)
+        cached = (not unknown_pl0 and cache_count[b] == count
+                  and abs(starts[0, b, 0] - cache[b, 10]) <= SAME_POINT_M
+                  and abs(starts[0, b, 1] - cache[b, 11]) <= SAME_POINT_M)
+        if cached:
+            local[:] = cache[b]
+            _likeliest_start(anchors, b, log_range, weight, z_t[b], starts, unknown_pl0, count,
+                             local, True)
+        else:
+            _likeliest_start(anchors, b, log_range, weight, z_t[b], starts, unknown_pl0, count,
+                             local, False)
         x, y = local[10], local[11]
         damping = 1e-6
         for _ in range(MAX_ITERATIONS):
@@ -234,16 +262,21 @@ def solve_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray, z
                     break
         xy[b, 0], xy[b, 1] = x, y
         cost[b], bias[b], singular[b] = local[0], local[9], _singular(local)
+        if not unknown_pl0:
+            cache[b, :10] = local[:10]
+            cache[b, 10], cache[b, 11] = x, y
+            cache_count[b] = count
 
 
 @_jit
 def _likeliest_start(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatArray,
                      z_t: float, starts: FloatArray, unknown_pl0: bool, count: int,
-                     local: FloatArray) -> None:
+                     local: FloatArray, first_cached: bool) -> None:
     """The local model (``row_local``) at the likeliest of row ``b``'s starts into
     ``local[:10]``, the start itself into ``local[10:12]``; the first start wins a tie. The
     first finite start gets the local model at once (in a flight or the Monte Carlo it is the
-    previous estimate, usually the best); later ones are compared by their cost."""
+    previous estimate, usually the best), or has it in ``local`` already (``first_cached``);
+    later ones are compared by their cost."""
     x = y = math.nan
     best = math.inf
     other = False  # a later start beat the first: its local model is still to be taken
@@ -252,7 +285,11 @@ def _likeliest_start(anchors: FloatArray, b: int, log_range: FloatArray, weight:
         if math.isnan(sx) or math.isnan(sy):
             continue
         if math.isnan(x):
-            row_local(anchors, b, log_range, weight, z_t, sx, sy, unknown_pl0, count, local)
+            if first_cached:
+                sx, sy = local[10], local[11]
+            else:
+                row_local(anchors, b, log_range, weight, z_t, sx, sy, unknown_pl0, count,
+                          local)
             x, y, best = sx, sy, local[0]
         else:
             at = row_cost(anchors, b, log_range, weight, z_t, sx, sy, unknown_pl0, count)
@@ -261,6 +298,30 @@ def _likeliest_start(anchors: FloatArray, b: int, log_range: FloatArray, weight:
     if other:
         row_local(anchors, b, log_range, weight, z_t, x, y, unknown_pl0, count, local)
     local[10], local[11] = x, y
+
+
+@_jit
+def extend_cache(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
+                 z_t: FloatArray, index: int, cache: FloatArray,
+                 cache_count: npt.NDArray[np.int64]) -> None:
+    """Add anchor ``index``, just appended, to every cached local model that holds the
+    anchors before it (PL0 known: the model is a sum over anchors, taken at the cached
+    position)."""
+    for b in range(log_range.shape[0]):
+        if cache_count[b] != index:
+            continue
+        cache_count[b] = index + 1
+        w = weight[b, index]
+        if w == 0.0:
+            continue
+        a = anchors[0 if anchors.shape[0] == 1 else b]
+        dx, dy, d2, r = _anchor_residual(a, index, log_range[b, index], z_t[b], cache[b, 10],
+                                         cache[b, 11])
+        t = _anchor_terms(w, dx, dy, d2, r)
+        for k in range(6):
+            cache[b, k] += t[k]
+        for k in range(3):
+            cache[b, 6 + k] += t[3 + k] + t[6 + k]  # Newton = Fisher + curvature
 
 
 @_jit

@@ -59,21 +59,26 @@ def test_ml_matches_scipy_least_squares_on_noisy_readings(lawnmower: np.ndarray)
 
 def test_ml_grown_anchor_by_anchor_equals_ml_built_whole(lawnmower: np.ndarray) -> None:
     # the estimators grow their problem one anchor at a time (past its capacity, with missing
-    # readings); the same anchors given at once must give the same fit
+    # readings), solving at each from the previous estimate, whose local model the problem
+    # keeps (PL0 known); the same anchors given at once must give the same fit
     anchors = lawnmower[:45]
     ranges = _shadowed(np.linalg.norm(anchors - TARGET, axis=1), 4.0, (6,))
     ranges[:, ::7] = np.nan
-    grown = MlProblem.growing((6,), 0.0, capacity=4)
-    for anchor, column in zip(anchors, ranges.T, strict=True):
-        grown.add(anchor, column)
-    start = (np.tile([150.0, 150.0, 0.0], (6, 1)),)
     for unknown_pl0 in (False, True):
-        whole = refine_ml(anchors, ranges, start, 0.0, area=AREA, unknown_pl0=unknown_pl0)
-        fit = grown.solve(start, area=AREA, unknown_pl0=unknown_pl0)
+        grown = MlProblem.growing((6,), 0.0, capacity=4)
+        previous = np.tile([150.0, 150.0, 0.0], (6, 1))
+        for n, (anchor, column) in enumerate(zip(anchors, ranges.T, strict=True), start=1):
+            grown.add(anchor, column)
+            start = previous
+            if n >= 4:
+                fit = grown.solve((start,), area=AREA, unknown_pl0=unknown_pl0)
+                previous = np.where(fit.ok[:, None], fit.position_enu_m, previous)
+        whole = refine_ml(anchors, ranges, (start,), 0.0, area=AREA, unknown_pl0=unknown_pl0)
         assert whole.ok.all()
         np.testing.assert_array_equal(fit.no_fix, whole.no_fix)
         np.testing.assert_allclose(fit.position_enu_m, whole.position_enu_m, atol=1e-9)
         np.testing.assert_allclose(fit.log_bias, whole.log_bias, atol=1e-12)
+        np.testing.assert_allclose(fit.cost, whole.cost, rtol=1e-12)
 
 
 def test_ml_rmse_approaches_the_crlb_as_trials_grow(lawnmower: np.ndarray) -> None:
