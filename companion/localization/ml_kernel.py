@@ -40,6 +40,12 @@ MIN_DISTANCE_SQ_M2 = 1e-6
 _jit = numba.njit(cache=True, error_model="numpy", nogil=True)
 
 
+@numba.njit(inline="always")
+def _row_anchors(anchors: FloatArray, b: int) -> FloatArray:
+    """Row ``b``'s anchors (S, 3): the batch's shared set or its own."""
+    return anchors[0 if anchors.shape[0] == 1 else b]
+
+
 @numba.njit(inline="always", error_model="numpy")  # a call here cost a third of the speed
 def _anchor_residual(a: FloatArray, i: int, log_range: float, z_t: float, x: float,
                      y: float) -> tuple[float, float, float, float]:
@@ -53,17 +59,17 @@ def _anchor_residual(a: FloatArray, i: int, log_range: float, z_t: float, x: flo
 @numba.njit(inline="always", error_model="numpy")
 def _anchor_terms(w: float, dx: float, dy: float, d2: float,
                   r: float) -> tuple[float, float, float, float, float, float, float, float,
-                                  float]:
+                                  float, float, float]:
     """One anchor's additive share of the local model (weight ``w``, offsets and squared
     distance from it, residual ``r``): w r^2, w r J (2), w J J^T (xx, xy, yy), w r d^2r/dp^2
-    (xx, xy, yy), with J = d r / d (east, north)."""
+    (xx, xy, yy), and w J (2, to centre J when c is fitted), with J = d r / d (east, north)."""
     inv = 1.0 / d2
     jx, jy = dx * inv, dy * inv
     wr = w * r
     # second derivatives of r: (d^2 I - 2 g g^T) / d^4 horizontally
     return (wr * r, wr * jx, wr * jy, w * jx * jx, w * jx * jy, w * jy * jy,
             wr * inv * (1.0 - 2.0 * dx * jx), -2.0 * wr * inv * dx * jy,
-            wr * inv * (1.0 - 2.0 * dy * jy))
+            wr * inv * (1.0 - 2.0 * dy * jy), w * jx, w * jy)
 
 
 @_jit
@@ -72,7 +78,7 @@ def _offset(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatArr
     """The fitted offset c of row ``b`` at (x, y): 0 when PL0 is known."""
     if not unknown_pl0:
         return 0.0
-    a = anchors[0 if anchors.shape[0] == 1 else b]
+    a = _row_anchors(anchors, b)
     total, weighted = 0.0, 0.0
     for i in range(count):
         w = weight[b, i]
@@ -88,7 +94,7 @@ def row_cost(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatAr
              z_t: float, x: float, y: float, unknown_pl0: bool, count: int) -> float:
     """``sum w_i r_i^2`` of row ``b`` at (x, y)."""
     c = _offset(anchors, b, log_range, weight, z_t, x, y, unknown_pl0, count)
-    a = anchors[0 if anchors.shape[0] == 1 else b]
+    a = _row_anchors(anchors, b)
     cost = 0.0
     for i in range(count):
         w = weight[b, i]
@@ -106,7 +112,7 @@ def row_local(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatA
     """The local model of row ``b`` at (x, y) into ``out`` (10,): cost, half gradient (2),
     Gauss-Newton (Fisher) half Hessian (xx, xy, yy), Newton half Hessian (xx, xy, yy), c."""
     c = _offset(anchors, b, log_range, weight, z_t, x, y, unknown_pl0, count)
-    a = anchors[0 if anchors.shape[0] == 1 else b]
+    a = _row_anchors(anchors, b)
     cost = gx = gy = 0.0
     fxx = fxy = fyy = 0.0  # sum w J J^T
     sx = sy = total = 0.0  # sum w J, sum w (to centre J when c is fitted)
@@ -126,8 +132,8 @@ def row_local(anchors: FloatArray, b: int, log_range: FloatArray, weight: FloatA
         hxx += t[6]
         hxy += t[7]
         hyy += t[8]
-        sx += w * dx / d2
-        sy += w * dy / d2
+        sx += t[9]
+        sy += t[10]
         total += w
     if unknown_pl0:
         # variable projection of c: the Jacobian centred on its weighted mean
@@ -233,11 +239,8 @@ def solve_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray, z
                   and abs(starts[0, b, 1] - cache[b, 11]) <= SAME_POINT_M)
         if cached:
             local[:] = cache[b]
-            _likeliest_start(anchors, b, log_range, weight, z_t[b], starts, unknown_pl0, count,
-                             local, True)
-        else:
-            _likeliest_start(anchors, b, log_range, weight, z_t[b], starts, unknown_pl0, count,
-                             local, False)
+        _likeliest_start(anchors, b, log_range, weight, z_t[b], starts, unknown_pl0, count,
+                         local, cached)
         x, y = local[10], local[11]
         damping = 1e-6
         for _ in range(MAX_ITERATIONS):
@@ -314,7 +317,7 @@ def extend_cache(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
         w = weight[b, index]
         if w == 0.0:
             continue
-        a = anchors[0 if anchors.shape[0] == 1 else b]
+        a = _row_anchors(anchors, b)
         dx, dy, d2, r = _anchor_residual(a, index, log_range[b, index], z_t[b], cache[b, 10],
                                          cache[b, 11])
         t = _anchor_terms(w, dx, dy, d2, r)
