@@ -11,7 +11,15 @@ import pytest
 from scipy.optimize import least_squares
 
 from companion.channel import PathLossModel
-from companion.localization import History, NoFix, SolverOptions, Tracker, make_strategy
+from companion.localization import (
+    History,
+    NoFix,
+    SolverOptions,
+    Tracker,
+    make_strategy,
+    ml,
+    ml_kernel,
+)
 from companion.localization.area import AreaBox
 from companion.localization.bounds import crlb_m
 from companion.localization.ml import MlProblem, pl0_correction_db, refine_ml
@@ -179,8 +187,6 @@ def test_the_warmed_up_solver_compiles_nothing_more_in_flight_or_in_batch(
         lawnmower: np.ndarray) -> None:
     # fly warms the compiled solver up before the vehicle streams; a second specialisation
     # (a read-only or strided array) would compile again at the first live estimate
-    from companion.localization import ml, ml_kernel
-
     ml.warm_up()
     kernels = (ml_kernel.solve_rows, ml_kernel.costs)
     compiled = [len(k.signatures) for k in kernels]
