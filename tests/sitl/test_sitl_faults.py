@@ -9,6 +9,7 @@ import pytest
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
+from mavsdk.plugins.mission.mission import MissionError, MissionResult
 from sitl_helpers import (
     HOME,
     distance_m,
@@ -21,6 +22,7 @@ from sitl_helpers import (
     wait_landed_and_disarmed,
 )
 
+from companion.flight.vehicle import UPLOAD_ATTEMPTS
 from sitl_stub import PX4, BatteryConfig, GpsConfig, LinkFaults
 
 pytestmark = pytest.mark.sitl
@@ -35,6 +37,20 @@ async def fly_mission(system, mission, timeout_s: float) -> None:
             if progress.total and progress.current == progress.total:
                 break
     assert await mission_finished(mission)
+
+
+async def upload_like_the_companion(mission: MissionAsync, plan) -> None:
+    """Upload as `companion fly` does: MAVSDK's uploader gives up on an item after four
+    unanswered sends, so at 10 % loss each way one upload in a few dozen times out against a
+    real PX4 too (CI saw it here); a TIMEOUT is tried again, UPLOAD_ATTEMPTS times in all."""
+    for attempt in range(1, UPLOAD_ATTEMPTS + 1):
+        try:
+            async with asyncio.timeout(40):
+                await mission.upload_mission(plan)  # ~15 s: ~50 items re-requested after 0.25 s
+            return
+        except MissionError as e:
+            if e.result is not MissionResult.TIMEOUT or attempt == UPLOAD_ATTEMPTS:
+                raise
 
 
 async def test_ten_percent_loss_upload_recovers_and_mission_completes(start_stub, port):
@@ -54,8 +70,7 @@ async def test_ten_percent_loss_upload_recovers_and_mission_completes(start_stub
         mission = MissionAsync(system)
         await wait_healthy(TelemetryAsync(system))
         await mission.set_return_to_launch_after_mission(False)
-        async with asyncio.timeout(40):
-            await mission.upload_mission(plan)  # about 15 s: ~50 items re-requested after 0.25 s
+        await upload_like_the_companion(mission, plan)
         assert stub.vehicle.mission.retransmissions > 0  # re-requests did the recovering
         assert stub.link.stats.tx_dropped > 0
         assert stub.link.stats.rx_dropped > 0
