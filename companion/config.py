@@ -87,8 +87,29 @@ class PathLoss(_Section):
     exponent: Annotated[float, Field(gt=0, le=10)] = 2.0
 
 
+class Truth(_Section):
+    """The simulated world where it differs from the model the estimators assume (simulated
+    radio and ``companion simulate`` only; a real receiver ignores it). Each key left out is as
+    assumed. ``exponent`` and ``pl0_db`` are the true eq. (1) parameters; ``antenna`` the
+    receiving antenna's elevation pattern (``dipole``: a vertical dipole's null overhead);
+    ``dropout_pct`` the share of readings lost at random (percent) and ``sensitivity_dbm`` the
+    weakest power the receiver reports (below it a reading is lost; null = the noise floor)."""
+
+    exponent: Annotated[float, Field(gt=0, le=10)] | None = None
+    pl0_db: float | None = None
+    antenna: Literal["isotropic", "dipole"] = "isotropic"
+    dropout_pct: Annotated[float, Field(ge=0, le=100)] = 0.0
+    sensitivity_dbm: float | None = None
+
+
 class Radio(_Section):
-    """The emitter, the channel and the receiver driver."""
+    """The emitter, the channel and the receiver driver.
+
+    ``shadowing_decorrelation_m`` is Gudmundson's decorrelation distance of the shadowing
+    (metres; 0 = independent readings, the paper's model). ``sample_rate_hz`` > 0 reads the
+    radio continuously at that rate along the whole path (0 = one reading per waypoint arrival,
+    the paper's mode). ``min_quality`` drops readings whose driver-given detection quality is
+    below it (null = keep every reading)."""
 
     frequency_hz: Positive = 2.4e9
     bandwidth_hz: Positive = 20e6
@@ -102,6 +123,10 @@ class Radio(_Section):
     dwell_s: Annotated[float, Field(ge=0, le=60)] = 0.0
     read_timeout_s: Annotated[float, Field(gt=0, le=600)] = 5.0
     simulated_target_enu_m: tuple[float, float, float] = (150.0, 150.0, 0.0)
+    shadowing_decorrelation_m: NonNegative = 0.0
+    truth: Truth = Truth()
+    sample_rate_hz: Annotated[float, Field(ge=0, le=1000)] = 0.0
+    min_quality: float | None = None
 
     def channel(self) -> PathLossModel:
         """The path-loss model of eq. (1) these settings describe."""
@@ -130,6 +155,9 @@ class Localization(_Section):
     degenerate: Literal["no_fix", "min_norm"] = "no_fix"
     area_constraint: bool = True
     """The target lies inside the survey area (used by WLLS, ML, ML-PL0 and HYBRID only)."""
+    bin_m: Positive = 10.0
+    """With continuous sampling: readings are averaged (in dB) over each ``bin_m`` metres of
+    travel into one anchor (docs/localization.md, "Continuous sampling")."""
 
     @model_validator(mode="after")
     def _known_strategy(self) -> Localization:

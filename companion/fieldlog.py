@@ -6,6 +6,9 @@ Schema (version 1; docs/fieldlog.md describes every field). Each line is a JSON 
 - ``header`` (first line): ``schema_version``, ``tool_version``, ``started_utc``, ``mission``
   (the validated mission file as a mapping), ``origin`` (lat_deg, lon_deg, alt_m).
 - ``measurement``: one RSSI reading paired with the vehicle position of that moment.
+- ``reading``: with continuous sampling (``radio.sample_rate_hz`` > 0), every radio reading
+  along the path with the position interpolated at its timestamp (a reader that predates it
+  skips these lines and reads the rest).
 - ``estimate``: one strategy x reference estimate after a measurement.
 - ``event``: something that happened (connected, uploaded, armed, threshold_reached, ...).
 
@@ -51,6 +54,31 @@ class Measurement:
 
 
 @dataclass(frozen=True, kw_only=True)
+class Reading:
+    """One radio reading of continuous sampling. ``t_mono_s`` is when the reading was taken
+    (the companion's monotonic clock); the position (WGS84 and mission ENU metres) is the
+    telemetry track interpolated at that time, ``position_age_s`` the distance in time to the
+    nearest telemetry sample used (seconds). ``rssi_dbm`` is null for a lost reading,
+    ``quality`` the driver's detection quality (null if none), ``kept`` False when the quality
+    gate dropped it. ``flight_distance_m`` is the distance flown along the track so far."""
+
+    t_mono_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_rel_m: float
+    east_m: float
+    north_m: float
+    up_m: float
+    rssi_dbm: float | None
+    range_m: float | None
+    position_age_s: float
+    flight_distance_m: float
+    quality: float | None = None
+    kept: bool = True
+    true_range_m: float | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
 class Estimate:
     """One strategy x reference estimate after measurement ``measurement_index`` (0-based in
     the log). ``ok`` False means no fix (``no_fix`` names why) and no position."""
@@ -81,7 +109,8 @@ class Event:
     detail: dict[str, Any] = field(default_factory=dict)
 
 
-_KINDS: dict[str, type] = {"measurement": Measurement, "estimate": Estimate, "event": Event}
+_KINDS: dict[str, type] = {"measurement": Measurement, "reading": Reading, "estimate": Estimate,
+                           "event": Event}
 
 
 def _clean(value: Any) -> Any:
@@ -107,7 +136,7 @@ class FieldLogWriter:
         self._file: IO[str] | None = self.path.open("x", encoding="utf-8")
         self._write_line({"kind": "header", "schema_version": SCHEMA_VERSION, **header})
 
-    def write(self, record: Measurement | Estimate | Event) -> None:
+    def write(self, record: Measurement | Reading | Estimate | Event) -> None:
         """Append one record durably."""
         kind = next(k for k, cls in _KINDS.items() if isinstance(record, cls))
         self._write_line({"kind": kind, **asdict(record)})
@@ -144,6 +173,7 @@ class FieldLog:
     events: list[Event]
     damaged_lines: int
     damaged_line_numbers: tuple[int, ...]
+    readings: list[Reading] = field(default_factory=list)
 
 
 def read_field_log(path: str | Path) -> FieldLog:
@@ -183,4 +213,4 @@ def read_field_log(path: str | Path) -> FieldLog:
         raise FieldLogError(f"{p}: schema_version {version!r} is not supported "
                             f"(this companion reads version {SCHEMA_VERSION})")
     return FieldLog(p, header, records["measurement"], records["estimate"], records["event"],
-                    len(damaged), tuple(sorted(damaged)))
+                    len(damaged), tuple(sorted(damaged)), records["reading"])

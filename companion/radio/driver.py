@@ -19,12 +19,16 @@ from companion.channel import PathLossModel
 
 @dataclass(frozen=True, kw_only=True)
 class RadioReading:
-    """One measurement: mean RSSI over ``samples`` reads (dBm); ``saturated`` when the receiver
-    clipped. ``rssi_dbm`` is NaN when nothing was received above the noise floor."""
+    """One measurement: mean RSSI over ``samples`` reads (dBm, or uncalibrated dB for a
+    receiver without a calibration); ``saturated`` when the receiver clipped. ``rssi_dbm`` is
+    NaN when nothing was received above the noise floor. ``quality`` is the driver's detection
+    quality of the reading (driver-defined scale, higher is better; None = not given), which
+    ``radio.min_quality`` gates."""
 
     rssi_dbm: float
     samples: int
     saturated: bool = False
+    quality: float | None = None
 
     @property
     def usable(self) -> bool:

@@ -1,0 +1,114 @@
+"""Readings taken continuously along the path, aggregated into anchors per metres of travel.
+
+Reading k belongs to bin floor(s_k / bin_m), where s_k is the distance travelled (along the
+positions of the readings, ENU metres) up to it. A bin's anchor is the mean position of its
+usable readings and their mean log range: the dB-domain mean of eq. (1), where shadowing is
+Gaussian, so ``exp(mean(ln rho))`` (the geometric mean range). Lost readings (NaN) move the
+travel on but enter no mean; a bin without a usable reading gives no anchor.
+
+:class:`TravelBinner` does it reading by reading (a live flight: each call O(1));
+:func:`bin_by_travel` does the same over a whole log at once and gives the same anchors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class TravelBin:
+    """One anchor: ``position_enu_m`` (3,) mean position, ``range_m`` geometric mean range,
+    ``readings`` usable readings in it, ``index`` the bin number along the travel."""
+
+    index: int
+    position_enu_m: tuple[float, float, float]
+    range_m: float
+    readings: int
+
+
+@dataclass(frozen=True)
+class TravelBins:
+    """Every bin of a log: ``positions_enu_m`` (M, 3), ``ranges_m`` (M,), ``readings`` (M,)
+    and ``index`` (M,) the bin numbers; ``member`` (N,) the bin number of each reading."""
+
+    positions_enu_m: FloatArray
+    ranges_m: FloatArray
+    readings: IntArray
+    index: IntArray
+    member: IntArray
+
+
+class TravelBinner:
+    """Streams readings into bins of ``bin_m`` metres of travel."""
+
+    def __init__(self, bin_m: float) -> None:
+        if not bin_m > 0:
+            raise ValueError("bin_m must be > 0")
+        self.bin_m = bin_m
+        self.travel_m = 0.0
+        self._last: FloatArray | None = None
+        self._index = 0
+        self._sum_position = np.zeros(3)
+        self._sum_log_range = 0.0
+        self._count = 0
+
+    def add(self, position_enu_m: npt.ArrayLike, range_m: float) -> TravelBin | None:
+        """Take one reading (NaN range = lost); return the bin it closed, if any."""
+        position = np.asarray(position_enu_m, dtype=float)
+        if self._last is not None:
+            self.travel_m += float(np.linalg.norm(position - self._last))
+        self._last = position
+        index = int(self.travel_m // self.bin_m)
+        closed = self.flush() if index != self._index else None
+        self._index = index
+        if math.isfinite(range_m) and range_m > 0:
+            self._sum_position += position
+            self._sum_log_range += math.log(range_m)
+            self._count += 1
+        return closed
+
+    def flush(self) -> TravelBin | None:
+        """Close the open bin now (the end of the flight); None if it holds no reading."""
+        if self._count == 0:
+            return None
+        mean = self._sum_position / self._count
+        out = TravelBin(self._index, (float(mean[0]), float(mean[1]), float(mean[2])),
+                        math.exp(self._sum_log_range / self._count), self._count)
+        self._sum_position = np.zeros(3)
+        self._sum_log_range = 0.0
+        self._count = 0
+        return out
+
+
+def travel_m(positions_enu_m: FloatArray) -> FloatArray:
+    """Distance travelled up to each position (N,), metres, along the positions in order."""
+    steps = np.linalg.norm(np.diff(positions_enu_m, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(steps)])
+
+
+def bin_by_travel(positions_enu_m: npt.ArrayLike, ranges_m: npt.ArrayLike,
+                  bin_m: float) -> TravelBins:
+    """Every bin of readings at ``positions_enu_m`` (N, 3) with ``ranges_m`` (N,), NaN = lost."""
+    if not bin_m > 0:
+        raise ValueError("bin_m must be > 0")
+    positions = np.asarray(positions_enu_m, dtype=float).reshape(-1, 3)
+    ranges = np.asarray(ranges_m, dtype=float).reshape(-1)
+    if len(positions) == 0:
+        return TravelBins(np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64),
+                          np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+    member = (travel_m(positions) // bin_m).astype(np.int64)
+    usable = np.isfinite(ranges) & (ranges > 0)
+    index, inverse = np.unique(member[usable], return_inverse=True)
+    count = np.bincount(inverse, minlength=len(index))
+    sums = np.stack([np.bincount(inverse, positions[usable, k], len(index)) for k in range(3)],
+                    axis=1)
+    log_sum = np.bincount(inverse, np.log(ranges[usable]), len(index))
+    return TravelBins(sums / count[:, None], np.exp(log_sum / count), count.astype(np.int64),
+                      index.astype(np.int64), member)
