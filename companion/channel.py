@@ -35,7 +35,9 @@ class PathLossModel:
     """Eq. (1): PL(d) = PL0 + 10 alpha log10(d / d0) + X_sigma, and RSSI = Ptx - PL(d).
 
     ``tx_power_dbm`` is the transmitter's EIRP and ``pl0_db`` the loss at ``d0_m``; readings below
-    ``noise_floor_dbm`` are not produced (a receiver cannot see them).
+    ``noise_floor_dbm`` are not produced (a receiver cannot see them). This is the model the
+    estimators assume; the simulated world that readings come from is
+    :class:`companion.world.SimulatedWorld`, which uses this eq. (1) with its own parameters.
     """
 
     tx_power_dbm: float
@@ -53,7 +55,11 @@ class PathLossModel:
     def sample_rssi_dbm(self, distance_m: npt.ArrayLike, rng: np.random.Generator) -> FloatArray:
         """One shadowed RSSI draw per distance (eq. 1), dBm; NaN where below the noise floor."""
         mean = self.mean_rssi_dbm(distance_m)
-        rssi = mean - rng.normal(0.0, self.shadowing_sigma_db, size=mean.shape)
+        return self.detect(mean - rng.normal(0.0, self.shadowing_sigma_db, size=mean.shape))
+
+    def detect(self, rssi_dbm: npt.ArrayLike) -> FloatArray:
+        """What the receiver reports of a received power, dBm: NaN below the noise floor."""
+        rssi = np.asarray(rssi_dbm, dtype=float)
         return np.where(rssi >= self.noise_floor_dbm, rssi, np.nan)
 
     def distance_m(self, rssi_dbm: npt.ArrayLike) -> FloatArray:

@@ -10,6 +10,7 @@ local east-north-up frame whose origin is ``origin`` (WGS84 latitude/longitude, 
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -22,6 +23,7 @@ from companion.localization import STRATEGIES, SolverOptions
 from companion.localization.area import AreaBox
 from companion.mission import StartCorner, SurveyArea, area_corners_enu_m
 from companion.search import ActiveSearch
+from companion.world import ANTENNAS, SimulatedWorld
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -141,6 +143,21 @@ class Radio(_Section):
             shadowing_sigma_db=self.shadowing_sigma_db,
             noise_floor_dbm=noise_floor_dbm(self.bandwidth_hz, self.noise_figure_db),
         )
+
+    def world(self) -> SimulatedWorld:
+        """The simulated world these settings describe (docs/channel.md): the assumed channel
+        with ``truth``'s exponent, PL0 and sensitivity where given, the truth's antenna and
+        dropouts, and shadowing correlated over ``shadowing_decorrelation_m``."""
+        assumed, truth = self.channel(), self.truth
+        true_channel = dataclasses.replace(
+            assumed,
+            exponent=assumed.exponent if truth.exponent is None else truth.exponent,
+            pl0_db=assumed.pl0_db if truth.pl0_db is None else truth.pl0_db,
+            noise_floor_dbm=(assumed.noise_floor_dbm if truth.sensitivity_dbm is None
+                             else truth.sensitivity_dbm))
+        return SimulatedWorld(channel=true_channel,
+                              decorrelation_m=self.shadowing_decorrelation_m,
+                              antenna=ANTENNAS[truth.antenna], dropout_pct=truth.dropout_pct)
 
 
 class Localization(_Section):

@@ -65,7 +65,8 @@ async def measure(driver: str, options: dict[str, Any], mission_path: str | None
     if mission is not None and mission.radio.driver == driver:
         options = {**mission.radio.options, **options}
     context = RadioContext(channel=radio_cfg.channel(),
-                           target_enu_m=radio_cfg.simulated_target_enu_m, seed=0)
+                           target_enu_m=radio_cfg.simulated_target_enu_m, seed=0,
+                           world=radio_cfg.world())
     radio: Any = make_driver(driver, options, context)
     try:
         position = (0.0, 0.0, 0.0)

@@ -286,7 +286,7 @@ def radio_for(mission: Mission) -> RadioDriver:
     radio_cfg = mission.radio
     context = RadioContext(channel=radio_cfg.channel(),
                            target_enu_m=radio_cfg.simulated_target_enu_m,
-                           seed=mission.simulation.seed)
+                           seed=mission.simulation.seed, world=radio_cfg.world())
     return make_driver(radio_cfg.driver, dict(radio_cfg.options), context)
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from companion.channel import PathLossModel
+from companion.world import SimulatedWorld
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -39,11 +40,13 @@ class RadioReading:
 @dataclass(frozen=True, kw_only=True)
 class RadioContext:
     """What a driver may need from the mission: the channel model and, for simulation, the
-    target position in ENU metres and the seed."""
+    target position in ENU metres, the seed and the simulated world (None: ``channel`` itself,
+    independent shadowing per reading)."""
 
     channel: PathLossModel
     target_enu_m: tuple[float, float, float]
     seed: int
+    world: SimulatedWorld | None = None
 
 
 class RadioDriver(Protocol):

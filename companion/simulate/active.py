@@ -8,10 +8,11 @@ the anchors so far leave one line; fly the pattern planned from that waypoint, r
 pattern waypoint; fall back to the rest of the lawnmower if the estimate leaves the pattern.
 
 Same targets and the same lawnmower noise as the fixed-pattern simulation (``draw_ranges_m``),
-so the two compare trial by trial; pattern readings come from a second generator per target,
-seeded (seed, stream, target, 1). Trajectories differ per trial after the trigger, so the pattern
-phase uses the batched ML solver on per-trial anchors (weights mark the anchors flown), warm
-started from the trial's previous estimate; hence the primary estimator must be ML or ML-PL0.
+so the two compare trial by trial; pattern readings are read from the same worlds (the same
+shadowing field, when correlated), their independent draws keyed (seed, stream, target, 1).
+Trajectories differ per trial after the trigger, so the pattern phase uses the batched ML solver
+on per-trial anchors (weights mark the anchors flown), warm started from the trial's previous
+estimate; hence the primary estimator must be ML or ML-PL0.
 Flight distance is the length of the planned sequence up to the last waypoint measured, as in
 the flight's field log.
 """
@@ -34,7 +35,13 @@ from companion.localization.ml import misfit, refine_ml
 from companion.localization.strategies import line_spread_m
 from companion.mission import flight_distance_m
 from companion.search import ActiveSearch, Pattern, left_pattern, plan_pattern, should_replan
-from companion.simulate.monte_carlo import SimulationSpec, draw_ranges_m, run_chunks, target_chunks
+from companion.simulate.monte_carlo import (
+    SimulationSpec,
+    draw_ranges_m,
+    run_chunks,
+    target_chunks,
+    world_draw,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -148,7 +155,7 @@ class _ActiveChunk:
                                setup.search)
         points = np.nan_to_num(pattern.waypoints_enu_m)  # (t, trials, K, 3)
         k_count = points.shape[-2]
-        pattern_ranges = np.stack([self._pattern_ranges(spec, t, points[i], truth[i])
+        pattern_ranges = np.stack([self._pattern_ranges(spec, t, points[i])
                                    for i, t in enumerate(targets)])
         anchors = np.concatenate([np.broadcast_to(wp, (*batch, n_wp, 3)), points], axis=-2)
         all_ranges = np.concatenate([ranges, pattern_ranges], axis=-1)
@@ -187,6 +194,7 @@ class _ActiveChunk:
         distance = _distance_m(wp, points, trigger, last, fell_back)
         final_sq = np.sum((estimate - truth[:, None, :]) ** 2, axis=-1)
         lawn_sq = np.sum((lawnmower_final - truth[:, None, :]) ** 2, axis=-1)
+        # under the assumed model, as monte_carlo.crlb_column_m
         bound = crlb_m(anchors, truth[:, None, :], channel.exponent, channel.shadowing_sigma_db,
                        weights=flown * ~np.isnan(all_ranges))
         return (_rms(final_sq), _rms(lawn_sq), _rms(np.where(np.isfinite(bound), bound**2,
@@ -194,12 +202,10 @@ class _ActiveChunk:
                 distance.mean(axis=1), replanned.mean(axis=1), fell_back.mean(axis=1))
 
     @staticmethod
-    def _pattern_ranges(spec: SimulationSpec, target: int, points: FloatArray,
-                        truth: FloatArray) -> FloatArray:
-        """Measured distances (trials, K) at one target's pattern waypoints (trials, K, 3)."""
-        rng = np.random.default_rng([spec.seed, spec.stream, target, 1])
-        rssi = spec.channel.sample_rssi_dbm(np.linalg.norm(points - truth, axis=-1), rng)
-        return spec.channel.distance_m(rssi)
+    def _pattern_ranges(spec: SimulationSpec, target: int, points: FloatArray) -> FloatArray:
+        """Measured distances (trials, K) at one target's pattern waypoints (trials, K, 3):
+        the worlds of its lawnmower readings, read again (reads 1)."""
+        return spec.channel.distance_m(world_draw(spec, target, reads=1).rssi_dbm(points))
 
 
 def _take(pattern: Pattern, rows: npt.NDArray[np.bool_]) -> Pattern:

@@ -1,13 +1,15 @@
 """Monte Carlo evaluation of the strategies over targets x trials: the paper's Section IV.
 
-Every trial flies the planned waypoints; at each waypoint a shadowed RSSI is drawn from the
-channel model (eq. 1), inverted to a distance, and every strategy x reference tracker takes the
-new anchor. Work is batched over (targets, trials) and split into chunks of targets that run in
-worker processes. Each target draws its noise from its own generator seeded with
-(seed, stream, target index), so results do not depend on chunking or the number of workers.
+Every trial flies the planned waypoints; at each waypoint an RSSI is read from the simulated
+world (:mod:`companion.world`: eq. 1 with the true parameters, the antenna, the shadowing, the
+dropouts), inverted to a distance with the model the estimators assume, and every strategy x
+reference tracker takes the new anchor. Each trial is its own realisation of the world. Work is
+batched over (targets, trials) and split into chunks of targets that run in worker processes.
+Each target draws its world from its own key (seed, stream, target index), so results do not
+depend on chunking or the number of workers.
 
-A reading below the receiver's noise floor is missing (NaN distance): an anchor set that needs it
-has no fix (the estimate is held), and LLS-CUM leaves it out of its sums.
+A reading lost (below the receiver's sensitivity, or a dropout) is missing (NaN distance): an
+anchor set that needs it has no fix (the estimate is held), and LLS-CUM leaves it out of its sums.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from companion.localization.bounds import prefix_crlb_m
 from companion.localization.metrics import rmse_m
 from companion.localization.tracker import reference_matters
 from companion.mission import flight_distance_m
+from companion.world import SimulatedWorld, WorldDraw
 
 FloatArray = npt.NDArray[np.float64]
 Key = tuple[str, Reference]
@@ -43,11 +46,14 @@ T = TypeVar("T")
 
 @dataclass(frozen=True, kw_only=True)
 class SimulationSpec:
-    """One Monte Carlo experiment: waypoints (N, 3) and targets (T, 3) in ENU metres."""
+    """One Monte Carlo experiment: waypoints (N, 3) and targets (T, 3) in ENU metres; the
+    readings come from ``world``, the estimators convert them with ``channel``, the model they
+    assume."""
 
     waypoints_enu_m: FloatArray
     targets_enu_m: FloatArray
     channel: PathLossModel
+    world: SimulatedWorld
     trials: int
     strategies: tuple[str, ...]
     references: tuple[Reference, ...]
@@ -102,12 +108,20 @@ class _ChunkSums:
     missing_readings: int = 0
 
 
+def world_draw(spec: SimulationSpec, target_index: int, reads: int | None = None) -> WorldDraw:
+    """The trials' worlds around one target, keyed (seed, stream, target); ``reads`` labels a
+    further set of readings of the same worlds (the active search's pattern is 1), whose
+    independent draws are keyed (seed, stream, target, reads)."""
+    key = (spec.seed, spec.stream, target_index)
+    return spec.world.draw(spec.targets_enu_m[target_index], field_key=key,
+                           reads_key=key if reads is None else (*key, reads),
+                           batch=(spec.trials,))
+
+
 def draw_ranges_m(spec: SimulationSpec, target_index: int) -> FloatArray:
-    """Measured distances (trials, N), metres, for one target: RSSI by eq. (1), inverted."""
-    rng = np.random.default_rng([spec.seed, spec.stream, target_index])
-    true_m = np.linalg.norm(spec.waypoints_enu_m - spec.targets_enu_m[target_index], axis=1)
-    rssi = spec.channel.sample_rssi_dbm(np.broadcast_to(true_m, (spec.trials, len(true_m))), rng)
-    return spec.channel.distance_m(rssi)
+    """Measured distances (trials, N), metres, for one target: the world's RSSI at each waypoint,
+    inverted with the assumed eq. (1)."""
+    return spec.channel.distance_m(world_draw(spec, target_index).rssi_dbm(spec.waypoints_enu_m))
 
 
 def _simulate_chunk(spec: SimulationSpec, targets: list[int]) -> _ChunkSums:
@@ -203,10 +217,21 @@ class _Totals:
             )
             for k in spec.keys
         }
-        crlb = prefix_crlb_m(spec.waypoints_enu_m, spec.targets_enu_m, spec.channel.exponent,
-                             spec.channel.shadowing_sigma_db)
-        return SimulationResult(spec, flight_distance_m(spec.waypoints_enu_m), curves, crlb,
-                                self.missing)
+        return SimulationResult(spec, flight_distance_m(spec.waypoints_enu_m), curves,
+                                crlb_column_m(spec), self.missing)
+
+
+def crlb_column_m(spec: SimulationSpec) -> FloatArray:
+    """The CRLB column (T, N): the horizontal CRLB of every flown prefix at every target, metres.
+
+    It assumes the estimators' model, ``spec.channel``: eq. (1) with its exponent and PL0 known
+    and independent shadowing of its sigma at every reading. It ignores ``spec.world`` (another
+    exponent or PL0, the antenna, correlated shadowing, dropouts), so under a mismatched world
+    it is the bound of the assumed world, not of the true one. A bound with the exponent and PL0
+    unknown and correlated shadowing (companion/localization/bounds.py) replaces this call.
+    """
+    return prefix_crlb_m(spec.waypoints_enu_m, spec.targets_enu_m, spec.channel.exponent,
+                         spec.channel.shadowing_sigma_db)
 
 
 def simulate_experiments(
