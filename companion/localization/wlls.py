@@ -37,6 +37,7 @@ class WeightedSums:
         self._normal = np.zeros((*batch_shape, 3, 3))
         self._rhs = np.zeros((*batch_shape, 3))
         self._scatter = np.zeros((3, 3))  # unweighted n, sum a, sum a a^T as a 3x3 moment
+        self._read_scatter = np.zeros((*batch_shape, 3, 3))  # the same over anchors read
         self._count = np.zeros(batch_shape)
 
     def add(self, anchor_enu_m: FloatArray, range_m: FloatArray) -> None:
@@ -53,16 +54,12 @@ class WeightedSums:
         self._rhs += (weight * b)[..., None] * row
         moment = np.array([1.0, a[0], a[1]])
         self._scatter += np.outer(moment, moment)
+        self._read_scatter += has[..., None, None] * np.outer(moment, moment)
         self._count += has
 
     def spread_m(self) -> float:
         """RMS distance of the anchors from their best-fit line (horizontal), metres."""
-        n = self._scatter[0, 0]
-        if n < 2:
-            return 0.0
-        mean = self._scatter[0, 1:] / n
-        centred = self._scatter[1:, 1:] / n - np.outer(mean, mean)
-        return float(np.sqrt(max(np.linalg.eigvalsh(centred)[0], 0.0)))
+        return float(_line_spread_m(self._scatter))
 
     def locate(self, options: SolverOptions) -> BatchFix:
         """The weighted fix (..., 3) at the known altitude, clipped into ``options.area``."""
@@ -70,7 +67,9 @@ class WeightedSums:
         spread = np.full(batch, self.spread_m())
         if self._origin is None:
             return _void(batch, NoFix.TOO_FEW_ANCHORS, spread)
-        well_posed = (spread >= options.min_anchor_spread_m) & (self._count >= 3)
+        # the anchors with a reading must spread off a line too (lost readings can leave a line)
+        read_off_line = _line_spread_m(self._read_scatter) >= options.min_anchor_spread_m
+        well_posed = (spread >= options.min_anchor_spread_m) & (self._count >= 3) & read_off_line
         safe = np.where(well_posed[..., None, None], self._normal, np.eye(3))
         solution = np.linalg.solve(safe, self._rhs[..., None])[..., 0]
         east = solution[..., 0] + self._origin[0]
@@ -78,7 +77,9 @@ class WeightedSums:
         position = np.stack([east, north, np.array(self._z_t)], axis=-1)
         if options.area is not None:
             position = options.area.clip(position)
-        reason = np.where(self._count < 3, NoFix.TOO_FEW_ANCHORS, NoFix.COLLINEAR)
+        reason = np.where(self._count < 3, NoFix.TOO_FEW_ANCHORS,
+                          np.where(spread >= options.min_anchor_spread_m,
+                                   NoFix.MISSING_READING, NoFix.COLLINEAR))
         no_fix = np.where(well_posed, NoFix.FIX, reason).astype(np.int64)
         position = np.where(well_posed[..., None], position, np.nan)
         return BatchFix(position, no_fix, spread)
@@ -128,6 +129,20 @@ def straight_row_fix(anchors_enu_m: FloatArray, ranges_m: FloatArray, target_up_
     no_fix = np.where(resolved, NoFix.FIX, np.where(count < 3, NoFix.TOO_FEW_ANCHORS,
                                                     NoFix.COLLINEAR)).astype(np.int64)
     return BatchFix(np.where(resolved[..., None], position, np.nan), no_fix, np.zeros(batch))
+
+
+def _line_spread_m(scatter: FloatArray) -> FloatArray:
+    """RMS distance from their best-fit line (...), metres, of anchors given by their moments
+    (..., 3, 3) [n, sum a; sum a, sum a a^T]; 0 for fewer than two."""
+    n = scatter[..., 0, 0]
+    safe_n = np.maximum(n, 1.0)
+    mean = scatter[..., 0, 1:] / safe_n[..., None]
+    centred = (scatter[..., 1:, 1:] / safe_n[..., None, None]
+               - mean[..., :, None] * mean[..., None, :])
+    # the smaller eigenvalue of the symmetric 2 x 2 covariance
+    half_trace = (centred[..., 0, 0] + centred[..., 1, 1]) / 2
+    gap = np.hypot((centred[..., 0, 0] - centred[..., 1, 1]) / 2, centred[..., 0, 1])
+    return np.where(n >= 2, np.sqrt(np.maximum(half_trace - gap, 0.0)), 0.0)
 
 
 def _void(batch: tuple[int, ...], reason: NoFix, spread: FloatArray) -> BatchFix:
