@@ -42,8 +42,8 @@ tilt), and the field data show drops of up to 40 dB."""
 DROPOUT_STREAM = 2
 """Dropouts of a set of reads seeded ``(*reads_key, DROPOUT_STREAM)``."""
 
-_BLOCK_VALUES = 1 << 18
-"""Phases evaluated at once by a field (about 1 MB of float32), so the work stays in cache."""
+_BLOCK_VALUES = 1 << 17
+"""Phases evaluated at once by a field (512 kB of float32), so the work stays in cache."""
 
 
 def dipole_gain_db(horizontal_m: FloatArray, vertical_m: FloatArray) -> FloatArray:
@@ -123,7 +123,8 @@ class ShadowingField:
         b = self.phase_rad.reshape(count, FEATURES, 1)
         a = self.amplitude_db.reshape(count, 1, FEATURES)
         shared = points.ndim == 2
-        coords = points.T if shared else points.reshape(count, n_points, 3).transpose(0, 2, 1)
+        coords = np.ascontiguousarray(
+            points.T if shared else points.reshape(count, n_points, 3).transpose(0, 2, 1))
         out = np.empty((count, n_points))
         block = max(1, _BLOCK_VALUES // (FEATURES * n_points))
         for s in range(0, count, block):
