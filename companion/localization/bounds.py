@@ -113,3 +113,65 @@ def prefix_crlb_m(anchors_enu_m: FloatArray, targets_enu_m: FloatArray, exponent
     ok = det > SINGULAR_RATIO * np.maximum(a + c, 1e-300) ** 2
     # trace of the 2x2 inverse: (a + c) / det
     return np.where(ok, np.sqrt(np.abs(a + c) / np.where(ok, det, 1.0)), np.inf)
+
+
+def channel_fisher_information(anchors_enu_m: FloatArray, target_enu_m: npt.ArrayLike,
+                               exponent: float, sigma_db: float, decorrelation_m: float = 0.0,
+                               *, unknown_pl0: bool = True,
+                               unknown_exponent: bool = True) -> FloatArray:
+    """J = H^T C^-1 H (..., k, k) about (east, north[, A][, n]) from anchors (S, 3) or
+    (..., S, 3) at targets (..., 3), the target altitude known.
+
+    H is the Jacobian of the mean RSSI (dB) of eq. (1), mu_i = A - 10 n log10 d_i, w.r.t.
+    (east, north, A, n): -(10 n / ln 10) g_i / d_i^2 (g_i the horizontal offset from anchor i
+    to the target), 1, -10 log10 d_i; C = sigma^2 exp(-|p_i - p_j| / dc) the shadowing
+    covariance with Gudmundson's correlation between anchors p_i, p_j (dc = 0: sigma^2 I). The
+    Gaussian Fisher information with a known covariance (Kay, Fundamentals of Statistical
+    Signal Processing I, eq. 3.31, the mean term) is this J. Units: 1/m^2, 1/(m dB), ...
+    """
+    anchors = np.asarray(anchors_enu_m, dtype=float)
+    target = np.asarray(target_enu_m, dtype=float)
+    offsets = target[..., None, :] - anchors  # (..., S, 3)
+    d2 = np.maximum(np.einsum("...sd,...sd->...s", offsets, offsets), 1e-12)
+    columns = [-(10.0 * exponent / math.log(10.0)) * offsets[..., k] / d2 for k in range(2)]
+    if unknown_pl0:
+        columns.append(np.ones(d2.shape))
+    if unknown_exponent:
+        columns.append(-5.0 * np.log10(d2))
+    jac = np.stack(columns, axis=-1)  # (..., S, k)
+    if decorrelation_m > 0:
+        gaps = np.linalg.norm(anchors[..., :, None, :] - anchors[..., None, :, :], axis=-1)
+        cov = sigma_db**2 * np.exp(-gaps / decorrelation_m)
+        whitened = np.linalg.solve(cov, jac)  # C^-1 H
+    else:
+        whitened = jac / sigma_db**2
+    return np.asarray(np.swapaxes(jac, -1, -2) @ whitened)
+
+
+def channel_crlb_m(anchors_enu_m: FloatArray, target_enu_m: npt.ArrayLike, exponent: float,
+                   sigma_db: float, decorrelation_m: float = 0.0, *, unknown_pl0: bool = True,
+                   unknown_exponent: bool = True) -> FloatArray:
+    """sqrt(trace) of the (east, north) block of J^-1 (...), metres
+    (:func:`channel_fisher_information`; ``exponent`` the true one): the bound with PL0 and the
+    exponent unknown and correlated shadowing. inf where J is singular, 0 without shadowing.
+    With both known and dc = 0 it is :func:`crlb_m`; with PL0 alone unknown, ``crlb_m``'s
+    ``unknown_pl0``. Correlated readings carry less information than as many independent ones:
+    anchors much closer than dc add little (their C^-1 weight is shared)."""
+    target = np.asarray(target_enu_m, dtype=float)
+    if sigma_db == 0:
+        return np.zeros(np.broadcast_shapes(target.shape[:-1], np.shape(anchors_enu_m)[:-2]))
+    info = channel_fisher_information(anchors_enu_m, target, exponent, sigma_db,
+                                      decorrelation_m, unknown_pl0=unknown_pl0,
+                                      unknown_exponent=unknown_exponent)
+    if info.shape[-1] > 2:
+        # the position block of J^-1 is the inverse of the Schur complement of the channel block
+        channel = info[..., 2:, 2:]
+        ok = np.linalg.cond(channel) < 1.0 / SINGULAR_RATIO
+        safe = np.where(ok[..., None, None], channel, np.eye(channel.shape[-1]))
+        cross = info[..., :2, 2:]
+        reduced = info[..., :2, :2] - cross @ np.linalg.solve(safe, np.swapaxes(cross, -1, -2))
+        info = np.where(ok[..., None, None], reduced, 0.0)
+    else:
+        info = info[..., :2, :2]
+    bound = np.sqrt(np.abs(np.trace(covariance_bound_m2(info), axis1=-2, axis2=-1)))
+    return np.where(np.isnan(bound), np.inf, bound)

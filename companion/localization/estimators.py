@@ -6,6 +6,11 @@
   from the better (by likelihood) of the WLLS fix and the previous ML estimate.
 * ``ML-PL0``: the same with the transmit power (PL0) unknown and estimated jointly; no fix
   while the anchors lie on one line (there range scale and cross-track distance trade off).
+* ``ML-CH``: robust ML with the channel unknown (:mod:`companion.localization.ml_channel`): PL0
+  and the exponent fitted jointly, Huber loss at a MAD scale; started from the likeliest of
+  the previous estimate, the WLLS fix and the anchor of the strongest reading. Its latest
+  :class:`~companion.localization.ml_channel.ChannelFit` (fitted exponent, PL0 correction,
+  sigma, the sandwich covariance live, the outside-the-survey flag) is ``fit``.
 * ``HYBRID``: per waypoint, the candidate (ML, WLLS, CLS, CHLM) with the smallest predicted
   error: the CRLB of the candidate's anchors at the candidate's own estimate.
 
@@ -23,6 +28,7 @@ import numpy.typing as npt
 from companion.localization.bounds import crlb_m
 from companion.localization.lls import BatchFix, NoFix, SolverOptions
 from companion.localization.ml import MlProblem
+from companion.localization.ml_channel import ChannelFit, ChannelProblem
 from companion.localization.strategies import (
     History,
     Selection,
@@ -115,6 +121,47 @@ class MaximumLikelihoodUnknownPl0(MaximumLikelihood):
 
     name = "ML-PL0"
     unknown_pl0 = True
+
+
+@register
+class MaximumLikelihoodChannel(_EveryAnchor):
+    """ML-CH: robust dB-domain ML with PL0 and the exponent unknown, over every anchor so far.
+
+    Each update adds the newest anchor and refits from the previous estimate and scale, so it
+    costs O(anchors); live (batch shape ()) it also computes the sandwich covariance
+    (O(anchors^2) pairs, compiled). No fix while the anchors lie on one line."""
+
+    name = "ML-CH"
+    decorrelation_m: ClassVar[float | None] = None
+    """Gudmundson's dc of the shadowing (metres) for the covariance; None: from the residuals."""
+
+    def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
+              target_up_m: FloatArray) -> None:
+        super().start(batch_shape, options, target_up_m)
+        self._batch_shape = batch_shape
+        self.problem = ChannelProblem.growing(batch_shape, target_up_m)
+        self._previous = np.full((*batch_shape, 3), np.nan)
+        self._scale = np.full(batch_shape, np.nan)
+        self.fit: ChannelFit | None = None
+        """The newest fit (None before the third anchor)."""
+
+    def select(self, history: History, solve: SetSolver) -> Selection | None:
+        start = self.weighted_fix(history)
+        self.problem.add(history.positions_enu_m[-1], history.ranges_m[..., -1])
+        if history.n < 3:
+            return None
+        fit = self.problem.solve((self._previous, start.position_enu_m),
+                                 area=self._options.area, scale_starts_ln=self._scale,
+                                 covariance=not self._batch_shape,
+                                 decorrelation_m=self.decorrelation_m)
+        no_fix = np.where(start.spread_m < self._options.min_anchor_spread_m, NoFix.COLLINEAR,
+                          fit.no_fix)
+        ok = no_fix == NoFix.FIX
+        position = np.where(ok[..., None], fit.position_enu_m, np.nan)
+        self._previous = np.where(ok[..., None], position, self._previous)
+        self._scale = np.where(ok, fit.scale_ln, self._scale)
+        self.fit = fit
+        return Selection(None, BatchFix(position, no_fix.astype(np.int64), start.spread_m))
 
 
 @register

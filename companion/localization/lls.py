@@ -60,6 +60,9 @@ class NoFix(IntEnum):
     TOO_FEW_ANCHORS = 1
     COLLINEAR = 2
     MISSING_READING = 3
+    CHANNEL_UNIDENTIFIED = 4
+    """The channel (exponent and PL0) cannot be told apart from the range: the anchors' distances
+    to the estimate are all alike, or the fitted exponent is not positive (ML-CH)."""
 
 
 @dataclass(frozen=True, kw_only=True)

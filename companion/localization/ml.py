@@ -181,14 +181,17 @@ def refine_ml(anchors_enu_m: FloatArray, ranges_m: FloatArray,
 
 
 def warm_up() -> None:
-    """Compile (on a cold numba cache, seconds) or load (tenths of a second) the solver, so
-    that a live flight does not pay it at its first ML estimate."""
+    """Compile (on a cold numba cache, seconds) or load (tenths of a second) the solvers (ML's
+    and ML-CH's), so that a live flight does not pay it at its first ML estimate."""
     anchors = np.array([[0.0, 0.0, 10.0], [50.0, 0.0, 10.0], [0.0, 50.0, 10.0],
                         [50.0, 50.0, 10.0]])
     ranges = np.linalg.norm(anchors - np.array([20.0, 30.0, 0.0]), axis=1)
     start = np.array([25.0, 25.0, 0.0])
     refine_ml(anchors, ranges, (start,), 0.0, area=AreaBox((0.0, 0.0), (1.0, 0.0), 50.0, 50.0))
     log_cost(anchors, ranges, start)
+    from companion.localization import ml_channel  # it imports this module: not at the top
+
+    ml_channel.warm_up()
 
 
 def misfit(anchors_enu_m: FloatArray, ranges_m: FloatArray, position_enu_m: FloatArray,
