@@ -42,8 +42,8 @@ SCALE_FLOOR_LN = 1e-4
 """The robust scale (ln units; 0.0009 dB at alpha = 2) never falls below this, so noise-free
 readings keep a finite Huber threshold."""
 MAX_INNER = 30
-MAX_OUTER = 25
-SCALE_TOLERANCE = 1e-4
+MAX_OUTER = 12
+SCALE_TOLERANCE = 1e-3
 """The IRLS ends once the scale moves by less than this fraction and the position by less
 than ``STEP_TOLERANCE_M``."""
 LOCAL_SIZE = 14
