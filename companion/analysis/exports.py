@@ -46,10 +46,14 @@ def geojson(replay: Replay) -> dict[str, Any]:
                           "coordinates": _lonlatalt(replay, replay.anchors_enu_m)},
                          kind="trajectory")]
     coords = _lonlatalt(replay, replay.anchors_enu_m)
-    for m, c in zip(replay.log.measurements, coords, strict=True):
+    id_name = _id_name(replay)
+    for i, c in enumerate(coords):
+        extra = {} if replay.bin_m is None else {"readings": int(replay.anchor_readings[i])}
         features.append(_feature({"type": "Point", "coordinates": c}, kind="measurement",
-                                 waypoint_index=m.waypoint_index, rssi_dbm=m.rssi_dbm,
-                                 range_m=m.range_m, flight_distance_m=m.flight_distance_m))
+                                 **{id_name: int(replay.anchor_ids[i])}, **extra,
+                                 rssi_dbm=float(replay.rssi_dbm[i]),
+                                 range_m=float(replay.range_m[i]),
+                                 flight_distance_m=float(replay.flight_distance_m[i])))
     primary = _finite_rows(replay.primary.estimate_enu_m)
     if len(primary) >= 2:
         features.append(_feature({"type": "LineString",
@@ -69,6 +73,11 @@ def geojson(replay: Replay) -> dict[str, Any]:
                                   "coordinates": _lonlatalt(replay, replay.truth_enu_m)[0]},
                                  kind="truth"))
     return {"type": "FeatureCollection", "features": features}
+
+
+def _id_name(replay: Replay) -> str:
+    """What an anchor's id is: a waypoint index, or the bin number of a binned log."""
+    return "waypoint_index" if replay.bin_m is None else "bin_index"
 
 
 def _num(value: float) -> float | None:
@@ -103,9 +112,12 @@ def kml(replay: Replay) -> ET.ElementTree:
     _placemark(folders["trajectory"], "trajectory", "LineString",
                _lonlatalt(replay, replay.anchors_enu_m))
     coords = _lonlatalt(replay, replay.anchors_enu_m)
-    for m, c in zip(replay.log.measurements, coords, strict=True):
-        _placemark(folders["measurements"], f"wp {m.waypoint_index}: {m.rssi_dbm:.1f} dBm",
-                   "Point", [c], f"rssi_dbm={m.rssi_dbm} range_m={m.range_m:.1f}")
+    label = "wp" if replay.bin_m is None else "bin"
+    unit = replay.imported.get("rssi_unit", "dBm")
+    for i, c in enumerate(coords):
+        rssi = float(replay.rssi_dbm[i])
+        _placemark(folders["measurements"], f"{label} {replay.anchor_ids[i]}: {rssi:.1f} {unit}",
+                   "Point", [c], f"rssi_dbm={rssi} range_m={replay.range_m[i]:.1f}")
     for t in replay.tracks:
         final = t.estimate_enu_m[-1]
         if np.isfinite(final).all():
@@ -119,10 +131,14 @@ def kml(replay: Replay) -> ET.ElementTree:
 ESTIMATE_COLUMNS = ("measurement_index", "waypoint_index", "flight_distance_m", "strategy",
                     "reference", "primary", "fresh", "east_m", "north_m", "up_m", "lat_deg",
                     "lon_deg", "predicted_error_m", "true_error_m")
+"""Columns of ``estimates.csv``; a binned log has ``bin_index`` for ``waypoint_index`` and
+its ``measurement_index`` counts anchors."""
+ANCHOR_COLUMNS = ("anchor_index", "bin_index", "readings", "east_m", "north_m", "up_m",
+                  "rssi_dbm", "range_m", "flight_distance_m")
 
 
 def write_measurements_csv(replay: Replay, path: Path) -> None:
-    """One row per measurement, the field log's columns."""
+    """One row per measurement (a reading of an imported log), the field log's columns."""
     with path.open("w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, [fl.name for fl in fields(Measurement)])
         writer.writeheader()
@@ -134,17 +150,29 @@ def write_estimates_csv(replay: Replay, path: Path) -> None:
     """One row per measurement x strategy x reference; empty cells where there is no value."""
     with path.open("w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
-        writer.writerow(ESTIMATE_COLUMNS)
+        writer.writerow(["measurement_index", _id_name(replay), *ESTIMATE_COLUMNS[2:]])
         for t in replay.tracks:
             geo = enu_to_wgs84(np.nan_to_num(t.estimate_enu_m), replay.origin)
-            for i, m in enumerate(replay.log.measurements):
+            for i, anchor_id in enumerate(replay.anchor_ids):
                 e = t.estimate_enu_m[i]
                 has = bool(np.isfinite(e).all())
                 cells = [*(float(v) for v in e), float(geo[i, 0]), float(geo[i, 1])] if has \
                     else [""] * 5
-                writer.writerow([i, m.waypoint_index, m.flight_distance_m, t.strategy,
-                                 t.reference, t.primary, bool(t.fresh[i]), *cells,
+                writer.writerow([i, int(anchor_id), float(replay.flight_distance_m[i]),
+                                 t.strategy, t.reference, t.primary, bool(t.fresh[i]), *cells,
                                  _cell(t.predicted_error_m[i]), _cell(t.true_error_m[i])])
+
+
+def write_anchors_csv(replay: Replay, path: Path) -> None:
+    """A binned log's anchors, one row per bin (``ANCHOR_COLUMNS``; RSSI the bin's dB mean,
+    range from the replay's eq. 1)."""
+    with path.open("w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f)
+        writer.writerow(ANCHOR_COLUMNS)
+        for i, p in enumerate(replay.anchors_enu_m):
+            writer.writerow([i, int(replay.anchor_ids[i]), int(replay.anchor_readings[i]),
+                             *(float(v) for v in p), float(replay.rssi_dbm[i]),
+                             float(replay.range_m[i]), float(replay.flight_distance_m[i])])
 
 
 def _cell(value: float) -> str | float:
@@ -152,7 +180,8 @@ def _cell(value: float) -> str | float:
 
 
 def write_exports(replay: Replay, out_dir: Path) -> dict[str, Path]:
-    """Write ``flight.geojson``, ``flight.kml``, ``measurements.csv`` and ``estimates.csv``."""
+    """Write ``flight.geojson``, ``flight.kml``, ``measurements.csv`` and ``estimates.csv``,
+    and for a binned log ``anchors.csv``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"geojson": out_dir / "flight.geojson", "kml": out_dir / "flight.kml",
              "measurements": out_dir / "measurements.csv",
@@ -163,4 +192,7 @@ def write_exports(replay: Replay, out_dir: Path) -> dict[str, Path]:
     tree.write(paths["kml"], encoding="utf-8", xml_declaration=True)
     write_measurements_csv(replay, paths["measurements"])
     write_estimates_csv(replay, paths["estimates"])
+    if replay.bin_m is not None:
+        paths["anchors"] = out_dir / "anchors.csv"
+        write_anchors_csv(replay, paths["anchors"])
     return paths

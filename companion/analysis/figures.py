@@ -64,15 +64,16 @@ def _scale_length_m(span_m: float) -> float:
 
 def map_figure(replay: Replay) -> Figure:
     """The flight on ENU axes: trajectory, measurements coloured by RSSI (dBm), the primary
-    estimate over time, every final estimate with its CRLB ellipse, the truth where known, and
-    a scale bar."""
+    estimate over time, every final estimate with its CRLB ellipse, the truth where known, the
+    channel fit's position of a continuous log, and a scale bar. The view spans the anchors,
+    the truth and the channel fit (estimates far outside are cut off)."""
     fig = Figure(figsize=(8, 7.5), layout="constrained")
     ax = fig.add_subplot()
     a = replay.anchors_enu_m
     ax.plot(a[:, 0], a[:, 1], color="0.6", linewidth=0.8, label="trajectory", zorder=1)
     points = ax.scatter(a[:, 0], a[:, 1], c=replay.rssi_dbm, cmap="viridis", s=22,
                         label="measurements", zorder=2)
-    fig.colorbar(points, ax=ax, label="RSSI (dBm)", shrink=0.8)
+    fig.colorbar(points, ax=ax, label=f"RSSI ({_unit(replay)})", shrink=0.8)
     primary = replay.primary
     track = primary.estimate_enu_m
     ax.plot(track[:, 0], track[:, 1], color="tab:red", linewidth=0.8, marker=".",
@@ -92,10 +93,22 @@ def map_figure(replay: Replay) -> Figure:
         width, height, angle = ellipse_axes(cov, ELLIPSE_SIGMAS)
         ax.add_patch(Ellipse((final[0], final[1]), width, height, angle=angle, fill=False,
                              edgecolor="black", linewidth=0.6, alpha=0.6, gid=t.name))
+    shown = [a[:, :2]]
     if replay.truth_enu_m is not None:
         ax.scatter([replay.truth_enu_m[0]], [replay.truth_enu_m[1]], marker="*", s=180,
                    color="gold", edgecolor="black", label="truth", zorder=5)
-    ax.set_aspect("equal", adjustable="datalim")
+        shown.append(replay.truth_enu_m[None, :2])
+    if replay.channel_fit is not None:
+        at = replay.channel_fit.position_enu_m
+        ax.scatter([at[0]], [at[1]], marker="P", s=90, color="tab:orange", edgecolor="black",
+                   label="channel fit", zorder=5)
+        shown.append(at[None, :2])
+    # the view: the anchors, the truth and the channel fit, not a far-off estimate's ellipse
+    lo, hi = np.min(np.vstack(shown), axis=0), np.max(np.vstack(shown), axis=0)
+    margin = 0.15 * float(max(np.max(hi - lo), 1.0))
+    ax.set_xlim(lo[0] - margin, hi[0] + margin)
+    ax.set_ylim(lo[1] - margin, hi[1] + margin)
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.grid(True, alpha=0.3)
@@ -109,11 +122,15 @@ def map_figure(replay: Replay) -> Figure:
     return fig
 
 
+def _unit(replay: Replay) -> str:
+    """The log's RSSI unit: dBm, or dB (uncalibrated)."""
+    return str(replay.imported.get("rssi_unit", "dBm"))
+
+
 def rssi_distances_m(replay: Replay) -> tuple[FloatArray, str]:
-    """Distances (metres) to pair with the RSSI readings: the true ranges where known, else the
+    """Distances (metres) to pair with the anchors' RSSI: the true ranges where known, else the
     3D distance to the primary strategy's final estimate; and which one."""
-    true = np.array([np.nan if m.true_range_m is None else m.true_range_m
-                     for m in replay.log.measurements], dtype=float)
+    true = replay.true_range_m
     if np.isfinite(true).any():
         return true, "true distance"
     final = replay.primary.estimate_enu_m[-1]
@@ -152,10 +169,44 @@ def rssi_figure(replay: Replay) -> Figure:
                       f"sigma {fit.sigma_db:.1f} dB")
     ax.set_xscale("log")
     ax.set_xlabel(f"{which} (m)")
-    ax.set_ylabel("RSSI (dBm)")
+    ax.set_ylabel(f"RSSI ({_unit(replay)})")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"{replay.log.path.name}: RSSI vs distance")
+    return fig
+
+
+def residual_figure(replay: Replay) -> Figure:
+    """The fitted channel's residuals (dB) of every usable reading against travel along the
+    path (metres), and their autocorrelation against lag (metres) with the fitted
+    c exp(-lag / dc). Only for a log with a channel fit."""
+    fit = replay.channel_fit
+    if fit is None:
+        raise ConfigError("figures", "the residual figure needs a continuous log's channel fit")
+    fig = Figure(figsize=(11, 6.5), layout="constrained")
+    top, bottom = fig.subplots(2, 1)
+    top.plot(fit.travel_m, fit.residual_db, ".", markersize=1.5, alpha=0.4, color="tab:blue",
+             label="residuals")
+    top.axhline(0.0, color="black", linewidth=0.8)
+    for k in (-1, 1):
+        top.axhline(k * fit.sigma_db, color="tab:red", linestyle="--", linewidth=0.8,
+                    label="± sigma" if k == 1 else None)
+    top.set_xlabel("travel along the path (m)")
+    top.set_ylabel(f"RSSI residual ({_unit(replay)})")
+    top.grid(True, alpha=0.3)
+    top.legend(fontsize=8, loc="upper right")
+    bottom.plot(fit.lags_m, fit.autocorrelation, color="tab:blue", label="autocorrelation")
+    if np.isfinite(fit.decorrelation_m):
+        bottom.plot(fit.lags_m, fit.correlated_share * np.exp(-fit.lags_m / fit.decorrelation_m),
+                    color="tab:red", linestyle="--",
+                    label=f"fit {fit.correlated_share:.2f} exp(-lag / {fit.decorrelation_m:.1f} m)")
+    bottom.axhline(0.0, color="black", linewidth=0.8)
+    bottom.set_xlabel("lag along the path (m)")
+    bottom.set_ylabel("autocorrelation")
+    bottom.grid(True, alpha=0.3)
+    bottom.legend(fontsize=8)
+    fig.suptitle(f"{replay.log.path.name}: channel fit residuals, A {fit.a_db:.1f} dB at 1 m, "
+                 f"n {fit.exponent:.2f}, sigma {fit.sigma_db:.1f} dB")
     return fig
 
 
@@ -181,13 +232,17 @@ def comparison_figure(replays: list[Replay]) -> Figure:
 
 FIGURES = {"error_vs_distance": error_figure, "map": map_figure, "rssi_vs_distance": rssi_figure}
 """Every figure of a flight, by file stem."""
+CHANNEL_FIGURES = {"channel_residuals": residual_figure}
+"""The figures of a continuous log's channel fit, by file stem."""
 
 
 def write_figures(replay: Replay, out_dir: Path) -> dict[str, Path]:
-    """Save every figure as ``out_dir/STEM.png``; returns the paths by stem."""
+    """Save every figure (and with a channel fit, its figures) as ``out_dir/STEM.png``;
+    returns the paths by stem."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {}
-    for stem, draw in FIGURES.items():
+    figures = FIGURES if replay.channel_fit is None else {**FIGURES, **CHANNEL_FIGURES}
+    for stem, draw in figures.items():
         path = out_dir / f"{stem}.png"
         draw(replay).savefig(path, dpi=110)
         paths[stem] = path

@@ -2,15 +2,20 @@
 ArduPilot telemetry/DataFlash logs (pymavlink), the last two joined by time with an RSSI CSV.
 
 Every importer returns a :class:`~companion.fieldlog.FieldLog` whose header carries the mission
-(path loss and localization settings come from it) and whose measurements carry WGS84 and ENU
-positions about ``origin``, the RSSI (dBm) and the range of eq. (1) inverted (metres). The
-truth is unknown (``true_range_m`` null), so analysis scores the predicted error.
-``flight_distance_m`` is the flown path length (3D, metres) from the first reading.
+(path loss and localization settings come from it; for a CSV without one, the mission its track
+implies, :mod:`~companion.analysis.readings_csv`), ``sampling: continuous`` (the analysis bins
+the readings by travel) and an ``import`` record (rows, lost, below quality, RSSI unit, whether
+the channel is the mission's or to be fitted). Its measurements are the usable readings, with
+WGS84 and ENU positions about ``origin``, the RSSI (dBm, or uncalibrated dB) and the range of
+eq. (1) inverted (metres; NaN when the channel is to be fitted). The truth is unknown
+(``true_range_m`` null), so analysis scores the predicted error. ``flight_distance_m`` is the
+flown path length (3D, metres) from the first row.
 
-Altitudes: ``alt`` in a readings CSV and the autopilot logs' altitudes are metres AMSL, on the
-datum of ``origin.alt_m``. Times: seconds; the RSSI CSV's ``time`` must be on the autopilot
-log's clock: seconds since boot for ULog and DataFlash ``.bin`` (``TimeUS / 1e6``), Unix seconds
-for a ``.tlog`` (the time the ground station received each message).
+Altitudes: the autopilot logs' altitudes, and ``alt`` of a readings CSV with a mission, are
+metres AMSL on the datum of ``origin.alt_m``. Times: seconds; the RSSI CSV's ``time`` must be
+on the autopilot log's clock: seconds since boot for ULog and DataFlash ``.bin``
+(``TimeUS / 1e6``), Unix seconds for a ``.tlog`` (the time the ground station received each
+message).
 """
 
 from __future__ import annotations
@@ -25,8 +30,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from companion.analysis.readings_csv import read_readings_csv, track_mission
 from companion.config import Mission
-from companion.errors import FieldLogError
+from companion.errors import ConfigError, FieldLogError
 from companion.fieldlog import SCHEMA_VERSION, FieldLog, Measurement
 from companion.geo import GeoOrigin, wgs84_to_enu
 
@@ -70,47 +76,83 @@ def _read_columns(path: Path, wanted: tuple[str, ...]) -> dict[str, FloatArray]:
     return {w: np.asarray(v, dtype=float) for w, v in values.items()}
 
 
-def _header(mission: Mission, origin: GeoOrigin, source: str) -> dict[str, Any]:
+def _header(mission: Mission, origin: GeoOrigin, source: str,
+            imported: dict[str, Any]) -> dict[str, Any]:
     return {"schema_version": SCHEMA_VERSION, "tool_version": "import", "source": source,
             "mission": mission.model_dump(mode="json"),
             "origin": {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg,
                        "alt_m": origin.alt_m},
             "primary": {"strategy": mission.localization.strategy,
-                        "reference": mission.localization.reference}}
+                        "reference": mission.localization.reference},
+            "sampling": "continuous", "import": imported}
 
 
 def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatArray,
                  lat_deg: FloatArray, lon_deg: FloatArray, alt_m: FloatArray,
-                 rssi_dbm: FloatArray, source: str) -> FieldLog:
-    """A FieldLog of readings at WGS84 positions (altitude AMSL, metres), RSSI in dBm."""
-    keep = np.isfinite(rssi_dbm)
-    if not keep.all():
-        log.warning("%s: %d readings without RSSI skipped", path, int(np.sum(~keep)))
-    time_s, lat_deg, lon_deg = time_s[keep], lat_deg[keep], lon_deg[keep]
-    alt_m, rssi_dbm = alt_m[keep], rssi_dbm[keep]
+                 rssi_dbm: FloatArray, source: str, *, quality: FloatArray | None = None,
+                 min_quality: float | None = None, rssi_unit: str = "dBm",
+                 channel: str = "mission") -> FieldLog:
+    """A FieldLog of readings at WGS84 positions (altitude AMSL, metres), RSSI in dBm (or
+    uncalibrated dB, ``rssi_unit``), one measurement per usable reading.
+
+    Rows below ``min_quality`` (or without a quality when there is a gate) and lost readings
+    (NaN RSSI) are left out and counted in the header's ``import`` record; ``channel`` is
+    ``mission`` (ranges from the mission's eq. 1) or ``fit`` (ranges left NaN: the analysis
+    fits the channel). The header's ``sampling: continuous`` makes the analysis bin the
+    readings by travel.
+    """
     # as the live loop: east, north on the origin's level; up is the height above the origin
     enu = wgs84_to_enu(lat_deg, lon_deg, np.full_like(alt_m, origin.alt_m), origin).reshape(-1, 3)
     enu[:, 2] = alt_m - origin.alt_m
     flown = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(enu, axis=0), axis=1))])
-    channel = mission.radio.channel()
-    ranges = channel.distance_m(rssi_dbm)
+    lost = ~np.isfinite(rssi_dbm)
+    below = np.zeros(len(rssi_dbm), dtype=bool)
+    if min_quality is not None and quality is not None:
+        below = ~(quality >= min_quality)  # NaN quality fails the gate
+    keep = ~lost & ~below
+    if lost.any():
+        log.info("%s: %d lost readings (no RSSI) skipped", path, int(np.sum(lost)))
+    if below.any():
+        log.info("%s: %d readings below quality %g dropped", path, int(np.sum(below)),
+                 min_quality)
+    ranges = (mission.radio.channel().distance_m(rssi_dbm) if channel == "mission"
+              else np.full(len(rssi_dbm), np.nan))
     measurements = [
-        Measurement(waypoint_index=i, t_mono_s=float(time_s[i]), t_utc="",
+        Measurement(waypoint_index=int(i), t_mono_s=float(time_s[i]), t_utc="",
                     lat_deg=float(lat_deg[i]), lon_deg=float(lon_deg[i]),
                     alt_rel_m=float(alt_m[i] - origin.alt_m), east_m=float(enu[i, 0]),
                     north_m=float(enu[i, 1]), up_m=float(enu[i, 2]),
                     rssi_dbm=float(rssi_dbm[i]), range_m=float(ranges[i]), samples=1,
                     flight_distance_m=float(flown[i]))
-        for i in range(len(time_s))]
-    return FieldLog(path, _header(mission, origin, source), measurements, [], [], 0, ())
+        for i in np.flatnonzero(keep)]
+    imported = {"rows": len(rssi_dbm), "lost": int(np.sum(lost & ~below)),
+                "below_quality": int(np.sum(below)), "min_quality": min_quality,
+                "rssi_unit": rssi_unit, "channel": channel}
+    return FieldLog(path, _header(mission, origin, source, imported), measurements, [], [], 0,
+                    ())
 
 
-def import_readings_csv(path: Path, mission: Mission, origin: GeoOrigin) -> FieldLog:
-    """A CSV with columns ``time, lat, lon, alt, rssi_dbm`` (seconds, degrees, metres AMSL,
-    dBm), one reading per row."""
-    c = _read_columns(path, ("time", "lat", "lon", "alt", "rssi_dbm"))
-    return readings_log(path, mission, origin, c["time"], c["lat"], c["lon"], c["alt"],
-                        c["rssi_dbm"], "csv")
+def import_readings_csv(path: Path, mission: Mission | None, origin: GeoOrigin | None,
+                        min_quality: float | None = None) -> FieldLog:
+    """A readings CSV (:func:`~companion.analysis.readings_csv.read_readings_csv`), one
+    reading per row. With ``mission`` (and its ``origin``) its frame and path loss are used
+    (the channel is fitted all the same when the RSSI is uncalibrated, ``rssi_db``); without,
+    the frame, area and altitude datum come from the track
+    (:func:`~companion.analysis.readings_csv.track_mission`) and the channel is fitted.
+    ``min_quality`` (else the mission's ``radio.min_quality``) drops rows below it."""
+    table = read_readings_csv(path)
+    derived = mission is None or origin is None
+    if mission is None or origin is None:
+        mission, origin = track_mission(table, path.stem)
+    gate = min_quality if min_quality is not None else mission.radio.min_quality
+    if gate is not None and table.quality is None:
+        raise ConfigError("--min-quality", f"{path} has no quality column to gate on "
+                                           f"(columns: {', '.join(table.columns)}); add one "
+                                           f"or leave the gate out")
+    channel = "fit" if derived or table.rssi_unit == "dB" else "mission"
+    return readings_log(path, mission, origin, table.time_s, table.lat_deg, table.lon_deg,
+                        table.alt_m, table.rssi, "csv", quality=table.quality,
+                        min_quality=gate, rssi_unit=table.rssi_unit, channel=channel)
 
 
 Track = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
@@ -191,18 +233,22 @@ def join_rssi(path: Path, track: Track, rssi_csv: Path, mission: Mission,
                         path.suffix.lower().lstrip("."))
 
 
-def import_log(path: Path, mission: Mission, origin: GeoOrigin,
-               rssi_csv: Path | None = None) -> FieldLog:
-    """A readings CSV, or an autopilot log (``.ulg``, ``.tlog``, ``.bin``) with ``rssi_csv``."""
+def import_log(path: Path, mission: Mission | None, origin: GeoOrigin | None,
+               rssi_csv: Path | None = None, min_quality: float | None = None) -> FieldLog:
+    """A readings CSV (``mission`` optional), or an autopilot log (``.ulg``, ``.tlog``,
+    ``.bin``) with ``rssi_csv`` and ``mission``."""
     suffix = path.suffix.lower()
     if suffix == ".csv":
-        return import_readings_csv(path, mission, origin)
+        return import_readings_csv(path, mission, origin, min_quality)
     reader = TRACK_READERS.get(suffix)
     if reader is None:
         raise FieldLogError(f"{path}: unknown log type {suffix!r} (.jsonl, .csv, "
                             f"{', '.join(TRACK_READERS)})")
     if rssi_csv is None:
         raise FieldLogError(f"{path}: an autopilot log needs --rssi RSSI.csv (time, rssi_dbm)")
+    if mission is None or origin is None:
+        raise ConfigError("--mission", f"{path}: an autopilot log needs the mission file it "
+                                       f"was flown with")
     if not path.is_file():
         raise FieldLogError(f"{path}: cannot read (No such file or directory)")
     return join_rssi(path, reader(path), rssi_csv, mission, origin)

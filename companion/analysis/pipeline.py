@@ -18,7 +18,7 @@ from pathlib import Path
 
 from companion.analysis.exports import write_exports
 from companion.analysis.figures import comparison_figure, path_loss_fit, write_figures
-from companion.analysis.replay import replay_log
+from companion.analysis.replay import Progress, no_progress, replay_log
 from companion.analysis.report import LogAnalysis, write_report
 from companion.analysis.summary import SummaryRow, summarize
 from companion.errors import CompanionError, FieldLogError
@@ -54,10 +54,13 @@ def _unique_stem(path: Path, taken: set[str]) -> str:
     return stem
 
 
-def analyze_logs(paths: list[Path], out_dir: Path,
-                 reader: LogReader = read_field_log) -> AnalyzeResult:
+def analyze_logs(paths: list[Path], out_dir: Path, reader: LogReader = read_field_log,
+                 bin_m: float | None = None,
+                 progress: Progress = no_progress) -> AnalyzeResult:
     """Analyse each log into ``out_dir``; ``reader`` turns a path into a FieldLog (the field
-    log reader by default, or an importer)."""
+    log reader by default, or an importer). ``bin_m`` (metres) bins a continuous log's
+    readings (default its mission's ``localization.bin_m``); ``progress`` wraps each replay's
+    loop over the anchors."""
     result = AnalyzeResult()
     taken: set[str] = set()
     for path in paths:
@@ -69,7 +72,7 @@ def analyze_logs(paths: list[Path], out_dir: Path,
                 lines = ", ".join(map(str, field_log.damaged_line_numbers))
                 result.problems.append(f"{path}: {field_log.damaged_lines} damaged lines "
                                        f"skipped (line {lines})")
-            replay = replay_log(field_log)
+            replay = replay_log(field_log, bin_m, progress)
         except CompanionError as e:
             log.info("not analysed: %s", e)
             result.problems.append(str(e))

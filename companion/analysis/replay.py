@@ -9,17 +9,21 @@ replay of an intact log reproduces the logged estimates.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from companion.config import Mission, parse_mission
+from companion.analysis.channel_fit import ChannelFit, fit_channel
+from companion.config import Mission, parse_mission, with_overrides
 from companion.errors import FieldLogError
 from companion.fieldlog import FieldLog
 from companion.flight.localizer import LiveLocalizer
 from companion.geo import GeoOrigin
 from companion.localization import REFERENCES, STRATEGIES, Reference
+from companion.localization.binning import bin_by_travel, travel_m
 
 log = logging.getLogger(__name__)
 
@@ -53,9 +57,17 @@ class EstimatorTrack:
 
 @dataclass(frozen=True)
 class Replay:
-    """A log replayed: its mission, ENU origin, the anchors (M, 3) in ENU metres, RSSI (dBm),
-    ranges (metres), flight distances (metres), the truth (ENU metres, None when the radio did not
-    know it) and one track per strategy x reference (primary first)."""
+    """A log replayed: its mission (with a fitted channel, the channel fitted in), ENU origin,
+    the anchors in flight order and one track per strategy x reference (primary first).
+
+    Anchors are the log's measurements (a waypoint log) or its readings binned by ``bin_m``
+    metres of travel (a continuous log, ``bin_m`` set): ``anchors_enu_m`` (M, 3) ENU metres,
+    ``rssi_dbm`` (M,) (a bin's dB mean; uncalibrated dB where the log's are), ``range_m`` (M,)
+    metres, ``flight_distance_m`` (M,) flown when the anchor was complete (metres),
+    ``true_range_m`` (M,) (NaN where unknown), ``anchor_ids`` (M,) the waypoint index or bin
+    number, ``anchor_readings`` (M,) readings in each; ``truth_enu_m`` None when the radio did
+    not know it; ``channel_fit`` the channel fitted to a continuous log (None otherwise) and
+    ``channel_fitted`` whether the ranges come from it (else from the mission's eq. 1)."""
 
     log: FieldLog
     mission: Mission
@@ -66,11 +78,45 @@ class Replay:
     flight_distance_m: FloatArray
     truth_enu_m: FloatArray | None
     tracks: tuple[EstimatorTrack, ...]
+    true_range_m: FloatArray
+    anchor_ids: npt.NDArray[np.int64]
+    anchor_readings: npt.NDArray[np.int64]
+    bin_m: float | None = None
+    channel_fit: ChannelFit | None = None
+    channel_fitted: bool = False
 
     @property
     def primary(self) -> EstimatorTrack:
         """The track of the flight's primary strategy x reference."""
         return next(t for t in self.tracks if t.primary)
+
+    @property
+    def imported(self) -> dict[str, Any]:
+        """The header's ``import`` record of an imported log (rows, lost, below_quality,
+        min_quality, rssi_unit, channel), empty for a field log."""
+        return dict(self.log.header.get("import") or {})
+
+
+@dataclass(frozen=True)
+class Anchors:
+    """What the strategies are fed (see :class:`Replay` for each array)."""
+
+    positions_enu_m: FloatArray
+    rssi_dbm: FloatArray
+    range_m: FloatArray
+    flight_distance_m: FloatArray
+    true_range_m: FloatArray
+    ids: npt.NDArray[np.int64]
+    readings: npt.NDArray[np.int64]
+
+
+Progress = Callable[[Iterable[int], int], Iterable[int]]
+"""Wraps the anchors' loop (iterable, total) to show progress (e.g. a tqdm bar)."""
+
+
+def no_progress(items: Iterable[int], total: int) -> Iterable[int]:
+    """No progress shown: the items as they are."""
+    return items
 
 
 def log_mission(field_log: FieldLog) -> Mission:
@@ -98,8 +144,69 @@ def log_truth(field_log: FieldLog, mission: Mission) -> FloatArray | None:
     return None
 
 
-def replay_log(field_log: FieldLog) -> Replay:
-    """Re-run every registered strategy x reference over the log's measurements.
+def continuous(field_log: FieldLog) -> bool:
+    """Whether the log's measurements are readings taken along the path (binned by travel)
+    rather than one per waypoint."""
+    return field_log.header.get("sampling") == "continuous"
+
+
+def waypoint_anchors(field_log: FieldLog) -> Anchors:
+    """One anchor per measurement, as the live loop fed them."""
+    ms = field_log.measurements
+    return Anchors(np.array([[m.east_m, m.north_m, m.up_m] for m in ms], dtype=float),
+                   np.array([m.rssi_dbm for m in ms], dtype=float),
+                   np.array([m.range_m for m in ms], dtype=float),
+                   np.array([m.flight_distance_m for m in ms], dtype=float),
+                   np.array([np.nan if m.true_range_m is None else m.true_range_m for m in ms],
+                            dtype=float),
+                   np.array([m.waypoint_index for m in ms], dtype=np.int64),
+                   np.ones(len(ms), dtype=np.int64))
+
+
+def binned_anchors(field_log: FieldLog, mission: Mission,
+                   bin_m: float) -> tuple[Anchors, Mission, ChannelFit, bool]:
+    """The readings binned by ``bin_m`` metres of travel, the channel fitted to them, the
+    mission with the fitted channel when the log's channel is to be fitted (``import.channel``
+    ``fit``: no mission, or uncalibrated RSSI; else the mission's eq. 1 gives the ranges) and
+    whether it was. The whole flight's fit converts every bin (a post-flight choice)."""
+    ms = field_log.measurements
+    position = np.array([[m.east_m, m.north_m, m.up_m] for m in ms], dtype=float)
+    rssi = np.array([m.rssi_dbm for m in ms], dtype=float)
+    flown = np.array([m.flight_distance_m for m in ms], dtype=float)
+    # eq. (1) inverted with A = 0 dB, n = 1 (range 10^(-RSSI/10)): a bin's geometric-mean
+    # range is then 10^(-mean RSSI / 10), so the bin's dB mean comes back from it
+    bins = bin_by_travel(position, 10.0 ** (-rssi / 10.0), bin_m)
+    bin_rssi = -10.0 * np.log10(bins.ranges_m)
+    last = np.searchsorted(bins.member, bins.index, side="right") - 1
+    up = mission.localization.target_up_m
+    lo, hi = bins.positions_enu_m[:, :2].min(axis=0), bins.positions_enu_m[:, :2].max(axis=0)
+    pad = float(max(np.max(hi - lo), 1.0))  # the emitter may be outside the area flown
+    fit = fit_channel(bins.positions_enu_m, bin_rssi, position, rssi, travel_m(position), up,
+                      (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad))
+    fitted = (field_log.header.get("import") or {}).get("channel") == "fit"
+    if fitted:
+        if not 0 < fit.exponent <= 10:
+            raise FieldLogError(f"{field_log.path}: the fitted path-loss exponent "
+                                f"{fit.exponent:.2f} is not in (0, 10]: the readings do not "
+                                f"fall off with distance (check --min-quality, the RSSI "
+                                f"column, or give --mission)")
+        mission = with_overrides(mission, {
+            "radio.tx_power_dbm": fit.a_db, "radio.path_loss.pl0_db": 0.0,
+            "radio.path_loss.d0_m": 1.0, "radio.path_loss.exponent": fit.exponent,
+            "radio.shadowing_sigma_db": fit.anchor_sigma_db,
+            "radio.shadowing_decorrelation_m": (fit.decorrelation_m
+                                                if np.isfinite(fit.decorrelation_m) else 0.0)})
+    ranges = mission.radio.channel().distance_m(bin_rssi)
+    anchors = Anchors(bins.positions_enu_m, bin_rssi, ranges, flown[last],
+                      np.full(len(ranges), np.nan), bins.index, bins.readings)
+    return anchors, mission, fit, fitted
+
+
+def replay_log(field_log: FieldLog, bin_m: float | None = None,
+               progress: Progress = no_progress) -> Replay:
+    """Re-run every registered strategy x reference over the log's anchors: its measurements,
+    or for a continuous log its readings binned by ``bin_m`` metres of travel (default the
+    mission's ``localization.bin_m``) with the channel fitted (:func:`binned_anchors`).
 
     Raises FieldLogError when the log has no measurement.
     """
@@ -107,6 +214,14 @@ def replay_log(field_log: FieldLog) -> Replay:
         raise FieldLogError(f"{field_log.path}: no measurements to analyse "
                             f"({field_log.damaged_lines} damaged lines)")
     mission = log_mission(field_log)
+    fit: ChannelFit | None = None
+    fitted = False
+    if continuous(field_log):
+        bin_m = bin_m or mission.localization.bin_m
+        anchors, mission, fit, fitted = binned_anchors(field_log, mission, bin_m)
+    else:
+        bin_m = None
+        anchors = waypoint_anchors(field_log)
     loc, channel = mission.localization, mission.radio.channel()
     primary_cfg = field_log.header.get("primary") or {}
     reference: Reference = ("SRL" if primary_cfg.get("reference", loc.reference) == "SRL"
@@ -115,17 +230,17 @@ def replay_log(field_log: FieldLog) -> Replay:
     localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES, primary,
                               loc.solver(mission.survey), loc.target_up_m, channel.exponent,
                               channel.shadowing_sigma_db)
-    ms = field_log.measurements
-    anchors = np.array([[m.east_m, m.north_m, m.up_m] for m in ms], dtype=float)
+    positions, ranges = anchors.positions_enu_m, anchors.range_m
     truth = log_truth(field_log, mission)
-    n = len(ms)
+    n = len(ranges)
     est: dict[tuple[str, Reference], FloatArray] = {}
     fresh: dict[tuple[str, Reference], npt.NDArray[np.bool_]] = {}
     predicted: dict[tuple[str, Reference], FloatArray] = {}
     anchors_used: dict[tuple[str, Reference], tuple[int, ...]] = {}
     is_primary: dict[tuple[str, Reference], bool] = {}
-    for i, m in enumerate(ms):
-        for e in localizer.add((m.east_m, m.north_m, m.up_m), m.range_m):
+    for i in progress(range(n), n):
+        p = positions[i]
+        for e in localizer.add((float(p[0]), float(p[1]), float(p[2])), float(ranges[i])):
             key = (e.strategy, e.reference)
             if key not in est:
                 est[key] = np.full((n, 3), np.nan)
@@ -141,18 +256,18 @@ def replay_log(field_log: FieldLog) -> Replay:
                 anchors_used[key] = (tuple(range(i + 1)) if sel is None or sel.indices is None
                                      else tuple(int(k) for k in np.asarray(sel.indices).ravel()))
     tracks = []
-    for key, positions in est.items():
-        error = (np.linalg.norm(positions - truth, axis=1) if truth is not None
+    for key, estimates in est.items():
+        error = (np.linalg.norm(estimates - truth, axis=1) if truth is not None
                  else np.full(n, np.nan))
         tracks.append(EstimatorTrack(key[0], key[1], is_primary[key],
-                                     positions, fresh[key], predicted[key], error,
+                                     estimates, fresh[key], predicted[key], error,
                                      anchors_used.get(key, ())))
     tracks.sort(key=lambda t: not t.primary)
-    _check_against_log(field_log, tracks)
-    return Replay(field_log, mission, log_origin(field_log, mission), anchors,
-                  np.array([m.rssi_dbm for m in ms], dtype=float),
-                  np.array([m.range_m for m in ms], dtype=float),
-                  np.array([m.flight_distance_m for m in ms], dtype=float), truth, tuple(tracks))
+    if bin_m is None:
+        _check_against_log(field_log, tracks)
+    return Replay(field_log, mission, log_origin(field_log, mission), positions,
+                  anchors.rssi_dbm, ranges, anchors.flight_distance_m, truth, tuple(tracks),
+                  anchors.true_range_m, anchors.ids, anchors.readings, bin_m, fit, fitted)
 
 
 def _check_against_log(field_log: FieldLog, tracks: list[EstimatorTrack]) -> None:

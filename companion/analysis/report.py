@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import base64
 import html
+import math
 from collections import Counter
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -55,6 +56,35 @@ def _interval(ci: tuple[float, float] | None) -> str:
     return "" if ci is None else f"[{ci[0]:.2f}, {ci[1]:.2f}]"
 
 
+def channel_text(replay: Replay) -> str | None:
+    """The continuous log's readings, bins and fitted channel in one paragraph (None for a
+    waypoint log)."""
+    fit = replay.channel_fit
+    if fit is None:
+        return None
+    imp, unit = replay.imported, replay.imported.get("rssi_unit", "dBm")
+    gate = ""
+    if imp.get("min_quality") is not None:
+        gate = (f", {imp.get('below_quality', 0)} below quality {imp['min_quality']:g} "
+                f"dropped")
+    rows = (f"{imp['rows']} rows ({imp.get('lost', 0)} lost{gate}); " if "rows" in imp
+            else "")
+    edge = (" (on the edge of the searched region: the emitter may be farther out)"
+            if fit.at_edge else "")
+    dc = ("too short a log for a decorrelation distance" if not math.isfinite(
+        fit.decorrelation_m) else f"decorrelation distance {fit.decorrelation_m:.1f} m "
+        f"(autocorrelation along the path fitted to {fit.correlated_share:.2f} exp(-lag/dc))")
+    use = ("every strategy's ranges use this fit (a post-flight choice: the whole flight's "
+           "fit converts the readings from the first bin on)" if replay.channel_fitted else
+           "the ranges use the mission's path loss; this fit is a check")
+    return (f"{rows}{fit.readings} readings in {fit.anchors} bins of {replay.bin_m:g} m of "
+            f"travel. Channel fitted with the position (profile likelihood): A "
+            f"{fit.a_db:.2f} {unit} at 1 m, exponent n {fit.exponent:.2f}, sigma "
+            f"{fit.sigma_db:.2f} dB per reading ({fit.anchor_sigma_db:.2f} dB per bin), {dc}; "
+            f"emitter at east {fit.position_enu_m[0]:.1f} m, north "
+            f"{fit.position_enu_m[1]:.1f} m{edge}; {use}")
+
+
 def _column(a: LogAnalysis) -> str:
     log = a.replay.log
     fit = ("no fit (too few readings)" if a.fit is None else
@@ -68,9 +98,11 @@ def _column(a: LogAnalysis) -> str:
     events = Counter(e.name for e in log.events)
     event_text = ", ".join(f"{n} x{c}" for n, c in sorted(events.items())) or "none"
     primary = a.replay.primary.name
+    channel = channel_text(a.replay)
     parts = [f"<h2>{html.escape(log.path.name)}</h2>",
              f"<p>{len(log.measurements)} measurements; primary {html.escape(primary)}; "
              f"{html.escape(damaged)}.</p>",
+             *([] if channel is None else [f"<p>{html.escape(channel)}.</p>"]),
              f"<p>Fitted path loss: {html.escape(fit)}.</p>",
              f"<p>Events: {html.escape(event_text)}.</p>",
              *(_image(p) for p in a.figures.values())]

@@ -164,7 +164,7 @@ def test_analyze_cli_imports_with_mission_and_rssi(tmp_path: Path,
 
 
 @pytest.mark.parametrize(("args", "expected"), [
-    (["x.csv"], "ConfigError: --mission: logs that are not field logs (.jsonl) need the "
+    (["x.ulg"], "ConfigError: --mission: autopilot logs (.ulg, .tlog, .bin) need the "
                 "mission file they were flown with"),
     (["x.ulg", "--mission", "M"], "FieldLogError: x.ulg: an autopilot log needs --rssi "
                                   "RSSI.csv (time, rssi_dbm)"),
