@@ -146,9 +146,9 @@ def import_readings_csv(path: Path, mission: Mission | None, origin: GeoOrigin |
         mission, origin = track_mission(table, path.stem)
     gate = min_quality if min_quality is not None else mission.radio.min_quality
     if gate is not None and table.quality is None:
-        raise ConfigError("--min-quality", f"{path} has no quality column to gate on "
-                                           f"(columns: {', '.join(table.columns)}); add one "
-                                           f"or leave the gate out")
+        raise FieldLogError(f"{path}: no quality column for the quality gate "
+                            f"{gate:g} (columns: {', '.join(table.columns)}); add one or "
+                            f"leave out --min-quality and radio.min_quality")
     channel = "fit" if derived or table.rssi_unit == "dB" else "mission"
     return readings_log(path, mission, origin, table.time_s, table.lat_deg, table.lon_deg,
                         table.alt_m, table.rssi, "csv", quality=table.quality,

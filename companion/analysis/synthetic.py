@@ -110,7 +110,7 @@ def write_flight_csv(path: Path, *, seed: int = 1, origin: GeoOrigin | None = No
     rssi = a_db - 10.0 * exponent * np.log10(distance) + shadowing_db(
         step, sigma_db, decorrelation_m, rng)
     low = _low_quality_mask(n, low_quality_pct / 100.0, int(20 * rate_hz), rng)
-    quality = np.where(low, rng.uniform(0.0, LOW_QUALITY, n), rng.uniform(0.6, 1.0, n))
+    quality = np.where(low, rng.uniform(0.0, LOW_QUALITY - 0.05, n), rng.uniform(0.6, 1.0, n))
     rssi = np.where(low, rng.uniform(rssi.min(), rssi.max(), n), rssi)
     lost = rng.random(n) < dropout_pct / 100.0
     geo = enu_to_wgs84(np.column_stack([enu[:, :2], np.zeros(n)]), origin)
