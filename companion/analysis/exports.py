@@ -12,7 +12,7 @@ import csv
 import json
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import asdict, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -139,11 +139,12 @@ ANCHOR_COLUMNS = ("anchor_index", "bin_index", "readings", "east_m", "north_m", 
 
 def write_measurements_csv(replay: Replay, path: Path) -> None:
     """One row per measurement (a reading of an imported log), the field log's columns."""
+    names = [fl.name for fl in fields(Measurement)]
     with path.open("w", newline="", encoding="utf-8") as f:
-        writer = csv.DictWriter(f, [fl.name for fl in fields(Measurement)])
-        writer.writeheader()
-        for m in replay.log.measurements:
-            writer.writerow(asdict(m))
+        writer = csv.writer(f)
+        writer.writerow(names)
+        # getattr, not asdict: asdict deep-copies each record (2 s for 20,000 readings)
+        writer.writerows([getattr(m, n) for n in names] for m in replay.log.measurements)
 
 
 def write_estimates_csv(replay: Replay, path: Path) -> None:
