@@ -33,6 +33,8 @@ from companion.analysis.synthetic import (
     write_flight_csv,
 )
 from companion.cli import main
+from companion.config import load_mission
+from companion.geo import GeoOrigin
 from companion.localization.binning import bin_by_travel
 
 REPO = Path(__file__).resolve().parents[2]
@@ -146,9 +148,6 @@ def test_with_a_mission_its_channel_and_frame_are_used(flight: SyntheticFlight,
     code = main(["analyze", str(calibrated), "--mission", str(mission), "--min-quality", "0.5",
                  "--out", str(tmp_path / "out"), "-q"])
     assert code == 0
-    from companion.config import load_mission
-    from companion.geo import GeoOrigin
-
     m = load_mission(mission)
     replay = replay_log(import_log(calibrated, m, GeoOrigin(lat_deg=35.7275, lon_deg=-78.696,
                                                             alt_m=100.0), min_quality=0.5))
