@@ -2,16 +2,17 @@
 
 Eq. (1) with d0 = 1 m in the log's own RSSI units (dBm, or uncalibrated dB):
 RSSI_i = A - 10 n log10(d_i(p)) + X_i, A the RSSI at 1 m, n the exponent, d_i the 3D distance
-(metres) from anchor i to the emitter p = (east, north, target up) in ENU metres. For a given p
-the model is linear in (A, n), so both come from a least-squares regression in closed form;
-the fit minimises that regression's residual sum of squares over (east, north) (the profile
-likelihood under Gaussian shadowing): a grid over the searched box, then Nelder-Mead from the
-grid's best point. The anchors are the log's travel bins (every reading through its bin's dB
-mean), so a hover does not outweigh the path.
+(metres) from anchor i to the emitter p = (east, north, target up) in ENU metres. The fit is
+ML-CH's (:mod:`companion.localization.ml_channel`: robust, (A, n) eliminated in closed form, the
+sandwich covariance, the outside-the-survey test), on the log's travel bins (every reading
+through its bin's dB mean, so a hover does not outweigh the path), constrained to the area
+flown unless the test finds the emitter outside it.
 
 The residuals of every reading at the fit give sigma (dB) and the decorrelation distance dc
 (metres): their autocorrelation along the path, on 1 m steps of travel, fitted to
-c exp(-lag / dc) (Gudmundson's model; c < 1 when part of the scatter is uncorrelated).
+c exp(-lag / dc) (Gudmundson's model; c < 1 when part of the scatter is uncorrelated). That dc,
+measured at readings 1 m apart, then sets the correlation of the fit's covariance (the bins
+alone, 10 m apart, see it poorly).
 """
 
 from __future__ import annotations
@@ -21,15 +22,20 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import minimize, minimize_scalar
+from scipy.optimize import minimize_scalar
 
 from companion.channel import PathLossModel
 from companion.errors import FieldLogError
+from companion.localization.area import AreaBox
+from companion.localization.lls import NoFix
+from companion.localization.ml_channel import ChannelFit as MlChannelFit
+from companion.localization.ml_channel import fit_channel as fit_ml_channel
 
 FloatArray = npt.NDArray[np.float64]
 
-GRID = 41
-"""Grid points per side of the searched box before the local refinement."""
+NOMINAL_EXPONENT = 2.0
+"""The bins' RSSI enter ML-CH as ranges 10^(-RSSI / (10 x this)): A = 0 dB at 1 m, n = 2;
+ML-CH fits the offset and the ratio of the true exponent to this one."""
 LAG_STEP_M = 1.0
 """Travel step (metres) of the residuals' autocorrelation."""
 MAX_LAG_M = 300.0
@@ -40,13 +46,15 @@ RHO_FLOOR = 0.1
 
 @dataclass(frozen=True, kw_only=True)
 class ChannelFit:
-    """The fitted channel: ``position_enu_m`` (3,) ENU metres; ``a_db`` RSSI at 1 m and
-    ``exponent`` n; ``sigma_db`` the residual standard deviation of one reading and
-    ``anchor_sigma_db`` of one bin (dB); ``decorrelation_m`` dc and ``correlated_share`` c of
-    the residuals' autocorrelation (NaN if too short a log); ``lags_m``, ``autocorrelation``
-    the measured curve; ``travel_m`` and ``residual_db`` (N,) each usable reading's travel
-    (metres) and residual (dB); ``at_edge`` when the best position lies on the searched box's
-    edge (the emitter may be farther out); counts of anchors and readings used."""
+    """The fitted channel: ``position_enu_m`` (3,) ENU metres (outside the area flown where
+    ``outside``, then ``direction`` is its compass point from the area's centre); ``a_db``
+    RSSI at 1 m and ``exponent`` n; ``sigma_db`` the residual standard deviation of one
+    reading and ``anchor_sigma_db`` ML-CH's robust scale of one bin (dB); ``decorrelation_m``
+    dc and ``correlated_share`` c of the residuals' autocorrelation (NaN if too short a log);
+    ``lags_m``, ``autocorrelation`` the measured curve; ``travel_m`` and ``residual_db`` (N,)
+    each usable reading's travel (metres) and residual (dB); ``covariance_m2`` (2, 2) the
+    fit's (east, north) sandwich covariance (m^2) with that dc; counts of anchors and
+    readings used."""
 
     position_enu_m: FloatArray
     a_db: float
@@ -59,9 +67,16 @@ class ChannelFit:
     autocorrelation: FloatArray
     travel_m: FloatArray
     residual_db: FloatArray
-    at_edge: bool
+    covariance_m2: FloatArray
+    outside: bool
+    direction: str
     anchors: int
     readings: int
+
+    @property
+    def predicted_error_m(self) -> float:
+        """sqrt(trace(covariance)), metres: the RMS error the fit predicts for itself."""
+        return float(np.sqrt(abs(np.trace(self.covariance_m2))))
 
     def model(self) -> PathLossModel:
         """Eq. (1) with the fitted parameters: Ptx - PL0 = A at d0 = 1 m, sigma of a bin."""
@@ -69,51 +84,11 @@ class ChannelFit:
                              exponent=self.exponent, shadowing_sigma_db=self.anchor_sigma_db)
 
 
-def _regress(x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Rows of y = A + n x (x = -10 log10 d, shapes (..., M)): A, n and the residual sum."""
-    m = x.shape[-1]
-    sx, sy = x.sum(-1), y.sum(-1)
-    sxx, sxy = (x * x).sum(-1), (x * y).sum(-1)
-    det = m * sxx - sx * sx
-    n = np.where(det > 0, (m * sxy - sx * sy) / np.where(det > 0, det, 1.0), 0.0)
-    a = (sy - n * sx) / m
-    resid = y - a[..., None] - n[..., None] * x
-    return a, n, (resid * resid).sum(-1)
-
-
 def _x(positions_enu_m: FloatArray, east_north: FloatArray, up_m: float) -> FloatArray:
     """-10 log10 of the 3D distances (..., M) from candidate points (..., 2) to the anchors."""
     d = positions_enu_m[:, :2] - east_north[..., None, :]
     dz = positions_enu_m[:, 2] - up_m
     return -5.0 * np.log10(np.maximum((d * d).sum(-1) + dz * dz, 1e-6))
-
-
-def profile_fit(positions_enu_m: FloatArray, rssi_db: FloatArray, target_up_m: float,
-                box_m: tuple[float, float, float, float]) -> tuple[FloatArray, float, float,
-                                                                    bool]:
-    """The (east, north) minimising the residual sum of the (A, n) regression inside
-    ``box_m`` = (east_min, east_max, north_min, north_max), metres; returns the position (3,),
-    A (dB), n and whether it lies on the box's edge."""
-    e0, e1, n0, n1 = box_m
-    ee, nn = np.meshgrid(np.linspace(e0, e1, GRID), np.linspace(n0, n1, GRID))
-    grid = np.stack([ee.ravel(), nn.ravel()], axis=-1)
-    _, _, rss = _regress(_x(positions_enu_m, grid, target_up_m), rssi_db)
-    lo, hi = np.array([e0, n0]), np.array([e1, n1])
-
-    def cost(p: FloatArray) -> float:
-        q = np.clip(p, lo, hi)
-        outside = float(np.sum((p - q) ** 2))  # keeps the simplex inside the box
-        return float(_regress(_x(positions_enu_m, q, target_up_m), rssi_db)[2]) + outside
-
-    step = (hi - lo) / (GRID - 1)
-    start = grid[int(np.argmin(rss))]
-    simplex = np.array([start, start + [step[0], 0.0], start + [0.0, step[1]]])
-    best = np.clip(minimize(cost, start, method="Nelder-Mead",
-                            options={"initial_simplex": simplex, "xatol": 0.05,
-                                     "fatol": 1e-9, "maxiter": 400}).x, lo, hi)
-    a, n, _ = _regress(_x(positions_enu_m, best, target_up_m), rssi_db)
-    edge = bool(np.any(np.abs(best - lo) < step / 2) or np.any(np.abs(best - hi) < step / 2))
-    return np.array([best[0], best[1], target_up_m]), float(a), float(n), edge
 
 
 def autocorrelation_along_path(travel_m: FloatArray,
@@ -160,26 +135,57 @@ def exponential_decorrelation(lags_m: FloatArray, rho: FloatArray) -> tuple[floa
 
 def fit_channel(anchor_enu_m: FloatArray, anchor_rssi_db: FloatArray,
                 reading_enu_m: FloatArray, reading_rssi_db: FloatArray,
-                reading_travel_m: FloatArray, target_up_m: float,
-                box_m: tuple[float, float, float, float]) -> ChannelFit:
-    """Fit A, n and the position on the bins (``anchor_*``, (M, 3) and (M,)), then sigma and
-    dc from the residuals of the readings (``reading_*``: (N, 3), (N,) with NaN = lost, and
-    travel (N,) metres). Raises FieldLogError with fewer than 4 bins."""
-    usable = np.isfinite(reading_rssi_db)
-    if len(anchor_rssi_db) < 4:
-        raise FieldLogError(f"only {len(anchor_rssi_db)} travel bins with a reading: too few "
-                            f"to fit the channel (lower --bin-m or --min-quality)")
-    position, a, n, edge = profile_fit(anchor_enu_m, anchor_rssi_db, target_up_m, box_m)
-    anchor_resid = anchor_rssi_db - a - n * _x(anchor_enu_m, position[:2], target_up_m)
-    xr = _x(reading_enu_m[usable], position[:2], target_up_m)
-    resid = reading_rssi_db[usable] - a - n * xr
-    travel = reading_travel_m[usable]
+                reading_travel_m: FloatArray, target_up_m: float, area: AreaBox) -> ChannelFit:
+    """Fit A, n and the position on the bins (``anchor_*``, (M, 3) and (M,)) inside ``area``
+    (or outside it, where ML-CH's test says so), then sigma and dc from the residuals of the
+    readings (``reading_*``: (N, 3), (N,) with NaN = lost, and travel (N,) metres), and the
+    fit's covariance with that dc. Raises FieldLogError when the bins cannot give a fit."""
+    ranges = 10.0 ** (-np.asarray(anchor_rssi_db, dtype=float) / (10.0 * NOMINAL_EXPONENT))
+    centre = area.from_local(np.array([area.width_m / 2, area.height_m / 2]))
+    start = (np.array([centre[0], centre[1], target_up_m]),)
+    first = fit_ml_channel(anchor_enu_m, ranges, start, target_up_m, area=area,
+                           covariance=False)
+    if not bool(first.ok):
+        raise FieldLogError(f"{len(anchor_rssi_db)} travel bins give no channel fit "
+                            f"({NoFix(int(first.no_fix)).name}: too few, on one line, or the "
+                            f"readings do not "
+                            f"fall off with distance; check --min-quality, --bin-m or the RSSI "
+                            f"column)")
+    # dc from every reading's residual at the first fit, then the fit again with it: the
+    # covariance and the outside test depend on the correlation, the estimate hardly at all
+    resid, travel = _reading_residuals(first, reading_enu_m, reading_rssi_db, reading_travel_m,
+                                       target_up_m)
     lags, rho = autocorrelation_along_path(travel, resid)
     dc, share = exponential_decorrelation(lags, rho)
-    dof = max(len(anchor_rssi_db) - 4, 1)  # A, n, east, north
-    return ChannelFit(position_enu_m=position, a_db=a, exponent=n,
+    final = fit_ml_channel(anchor_enu_m, ranges, (first.position_enu_m,), target_up_m,
+                           area=area, decorrelation_m=dc if math.isfinite(dc) else None)
+    if not bool(final.ok):
+        final = first
+    resid, travel = _reading_residuals(final, reading_enu_m, reading_rssi_db, reading_travel_m,
+                                       target_up_m)
+    position = np.asarray(final.position_enu_m)
+    return ChannelFit(position_enu_m=position, a_db=_a_db(final),
+                      exponent=float(final.exponent(NOMINAL_EXPONENT)),
                       sigma_db=float(np.sqrt(np.mean(resid ** 2))),
-                      anchor_sigma_db=float(np.sqrt(np.sum(anchor_resid ** 2) / dof)),
+                      anchor_sigma_db=float(final.sigma_db(NOMINAL_EXPONENT)),
                       decorrelation_m=dc, correlated_share=share, lags_m=lags,
-                      autocorrelation=rho, travel_m=travel, residual_db=resid, at_edge=edge,
-                      anchors=len(anchor_rssi_db), readings=int(usable.sum()))
+                      autocorrelation=rho, travel_m=travel, residual_db=resid,
+                      covariance_m2=np.asarray(final.covariance_m2), outside=bool(final.outside),
+                      direction=str(final.direction()), anchors=len(anchor_rssi_db),
+                      readings=len(resid))
+
+
+def _a_db(fit: MlChannelFit) -> float:
+    """A (RSSI at 1 m, the log's units) of an ML-CH fit of the nominal ranges: minus the PL0
+    correction, the nominal model having A = 0."""
+    return -float(fit.pl0_correction_db(NOMINAL_EXPONENT))
+
+
+def _reading_residuals(fit: MlChannelFit, reading_enu_m: FloatArray,
+                       reading_rssi_db: FloatArray, reading_travel_m: FloatArray,
+                       target_up_m: float) -> tuple[FloatArray, FloatArray]:
+    """Residuals (dB) of the usable readings about the fitted model, and their travel (m)."""
+    usable = np.isfinite(reading_rssi_db)
+    x = _x(reading_enu_m[usable], np.asarray(fit.position_enu_m)[:2], target_up_m)
+    resid = reading_rssi_db[usable] - _a_db(fit) - float(fit.exponent(NOMINAL_EXPONENT)) * x
+    return resid, reading_travel_m[usable]

@@ -142,7 +142,8 @@ def _check_range(path: Path, rows: list[list[str]], placed: npt.NDArray[np.bool_
 def track_mission(table: ReadingsTable, name: str) -> tuple[Mission, GeoOrigin]:
     """The mission a track implies (module docstring): origin at the south-west corner of the
     track's bounding rectangle (ENU about the first reading), the rectangle as the survey,
-    altitudes above takeoff, no area constraint, ML as the primary estimator."""
+    altitudes above takeoff, no area constraint, ML-CH (channel unknown) as the primary
+    estimator."""
     first = table.time_s <= table.time_s[0] + TAKEOFF_S
     takeoff_m = float(np.median(table.alt_m[first]))
     start = GeoOrigin(lat_deg=float(table.lat_deg[0]), lon_deg=float(table.lon_deg[0]),
@@ -160,6 +161,6 @@ def track_mission(table: ReadingsTable, name: str) -> tuple[Mission, GeoOrigin]:
         "survey": {"width_m": math.ceil(width), "height_m": math.ceil(height)},
         "flight": {"altitude_m": min(max(up, 1.0), 500.0)},
         "radio": {"shadowing_sigma_db": 0.0},
-        "localization": {"strategy": "ML", "area_constraint": False},
+        "localization": {"strategy": "ML-CH", "area_constraint": False},
     }, f"{name}: the mission derived from the track")
     return mission, origin

@@ -23,6 +23,7 @@ from companion.fieldlog import FieldLog
 from companion.flight.localizer import LiveLocalizer
 from companion.geo import GeoOrigin
 from companion.localization import REFERENCES, STRATEGIES, Reference
+from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel, travel_m
 
 log = logging.getLogger(__name__)
@@ -180,16 +181,12 @@ def binned_anchors(field_log: FieldLog, mission: Mission,
     last = np.searchsorted(bins.member, bins.index, side="right") - 1
     up = mission.localization.target_up_m
     lo, hi = bins.positions_enu_m[:, :2].min(axis=0), bins.positions_enu_m[:, :2].max(axis=0)
-    pad = float(max(np.max(hi - lo), 1.0))  # the emitter may be outside the area flown
+    area_flown = AreaBox((float(lo[0]), float(lo[1])), (1.0, 0.0),
+                         float(max(hi[0] - lo[0], 1.0)), float(max(hi[1] - lo[1], 1.0)))
     fit = fit_channel(bins.positions_enu_m, bin_rssi, position, rssi, travel_m(position), up,
-                      (lo[0] - pad, hi[0] + pad, lo[1] - pad, hi[1] + pad))
+                      area_flown)
     fitted = (field_log.header.get("import") or {}).get("channel") == "fit"
     if fitted:
-        if not 0 < fit.exponent <= 10:
-            raise FieldLogError(f"{field_log.path}: the fitted path-loss exponent "
-                                f"{fit.exponent:.2f} is not in (0, 10]: the readings do not "
-                                f"fall off with distance (check --min-quality, the RSSI "
-                                f"column, or give --mission)")
         mission = with_overrides(mission, {
             "radio.tx_power_dbm": fit.a_db, "radio.path_loss.pl0_db": 0.0,
             "radio.path_loss.d0_m": 1.0, "radio.path_loss.exponent": fit.exponent,

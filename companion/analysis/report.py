@@ -69,8 +69,7 @@ def channel_text(replay: Replay) -> str | None:
                 f"dropped")
     rows = (f"{imp['rows']} rows ({imp.get('lost', 0)} lost{gate}); " if "rows" in imp
             else "")
-    edge = (" (on the edge of the searched region: the emitter may be farther out)"
-            if fit.at_edge else "")
+    where = (f" (outside the area flown, towards {fit.direction})" if fit.outside else "")
     dc = ("too short a log for a decorrelation distance" if not math.isfinite(
         fit.decorrelation_m) else f"decorrelation distance {fit.decorrelation_m:.1f} m "
         f"(autocorrelation along the path fitted to {fit.correlated_share:.2f} exp(-lag/dc))")
@@ -78,11 +77,12 @@ def channel_text(replay: Replay) -> str | None:
            "fit converts the readings from the first bin on)" if replay.channel_fitted else
            "the ranges use the mission's path loss; this fit is a check")
     return (f"{rows}{fit.readings} readings in {fit.anchors} bins of {replay.bin_m:g} m of "
-            f"travel. Channel fitted with the position (profile likelihood): A "
+            f"travel. Channel fitted with the position (ML-CH: robust, A and n unknown): A "
             f"{fit.a_db:.2f} {unit} at 1 m, exponent n {fit.exponent:.2f}, sigma "
             f"{fit.sigma_db:.2f} dB per reading ({fit.anchor_sigma_db:.2f} dB per bin), {dc}; "
             f"emitter at east {fit.position_enu_m[0]:.1f} m, north "
-            f"{fit.position_enu_m[1]:.1f} m{edge}; {use}")
+            f"{fit.position_enu_m[1]:.1f} m{where}, predicted RMS error "
+            f"{fit.predicted_error_m:.1f} m; {use}")
 
 
 def _column(a: LogAnalysis) -> str:

@@ -19,11 +19,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from companion.analysis.channel_fit import (
-    autocorrelation_along_path,
-    exponential_decorrelation,
-    profile_fit,
-)
+from companion.analysis.channel_fit import autocorrelation_along_path, exponential_decorrelation
 from companion.analysis.importers import import_log
 from companion.analysis.replay import replay_log
 from companion.analysis.synthetic import (
@@ -36,6 +32,7 @@ from companion.cli import main
 from companion.config import load_mission
 from companion.geo import GeoOrigin
 from companion.localization.binning import bin_by_travel
+from companion.localization.ml_channel_kernel import HUBER_K
 
 REPO = Path(__file__).resolve().parents[2]
 MAX_ERROR_M = 60.0
@@ -111,20 +108,24 @@ def test_the_bins_are_the_readings_binned_by_travel(flight: SyntheticFlight) -> 
     assert replay.channel_fitted
 
 
-def test_profile_fit_equals_scipy_least_squares_on_four_parameters(
+def test_channel_fit_agrees_with_scipy_least_squares_on_four_parameters(
         flight: SyntheticFlight) -> None:
     replay = replay_log(import_log(flight.path, None, None, min_quality=LOW_QUALITY))
+    fit = replay.channel_fit
+    assert fit is not None
     a, y = replay.anchors_enu_m, replay.rssi_dbm
-    position, a_db, n, edge = profile_fit(a, y, 0.0, (-300.0, 600.0, -280.0, 560.0))
 
     def residual(p: np.ndarray) -> np.ndarray:  # the oracle: all four parameters at once
         d = np.linalg.norm(a - [p[0], p[1], 0.0], axis=1)
         return y - (p[2] - 10 * p[3] * np.log10(d))
 
-    oracle = least_squares(residual, [150.0, 140.0, 50.0, 3.0]).x
-    assert not edge
-    np.testing.assert_allclose(position[:2], oracle[:2], atol=0.5)
-    assert (a_db, n) == pytest.approx((oracle[2], oracle[3]), abs=0.05)
+    # ML-CH's Huber loss at its own scale: scipy's robust least squares with the same
+    oracle = least_squares(residual, [150.0, 140.0, 50.0, 3.0], loss="huber",
+                           f_scale=HUBER_K * fit.anchor_sigma_db).x
+    assert not fit.outside
+    np.testing.assert_allclose(fit.position_enu_m[:2], oracle[:2], atol=0.5)
+    assert (fit.a_db, fit.exponent) == pytest.approx((oracle[2], oracle[3]), abs=0.05)
+    assert 0 < fit.predicted_error_m < 100
 
 
 def test_decorrelation_distance_of_gudmundson_shadowing() -> None:
