@@ -128,6 +128,13 @@ class Radio(_Section):
     sample_rate_hz: Annotated[float, Field(ge=0, le=1000)] = 0.0
     min_quality: float | None = None
 
+    @model_validator(mode="after")
+    def _dwell_within_period(self) -> Radio:
+        if self.sample_rate_hz > 0 and self.dwell_s * self.sample_rate_hz >= 1:
+            raise ValueError(f"dwell_s: {self.dwell_s:g} s does not fit a reading every "
+                             f"{1 / self.sample_rate_hz:g} s (sample_rate_hz); shorten it")
+        return self
+
     def channel(self) -> PathLossModel:
         """The path-loss model of eq. (1) these settings describe."""
         pl0 = self.path_loss.pl0_db

@@ -12,8 +12,11 @@ Schema (version 1; docs/fieldlog.md describes every field). Each line is a JSON 
 - ``estimate``: one strategy x reference estimate after a measurement.
 - ``event``: something that happened (connected, uploaded, armed, threshold_reached, ...).
 
-The writer flushes and fsyncs every record, so a process killed at any moment leaves a log that
-is valid up to its last complete line; it never swallows an ``OSError``. The reader skips and
+The writer flushes every record, so a process killed at any moment leaves a log that is valid up
+to its last complete line. It fsyncs every record but readings, which come at up to hundreds a
+second and are fsynced in batches: at the first reading READING_SYNC_S after the last fsync, at
+the next record of another kind, and at close; a power loss can take at most that much of them.
+It never swallows an ``OSError``. The reader skips and
 counts damaged lines (not JSON, no kind, a truncated last line) instead of failing.
 """
 
@@ -22,6 +25,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -30,6 +35,8 @@ from typing import IO, Any
 from companion.errors import FieldLogError
 
 SCHEMA_VERSION = 1
+READING_SYNC_S = 0.2
+"""Most seconds a flushed ``reading`` line waits for its fsync while readings keep coming."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -127,30 +134,48 @@ def _clean(value: Any) -> Any:
 class FieldLogWriter:
     """Appends records to a new field log; use as a context manager.
 
-    Every record is one line, flushed and fsynced before :meth:`write` returns.
+    Every record is one line, flushed before :meth:`write` returns; fsynced too, except a
+    reading, whose fsync may wait up to ``reading_sync_s`` (seconds of ``clock``) for the next.
     """
 
-    def __init__(self, path: str | Path, header: dict[str, Any]) -> None:
+    def __init__(self, path: str | Path, header: dict[str, Any],
+                 reading_sync_s: float = READING_SYNC_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._reading_sync_s, self._clock = reading_sync_s, clock
         self._file: IO[str] | None = self.path.open("x", encoding="utf-8")
+        self._unsynced = False
+        self._synced_s = clock()
         self._write_line({"kind": "header", "schema_version": SCHEMA_VERSION, **header})
 
     def write(self, record: Measurement | Reading | Estimate | Event) -> None:
-        """Append one record durably."""
+        """Append one record (durably, but for a reading's batched fsync)."""
         kind = next(k for k, cls in _KINDS.items() if isinstance(record, cls))
-        self._write_line({"kind": kind, **asdict(record)})
+        self._write_line({"kind": kind, **asdict(record)}, batched=kind == "reading")
 
-    def _write_line(self, data: dict[str, Any]) -> None:
+    def _write_line(self, data: dict[str, Any], batched: bool = False) -> None:
         if self._file is None:
             raise FieldLogError(f"{self.path}: the log is closed")
         self._file.write(json.dumps(_clean(data), separators=(",", ":")) + "\n")
         self._file.flush()
+        now = self._clock()
+        if batched and now - self._synced_s < self._reading_sync_s:
+            self._unsynced = True
+            return
         os.fsync(self._file.fileno())
+        self._unsynced, self._synced_s = False, now
+
+    @property
+    def unsynced(self) -> bool:
+        """Lines are flushed but not yet fsynced (readings within their batch)."""
+        return self._unsynced
 
     def close(self) -> None:
-        """Close the file (idempotent)."""
+        """Fsync what is pending and close the file (idempotent)."""
         if self._file is not None:
+            if self._unsynced:
+                os.fsync(self._file.fileno())
             self._file.close()
             self._file = None
 

@@ -68,9 +68,11 @@ def run(args: argparse.Namespace) -> int:
         radio = IqRecorder(radio_for(mission), args.record_iq, log_path.stem)
 
     def options(url: str) -> FlightOptions:
+        # the stub's vehicle lives --speedup times faster: continuous sampling keeps pace
         return FlightOptions(url=url, log_path=log_path, strategy=strategy[0],
                              reference="SRL" if reference[0] == "SRL" else "DRL",
-                             control=args.control)
+                             control=args.control,
+                             time_scale=args.speedup if args.sitl_stub else 1.0)
 
     async def main() -> int:
         if args.sitl_stub:

@@ -1,15 +1,22 @@
 """The live loop: telemetry -> waypoint arrival -> RSSI -> every strategy -> field log.
 
 One ``asyncio.TaskGroup`` owns the position reader, the link and state watchers, the tasks of
-the control mode (companion.flight.control: they announce arrivals) and the measurement
-consumer. An arrival is a waypoint of the current segment (companion.flight.search) the vehicle
-has reached; its measurement is taken at the recorded position closest to that waypoint since
-the segment began (so an arrival noticed late, after a telemetry gap or a progress jump, is
-still placed where the vehicle was). A radio that raises, times out or returns NaN or a
+the control mode (companion.flight.control: they announce arrivals), with continuous sampling
+the radio reader (companion.flight.sampler), and the measurement consumer. An arrival is a
+waypoint of the current segment (companion.flight.search) the vehicle has reached; its
+measurement is taken at the recorded position closest to that waypoint since the segment began
+(so an arrival noticed late, after a telemetry gap or a progress jump, is still placed where the
+vehicle was). A radio that raises, times out or returns NaN or a
 saturated value gives a logged event and no measurement; the flight goes on. In active search
 (``search.mode: active``) a measurement can replace the segment: the pattern around the
 estimate, or after a fallback the rest of the lawnmower; the control mode takes it up (mission
 control uploads it mid-flight, guided control flies it as gotos).
+
+With continuous sampling (``radio.sample_rate_hz`` > 0, docs/sampling.md) no reading is taken at
+an arrival: the reader samples from the first arrival to the last, and each bin of
+``localization.bin_m`` metres of travel it closes is the measurement, logged and localized as a
+waypoint's is (``waypoint_index`` the waypoint flown towards). Arrivals still drive the mission,
+its events and its end; bins and arrivals reach the consumer through one queue, in order.
 """
 
 from __future__ import annotations
@@ -35,6 +42,13 @@ from companion.flight.control.guided import GuidedControl
 from companion.flight.control.mission import MissionControl
 from companion.flight.control.observe import ObserveControl
 from companion.flight.localizer import LiveEstimate, LiveLocalizer
+from companion.flight.sampler import (
+    BUFFER_REPORTS,
+    PositionBuffer,
+    SampledBin,
+    Sampler,
+    SamplingSettings,
+)
 from companion.flight.search import Change, SearchPlan, Segment
 from companion.flight.track import PositionTrack
 from companion.flight.types import Home
@@ -70,6 +84,10 @@ class FlightOptions:
     the same waypoints as successive goto commands (for testbeds allowing only GUIDED and LAND);
     ``observe`` never commands the vehicle: the pilot flies and the companion measures whenever
     the vehicle comes within the acceptance radius of a waypoint not yet measured.
+
+    ``time_scale``: vehicle seconds per companion second (``--sitl-stub --speedup``; 1 for a
+    real vehicle); continuous sampling reads that much faster, for the field's readings per
+    metre (docs/sampling.md, "Pacing").
     """
 
     url: str
@@ -78,6 +96,7 @@ class FlightOptions:
     reference: Reference
     control: Control = "mission"
     mission_timeout_s: float = 1800.0
+    time_scale: float = 1.0
 
 
 @dataclass
@@ -91,7 +110,17 @@ class FlightSummary:
     final: list[LiveEstimate] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
     latencies_s: list[float] = field(default_factory=list)
-    """Per measurement: from the telemetry that signalled the arrival to the logged estimates."""
+    """Per measurement: from the telemetry that signalled the arrival (continuous sampling: from
+    the close of the bin) to the logged estimates."""
+    readings: int = 0
+    """Continuous sampling: readings logged (0 in the per-waypoint mode)."""
+
+
+@dataclass(frozen=True)
+class _SegmentEnd:
+    """Queued after the last bins of a segment whose last waypoint has been reached."""
+
+    segment: Segment
 
 
 def utc_now() -> str:
@@ -126,12 +155,20 @@ class _Flight:
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
                       if getattr(radio, "knows_truth", False) else None)
         self.positions = PositionTrack()
-        self.arrivals: asyncio.Queue[Arrival] = asyncio.Queue()
+        self.work: asyncio.Queue[Arrival | SampledBin | _SegmentEnd] = asyncio.Queue()
+        self.sampler: Sampler | None = None
+        if mission.radio.sample_rate_hz > 0:
+            settings = SamplingSettings.for_flight(mission.radio, loc.bin_m, options.time_scale)
+            self.sampler = Sampler(
+                radio=radio, settings=settings,
+                buffer=PositionBuffer(BUFFER_REPORTS, settings.max_extrapolation_s),
+                channel=channel, truth_enu_m=self.truth, write=writer.write,
+                emit=self.work.put_nowait, event=self.event)
         self._position_seen = asyncio.Event()
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
         self.control = CONTROLS[options.control](
             vehicle=vehicle, plan=self.plan, flight=mission.flight, origin=origin, home=home,
-            arrivals=self.arrivals, event=self.event)
+            arrivals=self.work, event=self.event)
 
     def event(self, name: str, **detail: Any) -> None:
         """Log an event to the field log and the summary."""
@@ -143,23 +180,63 @@ class _Flight:
     async def read_positions(self) -> None:
         """Keep the recent position track."""
         async for p in self.vehicle.positions():
-            self.positions.append(p, position_enu_m(p, self.origin, self.home))
+            enu = position_enu_m(p, self.origin, self.home)
+            self.positions.append(p, enu)
+            if self.sampler is not None:
+                self.sampler.buffer.append(p.t_mono_s, enu, p.lat_deg, p.lon_deg, p.alt_rel_m)
             self._position_seen.set()
 
     async def measure(self) -> None:
         """Consume arrivals until the last waypoint of the last segment: read, localize, log,
         print. Arrivals of a segment already replaced are dropped (the rules of the search
-        name the waypoints measured, so that the simulation can reproduce them)."""
+        name the waypoints measured, so that the simulation can reproduce them).
+
+        With continuous sampling an arrival starts the reader (the first) and moves the
+        waypoint flown towards on; bins are measured as they come; at the last arrival the
+        reader stops, and the flight ends after its last bins unless one of them changed the
+        plan (then the reader resumes on the new segment)."""
         while len(self.plan.segment):
-            arrival = await self.arrivals.get()
-            seg = arrival.segment
+            item = await self.work.get()
+            if isinstance(item, SampledBin):
+                await self.measure_bin(item)
+                continue
+            if isinstance(item, _SegmentEnd):
+                if self.plan.segment is item.segment:
+                    return
+                assert self.sampler is not None
+                self.sampler.start()
+                continue
+            seg = item.segment
             if seg is not self.plan.segment:
                 continue
             seg.consumed += 1
-            if await self.measure_at(seg, arrival.position):
-                self.summary.latencies_s.append(time.monotonic() - arrival.noticed_s)
+            if self.sampler is not None:
+                self.sampler.start()
+            elif await self.measure_at(seg, item.position):
+                self.summary.latencies_s.append(time.monotonic() - item.noticed_s)
             if self.plan.segment is seg and seg.consumed == len(seg):
-                return
+                if self.sampler is None:
+                    return
+                self.sampler.stop()  # its last bins are queued before the end
+                self.work.put_nowait(_SegmentEnd(seg))
+        if self.sampler is not None:  # a fallback with no waypoint left
+            self.sampler.stop()
+
+    async def measure_bin(self, b: SampledBin) -> None:
+        """One bin of continuous readings as a measurement and every strategy's estimate. Its
+        waypoint is the one flown towards; the search's rules see the last one reached."""
+        seg = self.plan.segment
+        towards = min(seg.consumed, len(seg) - 1)
+        enu = b.position_enu_m
+        true_range = (None if self.truth is None
+                      else float(np.linalg.norm(np.asarray(enu) - self.truth)))
+        measurement = Measurement(
+            waypoint_index=seg.indices[towards], t_mono_s=b.t_mono_s, t_utc=utc_now(),
+            lat_deg=b.lat_deg, lon_deg=b.lon_deg, alt_rel_m=b.alt_rel_m, east_m=enu[0],
+            north_m=enu[1], up_m=enu[2], rssi_dbm=b.rssi_dbm, range_m=b.range_m,
+            samples=b.readings, flight_distance_m=b.flight_distance_m, true_range_m=true_range)
+        await self.localize(seg, max(seg.consumed - 1, 0), measurement)
+        self.summary.latencies_s.append(time.monotonic() - b.closed_s)
 
     async def measure_at(self, seg: Segment, position: int) -> bool:
         """One waypoint's measurement and every strategy's estimate; False if none was taken.
@@ -194,24 +271,31 @@ class _Flight:
         range_m = float(radio.channel().distance_m(reading.rssi_dbm))
         true_range = (None if self.truth is None else float(np.linalg.norm(np.asarray(enu) -
                                                                            self.truth)))
-        measurement_index = self.summary.measurements
-        distance_m = float(seg.distance_m[position])
-        self.writer.write(Measurement(
+        await self.localize(seg, position, Measurement(
             waypoint_index=index, t_mono_s=pos.t_mono_s, t_utc=utc_now(), lat_deg=pos.lat_deg,
             lon_deg=pos.lon_deg, alt_rel_m=pos.alt_rel_m, east_m=enu[0], north_m=enu[1],
             up_m=enu[2], rssi_dbm=reading.rssi_dbm, range_m=range_m, samples=reading.samples,
-            flight_distance_m=distance_m, true_range_m=true_range))
+            flight_distance_m=float(seg.distance_m[position]), true_range_m=true_range))
+        return True
+
+    async def localize(self, seg: Segment, position: int, m: Measurement) -> None:
+        """Log a measurement, run every strategy on it (off the event loop, so the telemetry
+        and radio readers keep up), log and print the estimates, and apply the search's rules
+        as after waypoint ``position`` of ``seg``."""
+        measurement_index = self.summary.measurements
+        self.writer.write(m)
         self.summary.measurements += 1
-        estimates = self.localizer.add(enu, range_m)
+        estimates = await asyncio.to_thread(self.localizer.add, (m.east_m, m.north_m, m.up_m),
+                                            m.range_m)
         for est in estimates:
             self.writer.write(self._estimate_record(measurement_index, est))
         self.summary.final = estimates
-        self._report(index, measurement_index, distance_m, reading.rssi_dbm, estimates[0])
+        self._report(m.waypoint_index, measurement_index, m.flight_distance_m, m.rssi_dbm,
+                     estimates[0])
         change = self.plan.after_measurement(position, estimates[0], measurement_index,
                                              time.monotonic())
         if change is not None:
             await self.fly_segment(change)
-        return True
 
     async def fly_segment(self, change: Change) -> None:
         """Log a re-plan or fallback and fly the new segment: uploaded mid-flight in mission
@@ -274,6 +358,8 @@ class _Flight:
                            tg.create_task(watch_link(self._position_seen, self.event)),
                            tg.create_task(watch_state(self.vehicle, self.event))]
                 readers += [tg.create_task(task) for task in self.control.tasks()]
+                if self.sampler is not None:
+                    readers.append(tg.create_task(self.sampler.run()))
                 await self.measure()
                 for task in readers:
                     task.cancel()
@@ -326,6 +412,8 @@ async def fly(mission: Mission, options: FlightOptions,
                     await flight.control.start(waypoints)
                     await flight.run()
                     flight.summary.waypoints = flight.plan.planned_waypoints
+                    if flight.sampler is not None:
+                        flight.summary.readings = flight.sampler.readings
                     flight.event("survey_complete", measurements=flight.summary.measurements,
                                  search=flight.plan.phase)
                     await flight.control.finish()

@@ -18,6 +18,7 @@ from companion.fieldlog import (
     Event,
     FieldLogWriter,
     Measurement,
+    Reading,
     read_field_log,
 )
 
@@ -27,6 +28,12 @@ def _measurement(i: int) -> Measurement:
                        lat_deg=35.7, lon_deg=-78.7, alt_rel_m=20.0, east_m=30.0 * i, north_m=0,
                        up_m=20, rssi_dbm=-60.5, range_m=float("nan"), samples=4,
                        flight_distance_m=30.0 * i, true_range_m=None)
+
+
+def _reading(i: int) -> Reading:
+    return Reading(t_mono_s=0.01 * i, lat_deg=35.7, lon_deg=-78.7, alt_rel_m=20.0,
+                   east_m=0.1 * i, north_m=0.0, up_m=20.0, rssi_dbm=-60.0, range_m=50.0,
+                   position_age_s=0.002, flight_distance_m=0.1 * i, quality=3.0)
 
 
 def test_round_trip(tmp_path: Path) -> None:
@@ -107,3 +114,53 @@ def test_sigkill_mid_flight_leaves_a_readable_log(tmp_path: Path) -> None:
     assert len(got.events) >= 21
     assert [e.detail["i"] for e in got.events] == list(range(len(got.events)))
     assert got.damaged_lines <= 1  # at most the line being written when killed
+
+
+def test_readings_are_flushed_at_once_and_fsynced_in_batches(tmp_path: Path) -> None:
+    path = tmp_path / "flight.jsonl"
+    now = [0.0]
+    with FieldLogWriter(path, {}, reading_sync_s=0.2, clock=lambda: now[0]) as log:
+        log.write(_reading(0))
+        assert log.unsynced
+        assert read_field_log(path).readings == [_reading(0)]  # on disk for any reader
+        now[0] = 0.1
+        log.write(_reading(1))
+        assert log.unsynced
+        now[0] = 0.25  # the batch is due
+        log.write(_reading(2))
+        assert not log.unsynced
+        now[0] = 0.3
+        log.write(_reading(3))
+        assert log.unsynced
+        log.write(_measurement(0))  # any other record syncs everything before it
+        assert not log.unsynced
+        log.write(_reading(4))
+    assert len(read_field_log(path).readings) == 5
+
+
+READING_WRITER = """
+import sys, itertools
+from companion.fieldlog import FieldLogWriter, Reading
+with FieldLogWriter(sys.argv[1], {"tool_version": "test"}) as log:
+    for i in itertools.count():
+        log.write(Reading(t_mono_s=float(i), lat_deg=35.7, lon_deg=-78.7, alt_rel_m=20.0,
+                          east_m=float(i), north_m=0.0, up_m=20.0, rssi_dbm=-60.0,
+                          range_m=50.0, position_age_s=0.0, flight_distance_m=float(i)))
+        if i == 200:
+            print("ready", flush=True)
+"""
+
+
+def test_readings_killed_mid_stream_leave_a_readable_log(tmp_path: Path) -> None:
+    path = tmp_path / "killed.jsonl"
+    with subprocess.Popen([sys.executable, "-c", READING_WRITER, str(path)],
+                          stdout=subprocess.PIPE, text=True) as proc:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    got = read_field_log(path)
+    assert len(got.readings) >= 201
+    assert [r.t_mono_s for r in got.readings] == list(range(len(got.readings)))
+    assert got.damaged_lines <= 1

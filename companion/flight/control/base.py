@@ -9,11 +9,10 @@ the flight. Positions are ENU metres about the mission origin.
 from __future__ import annotations
 
 import abc
-import asyncio
 import time
 from collections.abc import Coroutine
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 from companion.config import Flight
 from companion.flight.search import SearchPlan, Segment
@@ -33,6 +32,12 @@ class Arrival:
     noticed_s: float
 
 
+class ArrivalQueue(Protocol):
+    """Where arrivals go: an ``asyncio.Queue`` of them (or of them and other work)."""
+
+    async def put(self, item: Arrival, /) -> None: ...
+
+
 class ControlMode(abc.ABC):
     """One way of flying the survey. ``flight`` is the mission's flight section (altitude above
     home and acceptance radius in metres, speed in m/s); arrivals go to ``arrivals``."""
@@ -41,7 +46,7 @@ class ControlMode(abc.ABC):
     """Whether the mode can fly a segment other than the survey (active search)."""
 
     def __init__(self, *, vehicle: MavsdkVehicle, plan: SearchPlan, flight: Flight,
-                 origin: GeoOrigin, home: Home, arrivals: asyncio.Queue[Arrival],
+                 origin: GeoOrigin, home: Home, arrivals: ArrivalQueue,
                  event: EventLog) -> None:
         self.vehicle, self.plan, self.flight = vehicle, plan, flight
         self.origin, self.home = origin, home
