@@ -16,7 +16,8 @@ The writer flushes every record, so a process killed at any moment leaves a log 
 to its last complete line. It fsyncs every record but readings, which come at up to hundreds a
 second and are fsynced in batches: at the first reading READING_SYNC_S after the last fsync, at
 the next record of another kind, and at close; a power loss can take at most that much of them.
-It never swallows an ``OSError``. The reader skips and
+A measurement's estimates are fsynced together after the last. It never swallows an
+``OSError``. The reader skips and
 counts damaged lines (not JSON, no kind, a truncated last line) instead of failing.
 """
 
@@ -26,7 +27,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -118,6 +119,11 @@ class Event:
 
 _KINDS: dict[str, type] = {"measurement": Measurement, "reading": Reading, "estimate": Estimate,
                            "event": Event}
+Record = Measurement | Reading | Estimate | Event
+
+
+def _kind(record: Record) -> str:
+    return next(k for k, cls in _KINDS.items() if isinstance(record, cls))
 
 
 def _clean(value: Any) -> Any:
@@ -135,7 +141,8 @@ class FieldLogWriter:
     """Appends records to a new field log; use as a context manager.
 
     Every record is one line, flushed before :meth:`write` returns; fsynced too, except a
-    reading, whose fsync may wait up to ``reading_sync_s`` (seconds of ``clock``) for the next.
+    reading, whose fsync may wait up to ``reading_sync_s`` (seconds of ``clock``) for the next
+    record, and the records of one :meth:`write_all`, fsynced together.
     """
 
     def __init__(self, path: str | Path, header: dict[str, Any],
@@ -148,23 +155,34 @@ class FieldLogWriter:
         self._unsynced = False
         self._synced_s = clock()
         self._write_line({"kind": "header", "schema_version": SCHEMA_VERSION, **header})
+        self._sync()
 
-    def write(self, record: Measurement | Reading | Estimate | Event) -> None:
+    def write(self, record: Record) -> None:
         """Append one record (durably, but for a reading's batched fsync)."""
-        kind = next(k for k, cls in _KINDS.items() if isinstance(record, cls))
-        self._write_line({"kind": kind, **asdict(record)}, batched=kind == "reading")
+        self._write_line(record)
+        if not isinstance(record, Reading) or (
+                self._clock() - self._synced_s >= self._reading_sync_s):
+            self._sync()
 
-    def _write_line(self, data: dict[str, Any], batched: bool = False) -> None:
+    def write_all(self, records: Iterable[Record]) -> None:
+        """Append records that belong together (a measurement's estimates), each line flushed,
+        with one fsync after the last."""
+        for record in records:
+            self._write_line(record)
+        self._sync()
+
+    def _write_line(self, record: Record | dict[str, Any]) -> None:
         if self._file is None:
             raise FieldLogError(f"{self.path}: the log is closed")
+        data = record if isinstance(record, dict) else {"kind": _kind(record), **asdict(record)}
         self._file.write(json.dumps(_clean(data), separators=(",", ":")) + "\n")
         self._file.flush()
-        now = self._clock()
-        if batched and now - self._synced_s < self._reading_sync_s:
-            self._unsynced = True
-            return
+        self._unsynced = True
+
+    def _sync(self) -> None:
+        assert self._file is not None
         os.fsync(self._file.fileno())
-        self._unsynced, self._synced_s = False, now
+        self._unsynced, self._synced_s = False, self._clock()
 
     @property
     def unsynced(self) -> bool:

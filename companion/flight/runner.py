@@ -287,8 +287,7 @@ class _Flight:
         self.summary.measurements += 1
         estimates = await asyncio.to_thread(self.localizer.add, (m.east_m, m.north_m, m.up_m),
                                             m.range_m)
-        for est in estimates:
-            self.writer.write(self._estimate_record(measurement_index, est))
+        self.writer.write_all(self._estimate_record(measurement_index, est) for est in estimates)
         self.summary.final = estimates
         self._report(m.waypoint_index, measurement_index, m.flight_distance_m, m.rssi_dbm,
                      estimates[0])

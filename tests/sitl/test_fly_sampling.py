@@ -1,0 +1,146 @@
+"""Continuous sampling in `companion fly`: the real MAVSDK library flying sitl_stub (a child
+process) over loopback UDP, the radio read along the whole path, every reading logged with its
+interpolated position, bins of travel as the measurements, and the log read by `analyze`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from test_companion_fly import fly_stub, paper_mission
+
+from companion.analysis.pipeline import analyze_logs
+from companion.cli import main
+from companion.config import Mission
+from companion.fieldlog import FieldLog, read_field_log
+from companion.flight.runner import radio_for
+from companion.flight.sampler import MAX_POSITION_AGE_S
+from companion.localization import REFERENCES, STRATEGIES
+from companion.localization.binning import bin_by_travel
+from companion.radio import RadioReading
+
+pytestmark = pytest.mark.sitl
+
+SPEEDUP = 10.0
+RATE_HZ = 10.0  # readings per vehicle second: 100 per companion second at SPEEDUP
+BIN_M = 10.0
+TELEMETRY_PERIOD_S = 1.0 / min(10.0 * SPEEDUP, 250.0)  # the stub's 10 Hz position stream
+
+
+def sampling_mission(**overrides: object) -> Mission:
+    """A 90 x 60 m survey (12 waypoints, 330 m) sampled continuously, without shadowing."""
+    return paper_mission(**{"survey.width_m": 90.0, "survey.height_m": 60.0,
+                            "radio.simulated_target_enu_m": (40.0, 25.0, 0.0),
+                            "radio.shadowing_sigma_db": 0.0,
+                            "radio.sample_rate_hz": RATE_HZ, "localization.bin_m": BIN_M,
+                            **overrides})
+
+
+def check_sampled_log(log: FieldLog, path: Path) -> None:
+    """What every continuously sampled flight log must hold."""
+    assert log.damaged_lines == 0
+    readings = log.readings
+    (started,) = [e for e in log.events if e.name == "sampling_started"]
+    (stopped,) = [e for e in log.events if e.name == "sampling_stopped"]
+    assert started.detail["rate_hz"] == RATE_HZ * SPEEDUP  # paced to the vehicle's clock
+    # readings ~ rate x duration: every read slot is a reading or counted as skipped
+    span_s = readings[-1].t_mono_s - readings[0].t_mono_s
+    slots = stopped.detail["readings"] + stopped.detail["skipped_slots"]
+    assert slots == pytest.approx(RATE_HZ * SPEEDUP * span_s, abs=3)
+    assert len(readings) == stopped.detail["readings"] >= 0.4 * slots
+    # paired with the telemetry of their moment: no older than its period as a rule, and
+    # none kept whose position is older than the bound
+    ages = np.array([r.position_age_s for r in readings])
+    assert np.median(ages) <= TELEMETRY_PERIOD_S
+    assert all(r.position_age_s <= MAX_POSITION_AGE_S / SPEEDUP for r in readings if r.kept)
+    # no shadowing: the range the radio measured is the distance from the logged position,
+    # up to the vehicle's motion between the read's start and its logged time
+    offsets = [abs(r.range_m - r.true_range_m) for r in readings if r.range_m is not None]
+    assert np.median(offsets) < 1.0
+    assert all(abs(r.up_m - 20.0) < 3.0 for r in readings)
+    # the measurements are the bins of the kept readings, as the whole log bins them
+    positions = [(r.east_m, r.north_m, r.up_m) for r in readings]
+    ranges = [r.range_m if r.kept and r.range_m is not None else np.nan for r in readings]
+    bins = bin_by_travel(positions, ranges, BIN_M)
+    ms = log.measurements
+    assert len(ms) == len(bins.ranges_m) == stopped.detail["bins"]
+    assert len(ms) >= 0.8 * 330 / BIN_M
+    np.testing.assert_allclose([(m.east_m, m.north_m, m.up_m) for m in ms],
+                               bins.positions_enu_m, atol=1e-9)
+    np.testing.assert_allclose([m.range_m for m in ms], bins.ranges_m, rtol=1e-9)
+    assert [m.samples for m in ms] == bins.readings.tolist()
+    towards = [m.waypoint_index for m in ms]
+    assert towards == sorted(towards)
+    assert set(towards) <= set(range(12))
+    assert np.all(np.diff([m.flight_distance_m for m in ms]) > 0)
+    # each measurement is followed by every strategy's estimate, as a waypoint's is
+    kinds = [json.loads(line) for line in path.read_text().splitlines()[1:]]
+    records = [(d["kind"], d.get("measurement_index")) for d in kinds
+               if d["kind"] in ("measurement", "estimate")]
+    per = 1 + len(STRATEGIES) * len(REFERENCES)
+    assert len(records) == per * len(ms)
+    for i in range(len(ms)):
+        group = records[i * per:(i + 1) * per]
+        assert group[0] == ("measurement", None)
+        assert group[1:] == [("estimate", i)] * (per - 1)
+    names = [e.name for e in log.events]
+    assert names[-2:] == ["survey_complete", "return_to_launch"]
+    assert log.events[-2].detail["measurements"] == len(ms)
+    assert "threshold_reached" in names
+    assert names.index("sampling_stopped") < names.index("survey_complete")
+
+
+def test_fly_sitl_stub_samples_continuously(tmp_path: Path) -> None:
+    mission_path = tmp_path / "mission.yaml"
+    mission_path.write_text(yaml.safe_dump(sampling_mission().model_dump(mode="json")))
+    log_path = tmp_path / "flight.jsonl"
+    assert main(["fly", str(mission_path), "--sitl-stub", "--speedup", f"{SPEEDUP:g}",
+                 "--log", str(log_path)]) == 0
+    log = read_field_log(log_path)
+    check_sampled_log(log, log_path)
+    assert all(r.kept for r in log.readings if r.position_age_s <= 0.1 / SPEEDUP)
+    # companion analyze replays the bins like waypoint measurements
+    result = analyze_logs([log_path], tmp_path / "analyze")
+    assert not result.problems
+    primary = next(e for e in reversed(log.estimates) if e.primary)
+    row = next(r for r in result.rows if r.primary)
+    assert row.final_error_m == pytest.approx(primary.true_error_m, abs=1e-6)
+    assert row.final_error_m < 5.0
+
+
+class GradedRadio:
+    """The simulated radio behind a driver that grades its detections 0, 1, 2, 3, 0, ..."""
+
+    knows_truth = True
+
+    def __init__(self, mission: Mission) -> None:
+        self._inner = radio_for(mission)
+        self.reads = 0
+
+    async def read(self, position_enu_m, samples, dwell_s):  # type: ignore[no-untyped-def]
+        reading = await self._inner.read(position_enu_m, samples, dwell_s)
+        self.reads += 1
+        return RadioReading(rssi_dbm=reading.rssi_dbm, samples=samples,
+                            quality=float(self.reads % 4))
+
+    async def close(self) -> None:
+        await self._inner.close()
+
+
+async def test_readings_below_the_quality_gate_are_logged_and_not_used(tmp_path: Path) -> None:
+    mission = sampling_mission(**{"radio.min_quality": 1.0})
+    log_path = tmp_path / "flight.jsonl"
+    summary = await fly_stub(mission, log_path, radio=GradedRadio(mission),
+                             stub={"speedup": SPEEDUP}, time_scale=SPEEDUP)
+    log = read_field_log(log_path)
+    check_sampled_log(log, log_path)
+    fresh = [r for r in log.readings if r.position_age_s <= MAX_POSITION_AGE_S / SPEEDUP]
+    assert [r.kept for r in fresh] == [r.quality is not None and r.quality >= 1.0
+                                       for r in fresh]
+    dropped = sum(not r.kept for r in fresh)
+    assert dropped == pytest.approx(len(fresh) / 4, abs=len(fresh) * 0.05)
+    assert summary.readings == len(log.readings)
+    assert summary.measurements == len(log.measurements)
