@@ -164,7 +164,7 @@ class Localization(_Section):
     """The target lies inside the survey area (used by WLLS, ML, ML-PL0 and HYBRID only)."""
     bin_m: Positive = 10.0
     """With continuous sampling: readings are averaged (in dB) over each ``bin_m`` metres of
-    travel into one anchor (docs/localization.md, "Continuous sampling")."""
+    travel into one anchor (docs/sampling.md)."""
 
     @model_validator(mode="after")
     def _known_strategy(self) -> Localization:

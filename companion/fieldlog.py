@@ -5,7 +5,8 @@ Schema (version 1; docs/fieldlog.md describes every field). Each line is a JSON 
 
 - ``header`` (first line): ``schema_version``, ``tool_version``, ``started_utc``, ``mission``
   (the validated mission file as a mapping), ``origin`` (lat_deg, lon_deg, alt_m).
-- ``measurement``: one RSSI reading paired with the vehicle position of that moment.
+- ``measurement``: one anchor: an RSSI reading at a waypoint paired with the vehicle position
+  of that moment, or with continuous sampling one bin of readings (their means).
 - ``reading``: with continuous sampling (``radio.sample_rate_hz`` > 0), every radio reading
   along the path with the position interpolated at its timestamp (a reader that predates it
   skips these lines and reads the rest).

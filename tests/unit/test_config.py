@@ -28,6 +28,8 @@ def test_paper_mission_loads() -> None:
         ({"origin": ORIGIN, "radio": {"shadowng_sigma_db": 1}},
          "radio.shadowng_sigma_db: unknown key"),
         ({"origin": ORIGIN, "survey": {"width_m": 0}}, "survey.width_m: must be > 0"),
+        ({"origin": ORIGIN, "radio": {"sample_rate_hz": 30, "dwell_s": 0.05}},
+         "radio.dwell_s: 0.05 s does not fit a reading every 0.0333333 s"),
         ({"origin": ORIGIN, "flight": {"altitude_m": "high"}},
          "flight.altitude_m: must be a number"),
         ({"origin": ORIGIN, "localization": {"strategy": "CUMM"}},
