@@ -144,3 +144,25 @@ async def test_readings_below_the_quality_gate_are_logged_and_not_used(tmp_path:
     assert dropped == pytest.approx(len(fresh) / 4, abs=len(fresh) * 0.05)
     assert summary.readings == len(log.readings)
     assert summary.measurements == len(log.measurements)
+
+
+async def test_bins_drive_the_active_search(tmp_path: Path) -> None:
+    # the paper's survey: a bin's estimate re-plans to the pattern, which ends the flight
+    mission = paper_mission(**{"radio.sample_rate_hz": RATE_HZ, "search.mode": "active",
+                               "localization.bin_m": BIN_M})
+    log_path = tmp_path / "flight.jsonl"
+    await fly_stub(mission, log_path, stub={"speedup": 20}, time_scale=20.0)
+    log = read_field_log(log_path)
+    assert log.damaged_lines == 0
+    names = [e.name for e in log.events]
+    (replanned,) = [e for e in log.events if e.name == "search_replanned"]
+    trigger = replanned.detail["measurement_index"]
+    assert trigger < len(log.measurements) - 1
+    towards = [m.waypoint_index for m in log.measurements]
+    assert max(towards[: trigger + 1]) < 121  # on the lawnmower until the trigger
+    assert min(towards[trigger + 2:]) >= 121  # then bins towards the pattern's waypoints
+    assert names.count("uploaded") == 2
+    assert names[-2:] == ["survey_complete", "return_to_launch"]
+    assert log.events[-2].detail["search"] == "pattern"
+    final = next(e for e in reversed(log.estimates) if e.primary)
+    assert final.true_error_m < mission.localization.threshold_m

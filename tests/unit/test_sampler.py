@@ -134,10 +134,12 @@ class QualityRadio:
 
     knows_truth = True
 
-    def __init__(self, time: FakeTime, slow: int = 0) -> None:
+    def __init__(self, time: FakeTime, slow: int = 0,
+                 failing: range = range(0)) -> None:
         self._inner = SimulatedRadio(RadioContext(channel=CHANNEL, target_enu_m=TARGET, seed=1))
         self._time = time
         self._slow = slow
+        self._failing = failing
         self.reads = 0
 
     async def read(self, position_enu_m: tuple[float, float, float], samples: int,
@@ -145,6 +147,8 @@ class QualityRadio:
         self.reads += 1
         if self._slow and self.reads % self._slow == 0:
             await self._time.sleep(0.1)
+        if self.reads in self._failing:
+            raise OSError("USB transfer failed")
         r = await self._inner.read(position_enu_m, samples, dwell_s)
         return RadioReading(rssi_dbm=r.rssi_dbm, samples=r.samples,
                             quality=float((self.reads - 1) % 3))
@@ -161,7 +165,8 @@ def settings(**overrides: float | None) -> SamplingSettings:
 
 
 async def sample(tmp_path: Path, duration_s: float, slow: int = 0,
-                 lost: tuple[float, float] | None = None,
+                 lost: tuple[float, float] | None = None, failing: range = range(0),
+                 events: list[tuple[str, dict]] | None = None,
                  **overrides: float | None) -> tuple[list[SampledBin], Path, Sampler]:
     """Fly the straight line for ``duration_s`` of fake time while the reader samples."""
     buffer = PositionBuffer(capacity=64, max_extrapolation_s=0.5)
@@ -170,10 +175,11 @@ async def sample(tmp_path: Path, duration_s: float, slow: int = 0,
         fake.link_lost_between = lost
     await fake.sleep(0.2)  # three reports before the reader starts
     bins: list[SampledBin] = []
-    events: list[tuple[str, dict]] = []
+    events = [] if events is None else events
     path = tmp_path / "flight.jsonl"
     with FieldLogWriter(path, {"tool_version": "test"}) as writer:
-        sampler = Sampler(radio=QualityRadio(fake, slow), settings=settings(**overrides),
+        sampler = Sampler(radio=QualityRadio(fake, slow, failing),
+                          settings=settings(**overrides),
                           buffer=buffer, channel=CHANNEL, truth_enu_m=np.asarray(TARGET),
                           write=writer.write, emit=bins.append,
                           event=lambda name, **d: events.append((name, d)),
@@ -263,3 +269,14 @@ def test_the_rate_follows_the_time_scale_up_to_its_cap() -> None:
     assert stub.rate_hz == 150.0
     assert stub.max_position_age_s == pytest.approx(0.2)
     assert SamplingSettings.for_flight(radio, 10.0, 20.0).rate_hz == MAX_WALL_RATE_HZ
+
+
+async def test_a_run_of_failed_reads_is_one_event_and_its_recovery_another(
+        tmp_path: Path) -> None:
+    events: list[tuple[str, dict]] = []
+    _, path, sampler = await sample(tmp_path, 2.0, failing=range(20, 30), events=events)
+    radio = [(name, detail) for name, detail in events if name.startswith("radio")]
+    assert radio == [("radio_error", {"error": "OSError: USB transfer failed"}),
+                     ("radio_recovered", {"failed_reads": 10})]
+    assert len(read_field_log(path).readings) == sampler.readings == sampler.kept
+    assert abs(sampler.readings + 10 - 1.8 * 30.0) <= 2
