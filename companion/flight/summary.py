@@ -10,7 +10,9 @@ from companion.flight.runner import FlightSummary
 def format_flight_summary(summary: FlightSummary) -> str:
     """Final estimate of every strategy x reference, primary first, and the threshold event."""
     lines = [f"field log: {summary.log_path}",
-             f"measurements: {summary.measurements} of {summary.waypoints} waypoints",
+             (f"measurements: {summary.measurements} of {summary.waypoints} waypoints"
+              if not summary.readings else f"measurements: {summary.measurements} bins of "
+              f"{summary.readings} readings over {summary.waypoints} waypoints"),
              ("threshold reached at measurement "
               f"{summary.threshold_measurement + 1}" if summary.threshold_measurement is not None
               else "threshold not reached"),

@@ -93,7 +93,8 @@ def check_sampled_log(log: FieldLog, path: Path) -> None:
     assert names.index("sampling_stopped") < names.index("survey_complete")
 
 
-def test_fly_sitl_stub_samples_continuously(tmp_path: Path) -> None:
+def test_fly_sitl_stub_samples_continuously(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
     mission_path = tmp_path / "mission.yaml"
     mission_path.write_text(yaml.safe_dump(sampling_mission().model_dump(mode="json")))
     log_path = tmp_path / "flight.jsonl"
@@ -102,6 +103,10 @@ def test_fly_sitl_stub_samples_continuously(tmp_path: Path) -> None:
     log = read_field_log(log_path)
     check_sampled_log(log, log_path)
     assert all(r.kept for r in log.readings if r.position_age_s <= 0.1 / SPEEDUP)
+    out = capsys.readouterr().out.splitlines()
+    assert sum(line.startswith("wp ") for line in out) == len(log.measurements)
+    assert (f"measurements: {len(log.measurements)} bins of {len(log.readings)} readings over "
+            "12 waypoints") in out
     # companion analyze replays the bins like waypoint measurements
     result = analyze_logs([log_path], tmp_path / "analyze")
     assert not result.problems
@@ -147,7 +152,9 @@ async def test_readings_below_the_quality_gate_are_logged_and_not_used(tmp_path:
 
 
 async def test_bins_drive_the_active_search(tmp_path: Path) -> None:
-    # the paper's survey: a bin's estimate re-plans to the pattern, which ends the flight
+    # the paper's survey: a bin's estimate re-plans to the pattern. The simulated radio's k-th
+    # reading has the k-th shadowing draw and the count of readings depends on the machine's
+    # load, so a flight may also fall back to the lawnmower: either is checked.
     mission = paper_mission(**{"radio.sample_rate_hz": RATE_HZ, "search.mode": "active",
                                "localization.bin_m": BIN_M})
     log_path = tmp_path / "flight.jsonl"
@@ -158,11 +165,20 @@ async def test_bins_drive_the_active_search(tmp_path: Path) -> None:
     (replanned,) = [e for e in log.events if e.name == "search_replanned"]
     trigger = replanned.detail["measurement_index"]
     assert trigger < len(log.measurements) - 1
+    fallback = [e.detail for e in log.events if e.name == "search_fallback"]
+    last = fallback[0]["measurement_index"] if fallback else len(log.measurements) - 1
+    assert last > trigger
     towards = [m.waypoint_index for m in log.measurements]
     assert max(towards[: trigger + 1]) < 121  # on the lawnmower until the trigger
-    assert min(towards[trigger + 2:]) >= 121  # then bins towards the pattern's waypoints
-    assert names.count("uploaded") == 2
+    assert min(towards[trigger + 1: last + 1]) >= 121  # towards the pattern's waypoints
+    if fallback:  # then towards the rest of the lawnmower
+        rest = towards[last + 1:]
+        assert rest
+        assert min(rest) >= fallback[0]["resume_waypoint_index"] > replanned.detail[
+            "waypoint_index"]
+        assert max(rest) < 121
+    assert names.count("uploaded") == 3 if fallback else 2
     assert names[-2:] == ["survey_complete", "return_to_launch"]
-    assert log.events[-2].detail["search"] == "pattern"
+    assert log.events[-2].detail["search"] == ("fallback" if fallback else "pattern")
     final = next(e for e in reversed(log.estimates) if e.primary)
     assert final.true_error_m < mission.localization.threshold_m
