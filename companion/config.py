@@ -189,13 +189,15 @@ class Localization(_Section):
             raise ValueError(f"strategy: unknown {self.strategy!r}; one of {', '.join(STRATEGIES)}")
         return self
 
-    def solver(self, survey: Survey) -> SolverOptions:
+    def solver(self, survey: Survey, decorrelation_m: float = 0.0) -> SolverOptions:
         """The solver options these settings describe, with ``survey``'s rectangle as the area
-        constraint when ``area_constraint`` is on."""
+        constraint when ``area_constraint`` is on; ``decorrelation_m`` is the mission's
+        ``radio.shadowing_decorrelation_m`` (0: ML-CH estimates it from its residuals)."""
         area = AreaBox.from_corners(area_corners_enu_m(survey.area()))
         return SolverOptions(min_anchor_spread_m=self.min_anchor_spread_m,
                              degenerate=self.degenerate,
-                             area=area if self.area_constraint else None)
+                             area=area if self.area_constraint else None,
+                             decorrelation_m=decorrelation_m or None)
 
 
 class Simulation(_Section):
@@ -237,6 +239,11 @@ class Mission(_Section):
     localization: Localization = Localization()
     simulation: Simulation = Simulation()
     search: Search = Search()
+
+    def solver(self) -> SolverOptions:
+        """The solver options of the whole mission: ``localization`` over ``survey``, with the
+        radio's shadowing decorrelation distance for ML-CH's covariance."""
+        return self.localization.solver(self.survey, self.radio.shadowing_decorrelation_m)
 
 
 def parse_mission(data: Any, source: str = "mission") -> Mission:

@@ -225,7 +225,7 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                             else "DRL")
     primary = (str(primary_cfg.get("strategy", loc.strategy)), reference)
     localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES, primary,
-                              loc.solver(mission.survey), loc.target_up_m, channel.exponent,
+                              mission.solver(), loc.target_up_m, channel.exponent,
                               channel.shadowing_sigma_db)
     positions, ranges = anchors.positions_enu_m, anchors.range_m
     truth = log_truth(field_log, mission)

@@ -31,9 +31,11 @@ FloatArray = npt.NDArray[np.float64]
 @dataclass(frozen=True)
 class LiveEstimate:
     """One strategy x reference after the newest anchor; ``step`` is the tracker's result,
-    ``predicted_error_m`` the CRLB of the anchors its fix used, at the estimate (metres), and
-    ``covariance_m2`` the (east, north) CRLB covariance (2, 2) of the same (m^2; zeros without
-    shadowing, NaN where singular). Both are of the last fix while a fix is held. ``misfit``
+    ``predicted_error_m`` the RMS error predicted for its fix (metres) and ``covariance_m2``
+    the (east, north) covariance (2, 2, m^2) behind it: the estimator's own where it computes
+    one that covers its real error (ML-CH's sandwich covariance), else the CRLB of the anchors
+    its fix used, at the estimate (zeros without shadowing, NaN where singular). Both are of
+    the last fix while a fix is held. ``misfit``
     is the mean squared dB residual (in sigma^2) of every reading so far at the primary's
     reported estimate (``localization.ml.misfit``, the active search's trigger reads it; None
     for the others and before the first estimate), over ``readings`` readings."""
@@ -48,6 +50,12 @@ class LiveEstimate:
     readings: int = 0
     anchor_spread_m: float = 0.0
     """Spread of every anchor so far about their best-fit line (metres; 0 on one line)."""
+    predicted_by: str = "crlb"
+    """Where ``predicted_error_m`` comes from: ``crlb`` (a floor) or ``fit`` (the estimator's
+    own covariance)."""
+    outside: str | None = None
+    """The compass point from the survey's centre where the estimator found the emitter
+    outside the survey area (ML-CH), else None."""
 
     @property
     def no_fix_reason(self) -> str | None:
@@ -64,6 +72,7 @@ class LiveLocalizer:
         self.primary = primary
         self._exponent, self._sigma_db = exponent, sigma_db
         self._predicted: dict[tuple[str, Reference], float | None] = {}
+        self._predicted_by: dict[tuple[str, Reference], str] = {}
         self._covariance: dict[tuple[str, Reference], FloatArray] = {}
         # a strategy whose estimate does not depend on the reference runs once for both
         self._trackers: dict[tuple[str, Reference], Tracker] = {}
@@ -99,18 +108,25 @@ class LiveLocalizer:
                                 self._exponent, self._sigma_db))
                    if key == self.primary and np.isfinite(step.estimate_enu_m).all() else None)
             if bool(step.fix.ok):
-                self._predicted[key], self._covariance[key] = self._bound(history, step)
+                (self._predicted[key], self._covariance[key],
+                 self._predicted_by[key]) = self._bound(history, step, tracker)
             out.append(LiveEstimate(key[0], key[1], key == self.primary, step,
                                     self._predicted.get(key), self._covariance.get(key), fit,
-                                    self.n, spread))
+                                    self.n, spread, self._predicted_by.get(key, "crlb"),
+                                    tracker.strategy.outside_direction()))
         return sorted(out, key=lambda e: not e.primary)
 
-    def _bound(self, history: History, step: TrackerStep) -> tuple[float | None, FloatArray]:
-        """CRLB (metres) and its covariance (m^2) of the anchors of a fresh fix, at the fix."""
+    def _bound(self, history: History, step: TrackerStep,
+               tracker: Tracker) -> tuple[float | None, FloatArray, str]:
+        """The predicted error (metres) and its covariance (m^2) of a fresh fix: the
+        estimator's own where it has one (ML-CH), else the CRLB of its anchors at the fix."""
+        own = tracker.strategy.own_covariance_m2()
+        if own is not None:
+            return float(np.sqrt(np.abs(np.trace(own)))), own, "fit"
         indices = None if step.selection is None else step.selection.indices
         anchors = history.positions_enu_m if indices is None else history.positions_enu_m[
             np.asarray(indices).reshape(-1)]
         covariance = horizontal_covariance_m2(anchors, step.fix.position_enu_m, self._exponent,
                                               self._sigma_db)
         bound = float(np.sqrt(np.abs(np.trace(covariance))))
-        return (bound if np.isfinite(bound) else None), covariance
+        return (bound if np.isfinite(bound) else None), covariance, "crlb"

@@ -149,7 +149,7 @@ class _Flight:
         channel = mission.radio.channel()
         self.localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES,
                                        (options.strategy, options.reference),
-                                       loc.solver(mission.survey), loc.target_up_m,
+                                       mission.solver(), loc.target_up_m,
                                        channel.exponent,
                                        channel.shadowing_sigma_db)
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
@@ -327,7 +327,7 @@ class _Flight:
         has = bool(np.isfinite(position).all())
         true_error = (float(np.linalg.norm(position - self.truth))
                       if self.truth is not None and has else None)
-        # the truth where the radio knows it; the predicted error (CRLB) otherwise, so labelled
+        # the truth where the radio knows it; the predicted error otherwise, so labelled
         error, source = ((true_error, "truth") if self.truth is not None
                          else (primary.predicted_error_m if has else None, "predicted"))
         threshold = self.mission.localization.threshold_m
@@ -340,10 +340,12 @@ class _Flight:
         est = f"({position[0]:7.1f}, {position[1]:7.1f})" if has else "no fix yet"
         err = "" if true_error is None else f" err {true_error:6.1f} m"
         bound = ("" if primary.predicted_error_m is None
-                 else f" crlb {primary.predicted_error_m:5.1f} m")
+                 else f" {primary.predicted_by} {primary.predicted_error_m:5.1f} m")
+        outside = ("" if primary.outside is None
+                   else f" outside the survey, towards {primary.outside}")
         self.console(f"wp {index + 1:4d}/{self.plan.planned_waypoints} {distance_m:7.0f} m  "
                      f"RSSI {rssi_dbm:6.1f} dBm  {primary.strategy}/{primary.reference} "
-                     f"{est}{err}{bound}")
+                     f"{est}{err}{bound}{outside}")
 
     async def run(self) -> None:
         """The TaskGroup: position reader, the arrival source of the control mode, consumer.

@@ -132,8 +132,6 @@ class MaximumLikelihoodChannel(_EveryAnchor):
     (O(anchors^2) pairs, compiled). No fix while the anchors lie on one line."""
 
     name = "ML-CH"
-    decorrelation_m: ClassVar[float | None] = None
-    """Gudmundson's dc of the shadowing (metres) for the covariance; None: from the residuals."""
 
     def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
               target_up_m: FloatArray) -> None:
@@ -153,7 +151,7 @@ class MaximumLikelihoodChannel(_EveryAnchor):
         fit = self.problem.solve((self._previous, start.position_enu_m),
                                  area=self._options.area, scale_starts_ln=self._scale,
                                  covariance=not self._batch_shape,
-                                 decorrelation_m=self.decorrelation_m)
+                                 decorrelation_m=self._options.decorrelation_m)
         no_fix = np.where(start.spread_m < self._options.min_anchor_spread_m, NoFix.COLLINEAR,
                           fit.no_fix)
         ok = no_fix == NoFix.FIX
@@ -162,6 +160,18 @@ class MaximumLikelihoodChannel(_EveryAnchor):
         self._scale = np.where(ok, fit.scale_ln, self._scale)
         self.fit = fit
         return Selection(None, BatchFix(position, no_fix.astype(np.int64), start.spread_m))
+
+    def own_covariance_m2(self) -> FloatArray | None:
+        """The newest fit's sandwich covariance (live only; NaN in a batch, so None)."""
+        if self.fit is None or not np.isfinite(self.fit.covariance_m2).all():
+            return None
+        return np.asarray(self.fit.covariance_m2)
+
+    def outside_direction(self) -> str | None:
+        """The newest fit's compass point from the survey's centre when it lies outside."""
+        if self.fit is None or self.fit.outside.ndim or not bool(self.fit.outside):
+            return None
+        return str(self.fit.direction())
 
 
 @register

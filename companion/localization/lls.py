@@ -74,11 +74,14 @@ class SolverOptions:
     ``area``: the survey rectangle the target is known to lie in, or None. The LLS strategies
     ignore it; the estimators of :mod:`companion.localization.estimators` clip to it and use it
     to pick the side of a straight row of anchors.
+    ``decorrelation_m``: Gudmundson's decorrelation distance of the shadowing that ML-CH's
+    covariance assumes (metres); None estimates it from the fit's residuals.
     """
 
     min_anchor_spread_m: float = 2.0
     degenerate: Degenerate = "no_fix"
     area: AreaBox | None = None
+    decorrelation_m: float | None = None
 
 
 @dataclass(frozen=True)

@@ -97,6 +97,18 @@ class Strategy(ABC):
     def select(self, history: History, solve: SetSolver) -> Selection | None:
         """The set for the newest estimate, or None while there are too few anchors."""
 
+    def own_covariance_m2(self) -> FloatArray | None:
+        """The (east, north) covariance (m^2, (..., 2, 2)) this estimator predicts for its
+        newest fix, where it computes one that covers its real error (ML-CH's sandwich), else
+        None: the live loop then uses the CRLB of the fix's anchors."""
+        return None
+
+    def outside_direction(self) -> str | None:
+        """The compass point (N, NE, ...) from the survey's centre where the newest fix lies
+        outside the survey area, for an estimator that tests it (ML-CH; live only), else
+        None."""
+        return None
+
 
 STRATEGIES: dict[str, type[Strategy]] = {}
 

@@ -79,7 +79,7 @@ def experiments(mission: Mission, strategies: tuple[str, ...],
             trials=sim.trials,
             strategies=strategies,
             references=references,
-            solver=mission.localization.solver(mission.survey),
+            solver=mission.solver(),
             seed=sim.seed,
             stream=STREAMS[label],
         )
