@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
+from scipy.special import gammaincinv
 
 from companion.errors import ConfigError
 from companion.radio.driver import RadioReading
@@ -95,6 +96,35 @@ def clipped_fraction(iq: npt.ArrayLike, full_scale: float = 1.0) -> float:
     return float(np.mean((np.abs(x.real) >= limit) | (np.abs(x.imag) >= limit)))
 
 
+def bin_powers(iq: npt.ArrayLike, *, sample_rate_hz: float, fft_size: int = 1024,
+               dc_bins: int = 1) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The averaged spectrum: each bin's frequency (Hz from baseband centre, FFT order) and its
+    power |X_k|^2 / (N S2) (full-scale units) averaged over every complete block of
+    ``fft_size``, the bins within ``dc_bins`` of 0 Hz replaced by their neighbours' mean."""
+    x = np.asarray(iq, dtype=np.complex128)
+    blocks = x.size // fft_size
+    if blocks == 0:
+        raise ValueError(f"need at least fft_size={fft_size} samples, got {x.size}")
+    window = np.hanning(fft_size)
+    spectra = np.fft.fft(x[: blocks * fft_size].reshape(blocks, fft_size) * window, axis=1)
+    bin_power = np.mean(np.abs(spectra) ** 2, axis=0) / (fft_size * np.sum(window**2))
+    if dc_bins > 0:  # the LO leak: bins -dc_bins..dc_bins take the mean of the next bin out
+        bin_power[_dc(fft_size, dc_bins)] = bin_power[[dc_bins + 1, -dc_bins - 1]].mean()
+    return np.fft.fftfreq(fft_size, d=1.0 / sample_rate_hz).astype(np.float64), bin_power
+
+
+def _dc(fft_size: int, dc_bins: int) -> npt.NDArray[np.intp]:
+    """The indices of the bins within ``dc_bins`` of 0 Hz (FFT order)."""
+    return np.r_[0 : dc_bins + 1, fft_size - dc_bins : fft_size]
+
+
+def _in_band(freqs_hz: npt.NDArray[np.float64], sample_rate_hz: float, bandwidth_hz: float,
+             offset_hz: float) -> npt.NDArray[np.bool_]:
+    if not (bandwidth_hz > 0 and abs(offset_hz) + bandwidth_hz / 2 <= sample_rate_hz / 2):
+        raise ValueError("the band must lie inside +-sample_rate_hz / 2")
+    return np.abs(freqs_hz - offset_hz) <= bandwidth_hz / 2
+
+
 def band_power_dbfs(iq: npt.ArrayLike, *, sample_rate_hz: float, bandwidth_hz: float,
                     offset_hz: float = 0.0, fft_size: int = 1024, dc_bins: int = 1) -> float:
     """Mean power (dBFS) in ``bandwidth_hz`` around ``offset_hz`` from baseband centre.
@@ -108,22 +138,47 @@ def band_power_dbfs(iq: npt.ArrayLike, *, sample_rate_hz: float, bandwidth_hz: f
 
     Returns -inf for a band with no power.
     """
-    x = np.asarray(iq, dtype=np.complex128)
-    blocks = x.size // fft_size
-    if blocks == 0:
-        raise ValueError(f"need at least fft_size={fft_size} samples, got {x.size}")
-    if not (bandwidth_hz > 0 and abs(offset_hz) + bandwidth_hz / 2 <= sample_rate_hz / 2):
-        raise ValueError("the band must lie inside +-sample_rate_hz / 2")
-    window = np.hanning(fft_size)
-    spectra = np.fft.fft(x[: blocks * fft_size].reshape(blocks, fft_size) * window, axis=1)
-    bin_power = np.mean(np.abs(spectra) ** 2, axis=0) / (fft_size * np.sum(window**2))
-    freqs_hz = np.fft.fftfreq(fft_size, d=1.0 / sample_rate_hz)
-    if dc_bins > 0:  # the LO leak: bins -dc_bins..dc_bins take the mean of the next bin out
-        neighbours = bin_power[[dc_bins + 1, -dc_bins - 1]].mean()
-        bin_power[np.r_[0 : dc_bins + 1, fft_size - dc_bins : fft_size]] = neighbours
-    in_band = np.abs(freqs_hz - offset_hz) <= bandwidth_hz / 2
-    power = float(np.sum(bin_power[in_band]))
+    freqs_hz, bin_power = bin_powers(iq, sample_rate_hz=sample_rate_hz, fft_size=fft_size,
+                                     dc_bins=dc_bins)
+    power = float(np.sum(bin_power[_in_band(freqs_hz, sample_rate_hz, bandwidth_hz,
+                                            offset_hz)]))
     return 10.0 * math.log10(power) if power > 0 else -math.inf
+
+
+MIN_NOISE_BINS = 16
+"""Out-of-band bins needed for a noise estimate (fewer: no band-to-noise ratio)."""
+
+
+def band_to_noise_db(iq: npt.ArrayLike, *, sample_rate_hz: float, bandwidth_hz: float,
+                     offset_hz: float = 0.0, fft_size: int = 1024,
+                     dc_bins: int = 1) -> float | None:
+    """In-band power over the noise expected in the band, dB: (S + N) / N, 0 dB for noise
+    alone. The noise is estimated out of band, so the band must leave room beside it.
+
+    The noise power per bin is the median of the out-of-band bins (the DC bins, copies of
+    their neighbours, left out), which an emitter or a leaking tone out of band barely moves.
+    A bin of white noise averaged over K blocks is Gamma(K)-distributed, whose median is
+    ``gammaincinv(K, 0.5) / K`` of its mean; dividing by that makes the estimate unbiased. The
+    noise in the band is then that mean times the number of in-band bins.
+
+    Returns None when fewer than ``MIN_NOISE_BINS`` bins lie out of band, or when they hold no
+    power (a noiseless signal).
+    """
+    x = np.asarray(iq)
+    freqs_hz, bin_power = bin_powers(x, sample_rate_hz=sample_rate_hz, fft_size=fft_size,
+                                     dc_bins=dc_bins)
+    in_band = _in_band(freqs_hz, sample_rate_hz, bandwidth_hz, offset_hz)
+    noise_bins = ~in_band
+    if dc_bins > 0:
+        noise_bins[_dc(fft_size, dc_bins)] = False
+    if np.count_nonzero(noise_bins) < MIN_NOISE_BINS:
+        return None
+    blocks = x.size // fft_size
+    noise_per_bin = float(np.median(bin_power[noise_bins])) / (gammaincinv(blocks, 0.5) / blocks)
+    if noise_per_bin <= 0:
+        return None
+    return 10.0 * math.log10(float(np.sum(bin_power[in_band])) /
+                             (noise_per_bin * np.count_nonzero(in_band)))
 
 
 @dataclass(frozen=True, kw_only=True)
