@@ -73,11 +73,13 @@ async def measure(driver: str, options: dict[str, Any], mission_path: str | None
             capture = await radio.capture(position, samples, dwell_s)
             result = {"driver": driver, **capture.power.as_dict(),
                       "center_hz": capture.center_hz, "sample_rate_hz": capture.sample_rate_hz,
-                      "gain_db": capture.gain_db, "samples": samples}
+                      "gain_db": capture.gain_db, "samples": samples,
+                      "quality": capture.reading.quality}
         else:
             reading = await radio.read(position, samples, dwell_s)
             result = {"driver": driver, "power_dbfs": None, "rssi_dbm": reading.rssi_dbm,
-                      "samples": reading.samples, "clipped": reading.saturated}
+                      "samples": reading.samples, "clipped": reading.saturated,
+                      "quality": reading.quality}
     finally:
         await radio.close()
     return {k: _finite(v) if isinstance(v, float) else v for k, v in result.items()}

@@ -5,6 +5,7 @@ first with a key), and once Debian's GNU Radio itself (tests/gr_zmq_flowgraph.py
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import socket
 import struct
@@ -20,6 +21,7 @@ import pytest
 import zmq
 
 from companion.channel import PathLossModel
+from companion.cli import main
 from companion.errors import ConfigError, ReceiverError
 from companion.radio import zmq_sub
 from companion.radio.driver import RadioContext
@@ -431,6 +433,16 @@ def test_bad_options_are_one_line_config_errors(options: dict[str, object],
     with pytest.raises(ConfigError, match=f"^{message}") as error:
         from_options(options, CONTEXT)
     assert "\n" not in str(error.value)
+
+
+def test_radio_measure_prints_the_power_and_the_quality(
+        publish: Callable[..., Publisher], capsys: pytest.CaptureFixture[str]) -> None:
+    publisher = publish(tone_and_noise(), items_per_s=FS_HZ)
+    options = iq_options(publisher.address)
+    assert main(["radio", "measure", "zmq", *(f"-o{k}={v}" for k, v in options.items())]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["power_dbfs"] == pytest.approx(EXPECTED_DBFS, abs=0.2)
+    assert result["quality"] == pytest.approx(EXPECTED_QUALITY_DB, abs=1.0)
 
 
 def test_status_names_pyzmq() -> None:
