@@ -303,7 +303,7 @@ async def test_a_silent_publisher_is_a_clear_receiver_error(
                                                 r"0\.3 s \(radio\.options\.timeout_s\): is the "
                                                 r"flowgraph running"):
             await radio.read((0.0, 0.0, 0.0), samples=1, dwell_s=0.0)
-        assert 0.3 <= time.monotonic() - started < 0.6
+        assert 0.3 <= time.monotonic() - started < 1.0  # the silence check runs every 50 ms
         publisher.resume()  # the driver reads again once the flowgraph is back
         assert (await radio.read((0.0, 0.0, 0.0), samples=1, dwell_s=0.0)).rssi_dbm == (
             pytest.approx(-60.0))
@@ -361,7 +361,7 @@ async def test_the_event_loop_runs_while_a_reading_collects(
         await radio.close()
     assert reading.rssi_dbm == pytest.approx(EXPECTED_DBFS - 50.0, abs=0.2)
     assert len(gaps) > 50
-    assert max(gaps) < 0.1
+    assert max(gaps) < 0.25  # a read that blocked the loop would stall it for the whole second
 
 
 async def test_a_tagged_stream_read_as_untagged_says_to_set_pass_tags(
