@@ -260,27 +260,29 @@ async def test_float32_dwell_takes_every_item_arriving_during_it(
     radio = from_options({"address": publisher.address, "format": "float32", "scale": "db"},
                          CONTEXT)
     try:
+        called_s = time.monotonic()
         reading = await radio.read((0.0, 0.0, 0.0), samples=1, dwell_s=0.5)
     finally:
         await radio.close()
     assert reading.rssi_dbm == pytest.approx(-70.0, abs=1e-4)
     assert radio.span_mono_s is not None
     first_s, last_s = radio.span_mono_s
-    assert last_s - first_s >= 0.45
+    assert called_s <= first_s < called_s + 0.2  # messages come every 50 ms
+    assert last_s >= called_s + 0.5
     assert 80 <= reading.samples <= 130  # 0.5 s at 200 items/s
 
 
 async def test_a_reading_is_over_what_arrives_after_the_call_not_a_backlog(
         publish: Callable[..., Publisher]) -> None:
-    # 20000 messages at -90 dB as fast as they go, while nobody reads (zmq would queue 1000 of
-    # them for a subscriber that does not drain its socket), then -40 dB at a steady pace
-    publisher = publish(constant([-90.0]), items_per_s=None, chunk=10, pause_after=200_000)
+    # 2000 messages at -90 dB as fast as they go while nobody reads (zmq would hold 1000 of them
+    # for a subscriber that does not drain its socket), then -40 dB at a steady pace
+    publisher = publish(constant([-90.0]), items_per_s=None, chunk=1000, pause_after=2_000_000)
     radio = from_options({"address": publisher.address, "format": "float32", "scale": "db"},
                          CONTEXT)
     try:
         assert await asyncio.to_thread(publisher.paused.wait, 60)
-        publisher.items, publisher.items_per_s = constant([-40.0]), 500.0
-        await asyncio.sleep(0.2)
+        publisher.items, publisher.items_per_s = constant([-40.0]), 50_000.0
+        await asyncio.sleep(0.5)  # the receiver thread has dropped the backlog by now
         publisher.resume()
         reading = await radio.read((0.0, 0.0, 0.0), samples=5, dwell_s=0.0)
     finally:
