@@ -113,7 +113,8 @@ def _pmt_end(data: memoryview, pos: int) -> int:
             pos = _pmt_end(data, pos)
         return pos
     if kind == PMT_UNIFORM:
-        subtype, count, pad = data[pos], _U32.unpack_from(data, pos + 1)[0], data[pos + 5]
+        subtype = data[pos] & 0x7F  # the high bit is an endianness flag, never set
+        count, pad = _U32.unpack_from(data, pos + 1)[0], data[pos + 5]
         if subtype >= len(UNIFORM_ITEM_BYTES):
             raise WireError(f"unknown PMT uniform vector type {subtype}")
         return pos + 6 + pad + count * UNIFORM_ITEM_BYTES[subtype]
@@ -130,7 +131,7 @@ def skip_tag_header(data: memoryview) -> int:
                             "false)")
         pos = TAG_HEADER.size
         for _ in range(tags):
-            pos = TAG_OFFSET.size + pos
+            pos += TAG_OFFSET.size
             for _ in range(3):  # key, value, srcid
                 pos = _pmt_end(data, pos)
     except (struct.error, IndexError) as e:
