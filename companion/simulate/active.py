@@ -83,10 +83,19 @@ def check_strategy(strategy: str) -> None:
                           f"own path; set ML or ML-PL0, not {strategy}")
 
 
+def check_sampling(spec: SimulationSpec) -> None:
+    """The active-search simulation reads at waypoints only: refuse continuous sampling."""
+    if spec.sampling is not None:
+        raise ConfigError("search.mode", "the active-search simulation reads one value per "
+                          "waypoint and does not sample continuously yet; pass --search "
+                          "lawnmower, or --sample-rate 0 (radio.sample_rate_hz: 0)")
+
+
 def simulate_active(spec: SimulationSpec, setup: ActiveSetup, workers: int = 1,
                     on_chunk: Callable[[int, int], None] | None = None) -> ActiveResult:
-    """Run the active search on every target x trial of ``spec``."""
+    """Run the active search on every target x trial of ``spec`` (waypoint readings only)."""
     check_strategy(setup.strategy)
+    check_sampling(spec)
     n_targets = len(spec.targets_enu_m)
     fields = [np.zeros(n_targets) for _ in range(6)]
 
@@ -194,7 +203,8 @@ class _ActiveChunk:
         distance = _distance_m(wp, points, trigger, last, fell_back)
         final_sq = np.sum((estimate - truth[:, None, :]) ** 2, axis=-1)
         lawn_sq = np.sum((lawnmower_final - truth[:, None, :]) ** 2, axis=-1)
-        # under the assumed model, as monte_carlo.crlb_column_m
+        # under the assumed model (crlb_column_m's channel bound of a mismatched world is
+        # not computed over each trial's own anchors)
         bound = crlb_m(anchors, truth[:, None, :], channel.exponent, channel.shadowing_sigma_db,
                        weights=flown * ~np.isnan(all_ranges))
         return (_rms(final_sq), _rms(lawn_sq), _rms(np.where(np.isfinite(bound), bound**2,

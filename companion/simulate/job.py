@@ -15,7 +15,13 @@ from companion.localization import REFERENCES, Reference
 from companion.localization.area import AreaBox
 from companion.localization.strategies import PAPER_STRATEGIES
 from companion.mission import area_corners_enu_m, parallel_track_enu_m, target_grid_enu_m
-from companion.simulate.active import ActiveResult, ActiveSetup, check_strategy, simulate_active
+from companion.simulate.active import (
+    ActiveResult,
+    ActiveSetup,
+    check_sampling,
+    check_strategy,
+    simulate_active,
+)
 from companion.simulate.active_output import format_active_table, write_active_csv
 from companion.simulate.monte_carlo import (
     SimulationResult,
@@ -31,6 +37,7 @@ from companion.simulate.output import (
     write_figures,
     write_summary_csv,
 )
+from companion.simulate.sampling import READINGS_PER_BIN, PathSampling, sample_path
 
 DEFAULT_STRATEGIES: tuple[str, ...] = (*PAPER_STRATEGIES, "ML")
 """What ``companion simulate`` evaluates unless told otherwise (with the mission's own
@@ -59,11 +66,30 @@ def default_strategies(mission: Mission) -> tuple[str, ...]:
     return DEFAULT_STRATEGIES + (() if primary in DEFAULT_STRATEGIES else (primary,))
 
 
+def path_sampling(mission: Mission, waypoints_enu_m: np.ndarray,
+                  readings_per_bin: int | None = None) -> PathSampling | None:
+    """The continuous readings of ``radio.sample_rate_hz`` > 0 along the survey (None at 0: one
+    reading per waypoint). ``readings_per_bin`` K reads K evenly spaced readings per bin, 0
+    every reading; None: :data:`READINGS_PER_BIN` when the world's shadowing is correlated (a
+    field evaluation per reading), every reading when it is independent (a normal draw)."""
+    radio = mission.radio
+    if radio.sample_rate_hz <= 0:
+        return None
+    if readings_per_bin is None:
+        readings_per_bin = READINGS_PER_BIN if radio.shadowing_decorrelation_m > 0 else 0
+    return sample_path(waypoints_enu_m, speed_m_s=mission.flight.speed_m_s,
+                       rate_hz=radio.sample_rate_hz, bin_m=mission.localization.bin_m,
+                       readings_per_bin=readings_per_bin or None)
+
+
 def experiments(mission: Mission, strategies: tuple[str, ...],
-                references: tuple[Reference, ...] = REFERENCES) -> dict[str, SimulationSpec]:
-    """The experiments of ``mission.simulation.targets``: "fixed", "grid" or both."""
+                references: tuple[Reference, ...] = REFERENCES,
+                readings_per_bin: int | None = None) -> dict[str, SimulationSpec]:
+    """The experiments of ``mission.simulation.targets``: "fixed", "grid" or both; with
+    ``radio.sample_rate_hz`` > 0 read along the path (:func:`path_sampling`)."""
     area = mission.survey.area()
     waypoints = parallel_track_enu_m(area, mission.flight.altitude_m)
+    sampling = path_sampling(mission, waypoints, readings_per_bin)
     sim = mission.simulation
     targets = {
         "fixed": np.array([mission.radio.simulated_target_enu_m], dtype=float),
@@ -82,6 +108,7 @@ def experiments(mission: Mission, strategies: tuple[str, ...],
             solver=mission.solver(),
             seed=sim.seed,
             stream=STREAMS[label],
+            sampling=sampling,
         )
         for label in chosen
     }
@@ -96,12 +123,16 @@ def run_simulate_job(
     on_chunk: Callable[[int, int], None] | None = None,
     figures: bool = True,
     primary: str | None = None,
+    readings_per_bin: int | None = None,
 ) -> SimulateJobResult:
     """Run the mission's experiments and write every output into ``out_dir``; with
     ``search.mode: active`` also the active search, its primary estimator ``primary`` (default
-    ``localization.strategy``)."""
+    ``localization.strategy``); ``readings_per_bin`` as :func:`path_sampling`."""
+    specs = experiments(mission, strategies, references, readings_per_bin)
+    if mission.search.mode == "active":
+        for spec in specs.values():
+            check_sampling(spec)
     out_dir.mkdir(parents=True, exist_ok=True)
-    specs = experiments(mission, strategies, references)
     total = sum(len(target_chunks(len(s.targets_enu_m))) for s in specs.values())
     done = 0
 

@@ -3,7 +3,9 @@
 Every trial flies the planned waypoints; at each waypoint an RSSI is read from the simulated
 world (:mod:`companion.world`: eq. 1 with the true parameters, the antenna, the shadowing, the
 dropouts), inverted to a distance with the model the estimators assume, and every strategy x
-reference tracker takes the new anchor. Each trial is its own realisation of the world. Work is
+reference tracker takes the new anchor. With continuous sampling (``SimulationSpec.sampling``,
+:mod:`~companion.simulate.sampling`) the readings are taken along the path instead and each bin
+of ``bin_m`` metres of travel is the anchor. Each trial is its own realisation of the world. Work is
 batched over (targets, trials) and split into chunks of targets that run in worker processes.
 Each target draws its world from its own key (seed, stream, target index), so results do not
 depend on chunking or the number of workers.
@@ -35,6 +37,8 @@ from companion.localization.bounds import prefix_crlb_m
 from companion.localization.metrics import rmse_m
 from companion.localization.tracker import reference_matters
 from companion.mission import flight_distance_m
+from companion.simulate.channel_bound import anchor_correlation, prefix_channel_crlb_m
+from companion.simulate.sampling import PathSampling
 from companion.world import SimulatedWorld, WorldDraw
 
 FloatArray = npt.NDArray[np.float64]
@@ -48,7 +52,7 @@ T = TypeVar("T")
 class SimulationSpec:
     """One Monte Carlo experiment: waypoints (N, 3) and targets (T, 3) in ENU metres; the
     readings come from ``world``, the estimators convert them with ``channel``, the model they
-    assume."""
+    assume. ``sampling`` (None: one reading per waypoint) reads along the path and bins."""
 
     waypoints_enu_m: FloatArray
     targets_enu_m: FloatArray
@@ -60,6 +64,20 @@ class SimulationSpec:
     solver: SolverOptions
     seed: int
     stream: int = 0
+    sampling: PathSampling | None = None
+
+    @property
+    def anchors_enu_m(self) -> FloatArray:
+        """The anchors the trackers take (N, 3), ENU metres: the waypoints, or the bins."""
+        return self.waypoints_enu_m if self.sampling is None else self.sampling.bins_enu_m
+
+    @property
+    def distance_m(self) -> FloatArray:
+        """Flight distance at each anchor (N,), metres: at each waypoint along the planned
+        legs, or the travel at each bin's close (its last reading)."""
+        if self.sampling is None:
+            return flight_distance_m(self.waypoints_enu_m)
+        return self.sampling.close_m
 
     @property
     def keys(self) -> list[Key]:
@@ -120,15 +138,20 @@ def world_draw(spec: SimulationSpec, target_index: int, reads: int | None = None
 
 def draw_ranges_m(spec: SimulationSpec, target_index: int) -> FloatArray:
     """Measured distances (trials, N), metres, for one target: the world's RSSI at each waypoint,
-    inverted with the assumed eq. (1)."""
-    return spec.channel.distance_m(world_draw(spec, target_index).rssi_dbm(spec.waypoints_enu_m))
+    inverted with the assumed eq. (1); with ``spec.sampling``, each bin's geometric-mean range
+    of the readings along the path."""
+    draw = world_draw(spec, target_index)
+    if spec.sampling is not None:
+        return spec.sampling.read_bins_m(draw, spec.channel)
+    return spec.channel.distance_m(draw.rssi_dbm(spec.waypoints_enu_m))
 
 
 def _simulate_chunk(spec: SimulationSpec, targets: list[int]) -> _ChunkSums:
     """Run every tracker over ``targets`` x trials."""
     ranges = np.stack([draw_ranges_m(spec, t) for t in targets])  # (t, trials, N)
     truth = spec.targets_enu_m[targets][:, None, :]
-    n_wp = len(spec.waypoints_enu_m)
+    anchors = spec.anchors_enu_m
+    n_wp = len(anchors)
     sums = _ChunkSums(missing_readings=int(np.isnan(ranges).sum()))
     tracked = spec.tracked_keys
     for key in spec.keys:
@@ -145,7 +168,7 @@ def _simulate_chunk(spec: SimulationSpec, targets: list[int]) -> _ChunkSums:
         count = np.zeros((len(targets), n_wp), dtype=np.int64)
         no_fix = 0
         for n in range(1, n_wp + 1):
-            step = tracker.update(History(spec.waypoints_enu_m[:n], ranges[..., :n]))
+            step = tracker.update(History(anchors[:n], ranges[..., :n]))
             offset = step.estimate_enu_m - truth
             err_sq = offset[..., 0] ** 2 + offset[..., 1] ** 2 + offset[..., 2] ** 2
             has = ~np.isnan(err_sq)
@@ -192,7 +215,7 @@ class _Totals:
 
     def __init__(self, spec: SimulationSpec) -> None:
         self.spec = spec
-        n_targets, n_wp = len(spec.targets_enu_m), len(spec.waypoints_enu_m)
+        n_targets, n_wp = len(spec.targets_enu_m), len(spec.anchors_enu_m)
         self.squared = {k: np.zeros((n_targets, n_wp)) for k in spec.keys}
         self.estimates = {k: np.zeros((n_targets, n_wp), dtype=np.int64) for k in spec.keys}
         self.no_fix = dict.fromkeys(spec.keys, 0)
@@ -207,7 +230,7 @@ class _Totals:
 
     def result(self) -> SimulationResult:
         spec = self.spec
-        n_targets, n_wp = len(spec.targets_enu_m), len(spec.waypoints_enu_m)
+        n_targets, n_wp = len(spec.targets_enu_m), len(spec.anchors_enu_m)
         steps = n_targets * spec.trials * max(n_wp - 2, 0)
         curves = {
             k: StrategyCurves(
@@ -217,21 +240,39 @@ class _Totals:
             )
             for k in spec.keys
         }
-        return SimulationResult(spec, flight_distance_m(spec.waypoints_enu_m), curves,
-                                crlb_column_m(spec), self.missing)
+        return SimulationResult(spec, spec.distance_m, curves, crlb_column_m(spec),
+                                self.missing)
+
+
+def channel_bound_applies(spec: SimulationSpec) -> bool:
+    """Whether the CRLB column is the true world's channel bound: the world's exponent or PL0
+    differs from the assumed, its shadowing is correlated, or the anchors are bins."""
+    true, assumed = spec.world.channel, spec.channel
+    return (spec.sampling is not None or spec.world.decorrelation_m > 0
+            or true.exponent != assumed.exponent or true.pl0_db != assumed.pl0_db)
 
 
 def crlb_column_m(spec: SimulationSpec) -> FloatArray:
     """The CRLB column (T, N): the horizontal CRLB of every flown prefix at every target, metres.
 
-    It assumes the estimators' model, ``spec.channel``: eq. (1) with its exponent and PL0 known
-    and independent shadowing of its sigma at every reading. It ignores ``spec.world`` (another
-    exponent or PL0, the antenna, correlated shadowing, dropouts), so under a mismatched world
-    it is the bound of the assumed world, not of the true one. A bound with the exponent and PL0
-    unknown and correlated shadowing (companion/localization/bounds.py) replaces this call.
+    Where the world is the assumed model (:func:`channel_bound_applies` false), eq. (1) with
+    the exponent and PL0 known and independent shadowing of sigma at every waypoint. Otherwise
+    the TRUE world's bound with PL0 and the exponent unknown: its exponent and sigma, and the
+    anchors' covariance from Gudmundson's correlation over their readings
+    (:mod:`~companion.simulate.channel_bound`: a bin is one measurement, correlated with the
+    others as its readings are). Neither has the antenna pattern, dropouts or the sensitivity.
     """
-    return prefix_crlb_m(spec.waypoints_enu_m, spec.targets_enu_m, spec.channel.exponent,
-                         spec.channel.shadowing_sigma_db)
+    if not channel_bound_applies(spec):
+        return prefix_crlb_m(spec.waypoints_enu_m, spec.targets_enu_m, spec.channel.exponent,
+                             spec.channel.shadowing_sigma_db)
+    if spec.sampling is None:
+        readings, starts = spec.waypoints_enu_m, np.arange(len(spec.waypoints_enu_m))
+    else:
+        readings, starts = spec.sampling.readings_enu_m, spec.sampling.starts
+    true = spec.world.channel
+    correlation = anchor_correlation(readings, starts, spec.world.decorrelation_m)
+    return prefix_channel_crlb_m(spec.anchors_enu_m, spec.targets_enu_m, true.exponent,
+                                 true.shadowing_sigma_db, correlation)
 
 
 def simulate_experiments(

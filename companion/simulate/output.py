@@ -2,7 +2,8 @@
 figures matching the paper's Fig. 4 (SRL vs DRL at a fixed target), Fig. 5 (RMSE over the flight
 averaged over the target grid) and Fig. 6 (CDF of the long-term RMSE).
 
-Waypoint indices in the CSV files are 1-based, as the paper's index i.
+Waypoint indices in the CSV files are 1-based, as the paper's index i; with continuous sampling
+the anchors are bins (``bin_index``, 1-based too).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from companion.localization.metrics import (
     reliability,
     required_flight_distance_m,
 )
-from companion.simulate.monte_carlo import SimulationResult
+from companion.simulate.monte_carlo import SimulationResult, channel_bound_applies
 
 PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("LLS-CON, CON-I, CON-II", ("CON", "CON-I", "CON-II")),
@@ -55,6 +56,11 @@ class SummaryRow:
     """The full anchor set's CRLB with the transmit power unknown (the yardstick of ML-PL0)."""
     crlb_3d_m: float
     """The full anchor set's CRLB of the 3D position (target altitude unknown, PL0 known)."""
+    crlb_model: str
+    """What ``crlb_m`` and ``crlb_flight_distance_m`` bound: ``assumed`` (the estimators'
+    model, the world as assumed) or ``channel`` (the true world with PL0 and the exponent
+    unknown and the shadowing's correlation; ``crlb_unknown_pl0_m`` and ``crlb_3d_m`` stay the
+    assumed model's)."""
 
 
 def summarize(result: SimulationResult, targets: str, threshold_m: float,
@@ -67,9 +73,10 @@ def summarize(result: SimulationResult, targets: str, threshold_m: float,
     crlb_final = float(crlb_curve[-1])
     crlb_distance = required_flight_distance_m(crlb_curve, result.distance_m, threshold_m)
     spec, channel = result.spec, result.spec.channel
-    variants = [float(np.mean(crlb_m(spec.waypoints_enu_m, spec.targets_enu_m, channel.exponent,
+    variants = [float(np.mean(crlb_m(spec.anchors_enu_m, spec.targets_enu_m, channel.exponent,
                                      channel.shadowing_sigma_db, **kw)))
                 for kw in ({"unknown_pl0": True}, {"dims": 3})]
+    model = "channel" if channel_bound_applies(spec) else "assumed"
     for (strategy, reference), curves in result.curves.items():
         curve = curves.rmse_m.mean(axis=0)
         lt = long_term(curves.rmse_m[:, -1])
@@ -90,6 +97,7 @@ def summarize(result: SimulationResult, targets: str, threshold_m: float,
             crlb_flight_distance_m=crlb_distance,
             crlb_unknown_pl0_m=variants[0],
             crlb_3d_m=variants[1],
+            crlb_model=model,
         ))
     return rows
 
@@ -107,7 +115,9 @@ def write_curves_csv(path: Path, results: dict[str, SimulationResult]) -> None:
     """rmse_curves.csv: the target-averaged RMSE per waypoint of every strategy x reference."""
     with path.open("w", newline="", encoding="utf-8") as f:
         out = csv.writer(f)
-        out.writerow(["targets", "strategy", "reference", "waypoint_index", "flight_distance_m",
+        binned = any(r.spec.sampling is not None for r in results.values())
+        out.writerow(["targets", "strategy", "reference",
+                      "bin_index" if binned else "waypoint_index", "flight_distance_m",
                       "rmse_m"])
         for label, result in results.items():
             for (strategy, reference), curves in result.curves.items():
@@ -130,6 +140,13 @@ def format_table(rows: list[SummaryRow], threshold_m: float) -> str:
     for targets in dict.fromkeys(r.targets for r in rows):
         r = next(r for r in rows if r.targets == targets)
         limit = "-" if r.crlb_flight_distance_m is None else f"{r.crlb_flight_distance_m:,.0f} m"
+        if r.crlb_model == "channel":
+            lines.append(f"{targets}: channel CRLB of all anchors {r.crlb_m:.3f} m (the true "
+                         "world's exponent, sigma and shadowing correlation, PL0 and exponent "
+                         f"unknown; the assumed model's: PL0 unknown {r.crlb_unknown_pl0_m:.3f} "
+                         f"m, 3D {r.crlb_3d_m:.3f} m); flight-distance limit (target-averaged "
+                         f"channel CRLB stays below theta) {limit}")
+            continue
         lines.append(f"{targets}: CRLB of all anchors {r.crlb_m:.3f} m (PL0 unknown "
                      f"{r.crlb_unknown_pl0_m:.3f} m, 3D {r.crlb_3d_m:.3f} m); flight-distance "
                      f"limit (target-averaged CRLB stays below theta) {limit}")
@@ -174,6 +191,7 @@ def _panels(result: SimulationResult, threshold_m: float, both_references: bool)
     fig = Figure(figsize=(4.2 * len(panels), 3.8), layout="constrained")
     axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)
     references = sorted({r for _, r in result.curves})
+    bound_label = "channel CRLB" if channel_bound_applies(result.spec) else "CRLB"
     shown = references if both_references else [("DRL" if "DRL" in references else references[0])]
     for ax, (title, members) in zip(axes[0], panels, strict=True):
         for i, strategy in enumerate(members):
@@ -184,7 +202,7 @@ def _panels(result: SimulationResult, threshold_m: float, both_references: bool)
                         linestyle="--" if ref == "SRL" and both_references else "-",
                         label=f"{strategy} {ref}" if both_references else strategy)
         ax.plot(result.distance_m, result.crlb_m.mean(axis=0), color="black", linewidth=0.8,
-                linestyle=":", label="CRLB")
+                linestyle=":", label=bound_label)
         ax.axhline(threshold_m, color="grey", linewidth=0.8, linestyle=":")
         ax.set_yscale("log")
         ax.set_title(title)
