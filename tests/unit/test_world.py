@@ -200,20 +200,22 @@ def test_realistic_mission_world() -> None:
     assert world.antenna is dipole_gain_db
     assert (world.dropout_pct, mission.flight.altitude_m, mission.radio.sample_rate_hz) == (
         10.0, 40.0, 30.0)
-    spec = experiments(with_overrides(mission, {"simulation.trials": 200}), ("ML",))["fixed"]
+    at_waypoints = {"simulation.trials": 200, "radio.sample_rate_hz": 0}  # one reading each
+    spec = experiments(with_overrides(mission, at_waypoints), ("ML",))["fixed"]
     lost = np.isnan(draw_ranges_m(spec, 0))
     assert 0.10 <= lost.mean() < 0.5  # the dropouts, and the far corners below the floor
 
 
 def test_simulate_realistic_end_to_end(tmp_path: Path) -> None:
     """`companion simulate missions/realistic.yaml` in a subprocess (few trials, the active
-    search included) writes its summary with finite RMSEs."""
+    search included, so at the waypoints: it does not sample continuously) writes its summary
+    with finite RMSEs."""
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "companion.cli", "simulate",
                         "missions/realistic.yaml", "--trials", "6", "--grid", "2",
                         "--strategies", "CUM,ML", "--workers", "1", "--no-figures",
-                        "--out", str(out)], cwd=REPO, capture_output=True, text=True,
-                       timeout=300)
+                        "--sample-rate", "0", "--out", str(out)], cwd=REPO,
+                       capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "active search" in r.stdout
     with (out / "summary.csv").open() as f:
