@@ -13,6 +13,8 @@ boundary targets apart (the estimators use the area constraint, the bound does n
 1. Final RMSE of every strategy (DRL where a reference matters) against the channel CRLB of all
    bins (the true world's exponent and sigma, PL0 and exponent unknown, the bins' correlation;
    ``monte_carlo.crlb_column_m``). Goal: ML-CH within 1.3x on interior targets.
+   Beside it the same world with an isotropic receiving antenna (the bound has no antenna
+   pattern, nor has ML-CH's model): ML-PL0 and ML-CH against the same bound.
 2. ML-CH's predicted error: the share of trials whose true error lies inside the 95 % ellipse of
    its sandwich covariance, at a few flight distances and the last bin (in a batch the tracker
    computes no covariance, so ``ml_channel.fit_channel(..., covariance=True)`` is fitted again on
@@ -158,6 +160,24 @@ def report_accuracy(final: dict[str, FloatArray], bound: FloatArray,
           f"{'PASS' if ratio <= GOAL_RATIO else 'FAIL'}")
 
 
+def report_without_dipole(mission: Mission, workers: int,
+                          boundary: npt.NDArray[np.bool_]) -> None:
+    """ML-PL0 and ML-CH against the channel CRLB in the world with an isotropic antenna."""
+    isotropic = with_overrides(mission, {"radio.truth.antenna": "isotropic"})
+    spec = experiments(isotropic, ("ML-PL0",), ("DRL",))["grid"]
+    result = simulate(spec, workers)
+    channel = run_channel(spec, (len(spec.anchors_enu_m) - 1,), workers)
+    bound = result.crlb_m[:, -1]
+    groups = {"interior": ~boundary, "boundary": boundary}
+    for name, values in (("ML-PL0", result.curves[("ML-PL0", "DRL")].rmse_m[:, -1]),
+                         ("ML-CH", channel.final_rmse_m)):
+        print(f"{name:8} " + " ".join(f"{_cell(_mean(values, rows), 14)} "
+                                      f"{_cell(_mean(values, rows) / _mean(bound, rows), 7, 2)}"
+                                      for rows in groups.values()))
+    print(f"(the same channel CRLB as above: interior {_mean(bound, ~boundary):.1f} m, "
+          f"boundary {_mean(bound, boundary):.1f} m)")
+
+
 def report_coverage(run: ChannelRun, spec: SimulationSpec, checkpoints: tuple[int, ...],
                     boundary: npt.NDArray[np.bool_]) -> None:
     """ML-CH's 95 % coverage and predicted against true RMS error at each checkpoint."""
@@ -175,7 +195,7 @@ def report_coverage(run: ChannelRun, spec: SimulationSpec, checkpoints: tuple[in
 
 
 def compare_sampling(mission: Mission, continuous: dict[str, FloatArray],
-                     continuous_bound: FloatArray, workers: int,
+                     continuous_bound: FloatArray, n_bins: int, workers: int,
                      boundary: npt.NDArray[np.bool_]) -> None:
     """ML, ML-PL0 and ML-CH at the waypoints against the continuous bins, the same worlds."""
     at_waypoints = with_overrides(mission, {"radio.sample_rate_hz": 0})
@@ -185,7 +205,8 @@ def compare_sampling(mission: Mission, continuous: dict[str, FloatArray],
     waypoint = {s: result.curves[(s, "DRL")].rmse_m[:, -1] for s in ("ML", "ML-PL0")}
     waypoint["ML-CH"] = channel.final_rmse_m
     bound = crlb_column_m(spec)[:, -1]
-    print(f"{'':8} {'121 waypoints':>27}   {'361 bins of 10 m':>27}")
+    bins = f"{n_bins} bins of {mission.localization.bin_m:g} m"
+    print(f"{'':8} {'121 waypoints':>27} {bins:>27}")
     print(f"{'strategy':8} " + " ".join([f"{'interior':>13} {'boundary':>13}"] * 2))
     rows = [(s, waypoint[s], continuous[s]) for s in ("ML", "ML-PL0", "ML-CH")]
     rows.append(("CRLB", bound, continuous_bound))
@@ -202,16 +223,18 @@ def main() -> None:
     ap.add_argument("--grid", type=int, default=5)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--smoke", action="store_true",
-                    help="seconds: 2 trials on a 3 x 3 grid (checks the script runs and prints "
-                         "its figures; they mean nothing)")
+                    help="seconds: 2 trials on a 3 x 3 grid, 30 m bins, in this process (checks "
+                         "the script runs and prints its figures; they mean nothing)")
     args = ap.parse_args()
     trials, grid = (2, 3) if args.smoke else (args.trials, args.grid)
+    if args.smoke:
+        args.workers = 1  # starting worker processes would take most of the time
     if args.smoke:
         print("smoke run: it checks that the script runs; its figures and verdicts mean nothing")
     started = time.perf_counter()
     mission = with_overrides(load_mission(MISSION), {
         "simulation.trials": trials, "simulation.grid": grid, "simulation.targets": "grid",
-        "search.mode": "lawnmower"})
+        "search.mode": "lawnmower", **({"localization.bin_m": 30} if args.smoke else {})})
     spec = experiments(mission, (*PAPER_STRATEGIES, "ML", "ML-PL0"), ("DRL",))["grid"]
     assert spec.sampling is not None
     bin_m, sampling = mission.localization.bin_m, spec.sampling
@@ -226,10 +249,13 @@ def main() -> None:
     final["ML-CH"] = channel.final_rmse_m
     print("\n1. final RMSE against the channel CRLB (continuous sampling)")
     report_accuracy(final, result.crlb_m[:, -1], boundary)
+    print("the same world with an isotropic receiving antenna instead of the dipole:")
+    report_without_dipole(mission, args.workers, boundary)
     print("\n2. ML-CH's predicted error")
     report_coverage(channel, spec, checkpoints, boundary)
     print("\n3. waypoint readings against continuous sampling, the same flight and worlds")
-    compare_sampling(mission, final, result.crlb_m[:, -1], args.workers, boundary)
+    compare_sampling(mission, final, result.crlb_m[:, -1], len(spec.anchors_enu_m), args.workers,
+                     boundary)
     print("\n4. active search")
     try:
         check_sampling(spec)
