@@ -39,9 +39,9 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--sample-rate", type=float, metavar="HZ",
                      help="readings a second along the path (overrides radio.sample_rate_hz; "
                           "0: one per waypoint; docs/sampling.md)")
-    sim.add_argument("--readings-per-bin", metavar="K|all",
-                     help="with continuous sampling, read K evenly spaced readings per bin, or "
-                          "all (default: 5 when the shadowing is correlated, else all)")
+    sim.add_argument("--readings-per-bin", type=int, metavar="K",
+                     help="with continuous sampling, read only K evenly spaced readings of each "
+                          "bin (default: every reading; docs/sampling.md)")
     sim.add_argument("--seed", type=int)
     sim.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
                      help="worker processes (default: up to 2)")
@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     references = tuple(r for r in REFERENCES if r in chosen)
     if args.workers < 1:
         raise ConfigError("--workers", "must be >= 1")
-    per_bin = readings_per_bin(args.readings_per_bin)
+    if args.readings_per_bin is not None and args.readings_per_bin < 1:
+        raise ConfigError("--readings-per-bin", f"must be >= 1, got {args.readings_per_bin}")
     with tqdm(total=1, desc="simulate", unit="chunk", disable=None, leave=False) as bar:
         def on_chunk(done: int, total: int) -> None:
             bar.total = total
@@ -83,20 +84,10 @@ def run(args: argparse.Namespace) -> int:
 
         job = run_simulate_job(mission, Path(args.out), strategies, references, args.workers,
                                on_chunk, figures=not args.no_figures, primary=args.primary,
-                               readings_per_bin=per_bin)
+                               readings_per_bin=args.readings_per_bin)
     print(job.table)
     print("wrote " + ", ".join(str(p) for p in job.files))
     print(f"simulate: {len(strategies)} strategies x {len(references)} references in "
           f"{time.monotonic() - started_s:.1f} s wall time on {args.workers} worker(s)")
     return 0
 
-
-def readings_per_bin(text: str | None) -> int | None:
-    """``--readings-per-bin``: None (the default rule), 0 for ``all``, or K >= 1."""
-    if text is None:
-        return None
-    if text == "all":
-        return 0
-    if not text.isdigit() or int(text) < 1:
-        raise ConfigError("--readings-per-bin", f"must be a whole number >= 1 or all, got {text}")
-    return int(text)

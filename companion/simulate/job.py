@@ -37,7 +37,7 @@ from companion.simulate.output import (
     write_figures,
     write_summary_csv,
 )
-from companion.simulate.sampling import READINGS_PER_BIN, PathSampling, sample_path
+from companion.simulate.sampling import PathSampling, sample_path
 
 DEFAULT_STRATEGIES: tuple[str, ...] = (*PAPER_STRATEGIES, "ML")
 """What ``companion simulate`` evaluates unless told otherwise (with the mission's own
@@ -69,17 +69,14 @@ def default_strategies(mission: Mission) -> tuple[str, ...]:
 def path_sampling(mission: Mission, waypoints_enu_m: np.ndarray,
                   readings_per_bin: int | None = None) -> PathSampling | None:
     """The continuous readings of ``radio.sample_rate_hz`` > 0 along the survey (None at 0: one
-    reading per waypoint). ``readings_per_bin`` K reads K evenly spaced readings per bin, 0
-    every reading; None: :data:`READINGS_PER_BIN` when the world's shadowing is correlated (a
-    field evaluation per reading), every reading when it is independent (a normal draw)."""
+    reading per waypoint): every reading, or ``readings_per_bin`` K evenly spaced ones per
+    bin."""
     radio = mission.radio
     if radio.sample_rate_hz <= 0:
         return None
-    if readings_per_bin is None:
-        readings_per_bin = READINGS_PER_BIN if radio.shadowing_decorrelation_m > 0 else 0
     return sample_path(waypoints_enu_m, speed_m_s=mission.flight.speed_m_s,
                        rate_hz=radio.sample_rate_hz, bin_m=mission.localization.bin_m,
-                       readings_per_bin=readings_per_bin or None)
+                       readings_per_bin=readings_per_bin)
 
 
 def experiments(mission: Mission, strategies: tuple[str, ...],

@@ -15,9 +15,9 @@ Monte Carlo"):
 * a bin's position is the mean position of the readings taken in it, kept or lost, so that the
   trials of a batch share their anchors (the flight's is the mean of the kept ones: with 10 %
   dropouts about 0.2 m away in a 10 m bin);
-* with ``readings_per_bin`` = K, only K evenly spaced readings of each bin are read (a reading
-  of a correlated world costs a 128-term field evaluation per trial; every reading of the
-  realistic survey is 10,800 per trial). The bins are still those of every reading.
+* optionally (``readings_per_bin`` = K) only K evenly spaced readings of each bin are read: a
+  reading of a correlated world costs a 128-term field evaluation per trial, and every reading
+  of the realistic survey is 10,801 per trial. The bins are still those of every reading.
 """
 
 from __future__ import annotations
@@ -35,11 +35,6 @@ from companion.world import WorldDraw
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-
-READINGS_PER_BIN = 5
-"""K, the readings read per bin when the world's shadowing is correlated (dc > 0) and the
-mission does not ask for every one: 2 m apart in a 10 m bin, against a decorrelation of tens of
-metres (docs/sampling.md gives the difference it makes)."""
 
 BLOCK_READINGS = 4096
 """Readings evaluated at once per target (whole bins), so a batch's memory stays bounded."""

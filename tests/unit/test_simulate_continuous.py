@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.commands.simulate import readings_per_bin
+from companion.cli import main
 from companion.config import Mission, load_mission, with_overrides
 from companion.errors import ConfigError
 from companion.localization.binning import bin_by_travel
@@ -49,7 +49,7 @@ def test_monte_carlo_bins_equal_binning_py_on_the_same_readings() -> None:
     its readings (ranges to the field's float32 rounding, which depends on the block read;
     positions those of every reading, as no dropout moves them)."""
     mission = realistic(**{"simulation.trials": 3, "radio.truth.dropout_pct": 0})
-    spec = experiments(mission, ("ML",), ("DRL",), readings_per_bin=0)["fixed"]
+    spec = experiments(mission, ("ML",), ("DRL",))["fixed"]
     sampling = spec.sampling
     assert sampling is not None
     assert len(sampling.readings_enu_m) > 2 * BLOCK_READINGS
@@ -68,14 +68,15 @@ def test_monte_carlo_bins_equal_binning_py_on_the_same_readings() -> None:
 
 
 def test_five_readings_per_bin_against_every_reading() -> None:
-    """K = 5 readings per 10 m bin (the default with correlated shadowing) against all ~30 of the
-    same worlds: the bins' RSSI differ by about 0.6 dB RMS (sigma 7 dB), their positions by
-    under 0.2 m, and ML-CH's final error by a few percent."""
+    """K = 5 readings per 10 m bin (--readings-per-bin 5) against all 30 of the same worlds:
+    the bins' RSSI differ by about 0.6 dB RMS (sigma 7 dB), their positions by under 0.2 m, and
+    ML-CH's final error by a few percent."""
     mission = realistic(**{"simulation.trials": 40, "radio.truth.dropout_pct": 0})
-    every = experiments(mission, ("ML-CH",), ("DRL",), readings_per_bin=0)["fixed"]
-    five = experiments(mission, ("ML-CH",), ("DRL",))["fixed"]
+    every = experiments(mission, ("ML-CH",), ("DRL",))["fixed"]
+    five = experiments(mission, ("ML-CH",), ("DRL",), readings_per_bin=5)["fixed"]
     assert five.sampling is not None
-    assert five.sampling.readings_per_bin == 5
+    assert every.sampling is not None
+    assert (five.sampling.readings_per_bin, every.sampling.readings_per_bin) == (5, None)
     assert np.abs(five.anchors_enu_m - every.anchors_enu_m).max() < 0.2
     difference_db = 20.0 * np.log10(draw_ranges_m(five, 0) / draw_ranges_m(every, 0))
     rms_db = float(np.sqrt(np.nanmean(difference_db**2)))
@@ -167,9 +168,8 @@ def test_active_search_refuses_continuous_sampling(tmp_path: Path) -> None:
     assert not (tmp_path / "c").exists()
 
 
-def test_readings_per_bin_option() -> None:
-    """--readings-per-bin: all, a whole number >= 1, or one line naming the option."""
-    assert (readings_per_bin(None), readings_per_bin("all"), readings_per_bin("7")) == (
-        None, 0, 7)
-    with pytest.raises(ConfigError, match=r"^--readings-per-bin: must be a whole number"):
-        readings_per_bin("0")
+def test_readings_per_bin_below_one_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    """--readings-per-bin 0: exit code 2 and one line naming the option."""
+    assert main(["simulate", str(REPO / "missions/realistic.yaml"), "--readings-per-bin", "0",
+                 "--search", "lawnmower"]) == 2
+    assert capsys.readouterr().err == "ConfigError: --readings-per-bin: must be >= 1, got 0\n"
