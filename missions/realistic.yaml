@@ -49,7 +49,7 @@ radio:
     dropout_pct: 10          # readings lost at random, as on the real link
     sensitivity_dbm: null    # null: the receiver noise floor (-95 dBm at 20 MHz, NF 6 dB)
 localization:
-  strategy: ML               # dB-domain maximum likelihood (docs/localization.md)
+  strategy: ML-CH            # robust ML with PL0 and the exponent unknown (docs/localization.md)
   reference: DRL
   threshold_m: 20            # theta
   reliability_beta_m: 1      # beta

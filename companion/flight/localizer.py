@@ -38,7 +38,8 @@ class LiveEstimate:
     the last fix while a fix is held. ``misfit``
     is the mean squared dB residual (in sigma^2) of every reading so far at the primary's
     reported estimate (``localization.ml.misfit``, the active search's trigger reads it; None
-    for the others and before the first estimate), over ``readings`` readings."""
+    for the others, before the first estimate, and for an estimator that fits the channel
+    itself and predicts its own error, ML-CH), over ``readings`` readings."""
 
     strategy: str
     reference: Reference
@@ -106,7 +107,8 @@ class LiveLocalizer:
             step = done[id(tracker)]
             fit = (float(misfit(history.positions_enu_m, history.ranges_m, step.estimate_enu_m,
                                 self._exponent, self._sigma_db))
-                   if key == self.primary and np.isfinite(step.estimate_enu_m).all() else None)
+                   if key == self.primary and np.isfinite(step.estimate_enu_m).all()
+                   and not tracker.strategy.predicts_own_error else None)
             if bool(step.fix.ok):
                 (self._predicted[key], self._covariance[key],
                  self._predicted_by[key]) = self._bound(history, step, tracker)

@@ -340,7 +340,8 @@ class _Flight:
         est = f"({position[0]:7.1f}, {position[1]:7.1f})" if has else "no fix yet"
         err = "" if true_error is None else f" err {true_error:6.1f} m"
         bound = ("" if primary.predicted_error_m is None
-                 else f" {primary.predicted_by} {primary.predicted_error_m:5.1f} m")
+                 else f" {'crlb' if primary.predicted_by == 'crlb' else 'pred'} "
+                      f"{primary.predicted_error_m:5.1f} m")
         outside = ("" if primary.outside is None
                    else f" outside the survey, towards {primary.outside}")
         self.console(f"wp {index + 1:4d}/{self.plan.planned_waypoints} {distance_m:7.0f} m  "

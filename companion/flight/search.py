@@ -86,6 +86,8 @@ class SearchPlan:
         self.home_enu_m, self.geofence_m, self.origin = home_enu_m, geofence_m, origin
         self.phase = "survey"
         self.pattern: Pattern | None = None
+        self.pattern_outside: str | None = None
+        """The compass point of a pattern planned outside the survey (None: inside)."""
         self._trigger_index = -1  # the lawnmower waypoint of the re-plan
         self.segment = segment(list(range(len(lawnmower_enu_m))), lawnmower_enu_m, None, 0.0,
                                now_s)
@@ -109,11 +111,13 @@ class SearchPlan:
             if not bool(should_replan(primary.predicted_error_m, self.params,
                                       estimate_enu_m=estimate, area=self.area,
                                       misfit=primary.misfit, readings=primary.readings,
-                                      off_line=primary.anchor_spread_m >= self.min_spread_m)):
+                                      off_line=primary.anchor_spread_m >= self.min_spread_m,
+                                      outside=primary.outside is not None)):
                 return None
             return self._replan(position, estimate, primary, measurement_index, now_s)
         if self.phase == "pattern" and self.pattern is not None and bool(
-                left_pattern(estimate, self.pattern, self.area, self.params)):
+                left_pattern(estimate, self.pattern,
+                             None if self.pattern_outside else self.area, self.params)):
             self.phase = "fallback"
             rest = list(range(self._trigger_index + 1, len(self.lawnmower_enu_m)))
             new = segment(rest, self.lawnmower_enu_m[rest], here, distance, now_s, synced=False)
@@ -134,8 +138,10 @@ class SearchPlan:
         covariance = (np.full((2, 2), np.nan) if primary.covariance_m2 is None
                       else primary.covariance_m2)
         here = self.segment.enu_m[position]
-        pattern = plan_pattern(estimate, covariance, here, self.altitude_m, self.area,
-                               self.params, self.home_enu_m, self.geofence_m)
+        self.pattern_outside = primary.outside
+        pattern = plan_pattern(estimate, covariance, here, self.altitude_m,
+                               None if primary.outside else self.area, self.params,
+                               self.home_enu_m, self.geofence_m)
         self.pattern, self.phase = pattern, "pattern"
         self._trigger_index = self.segment.indices[position]
         distance = float(self.segment.distance_m[position])
@@ -148,6 +154,7 @@ class SearchPlan:
             "measurement_index": measurement_index, "waypoint_index": self._trigger_index,
             "predicted_error_m": primary.predicted_error_m,
             "trigger_error_m": self.params.trigger_error_m,
+            "predicted_by": primary.predicted_by, "outside": primary.outside,
             "misfit": primary.misfit, "readings": primary.readings,
             "anchor_spread_m": primary.anchor_spread_m,
             "estimate_enu_m": _floats(estimate),
@@ -160,10 +167,12 @@ class SearchPlan:
             "flight_distance_m": distance,
             "pattern_length_m": float(new.distance_m[-1] - distance),
         }
-        line = (f"search: re-planned at wp {self._trigger_index + 1} (crlb "
+        where = ("" if primary.outside is None
+                 else f" outside the survey, towards {primary.outside}")
+        line = (f"search: re-planned at wp {self._trigger_index + 1} ({primary.predicted_by} "
                 f"{primary.predicted_error_m:.1f} m < {self.params.trigger_error_m:g} m): "
-                f"{len(wp)} waypoints around ({estimate[0]:.1f}, {estimate[1]:.1f}), half-legs "
-                f"{pattern.half_legs_m[0]:.0f} and {pattern.half_legs_m[1]:.0f} m")
+                f"{len(wp)} waypoints around ({estimate[0]:.1f}, {estimate[1]:.1f}){where}, "
+                f"half-legs {pattern.half_legs_m[0]:.0f} and {pattern.half_legs_m[1]:.0f} m")
         return Change(new, "search_replanned", detail, line)
 
     def change(self, new: Segment) -> None:

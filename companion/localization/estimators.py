@@ -132,6 +132,7 @@ class MaximumLikelihoodChannel(_EveryAnchor):
     (O(anchors^2) pairs, compiled). No fix while the anchors lie on one line."""
 
     name = "ML-CH"
+    predicts_own_error = True
 
     def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
               target_up_m: FloatArray) -> None:

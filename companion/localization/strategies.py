@@ -87,6 +87,9 @@ class Strategy(ABC):
 
     uses_reference: ClassVar[bool] = True
     """False when the estimate does not depend on the linearisation reference (SRL = DRL)."""
+    predicts_own_error: ClassVar[bool] = False
+    """True when the estimator judges its fix against its own fitted channel and predicts its
+    own error (:meth:`own_covariance_m2`), so the assumed model's misfit does not apply."""
 
     def start(self, batch_shape: tuple[int, ...], options: SolverOptions,  # noqa: B027
               target_up_m: FloatArray) -> None:

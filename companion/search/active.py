@@ -7,8 +7,10 @@ The rules (the same in ``companion fly`` and ``companion simulate``):
 
 1. **Survey.** Fly the lawnmower and measure at each of its waypoints. After each survey
    measurement, if no re-plan has happened yet and :func:`should_replan` holds for the primary
-   estimate's predicted error (the CRLB of the anchors its fix used, at the fix) and the
-   estimate lies inside the survey area, plan with :func:`plan_pattern` from that
+   estimate's predicted error (the CRLB of the anchors its fix used, at the fix, or the
+   estimator's own covariance where it has one: ML-CH) and the estimate lies inside the survey
+   area (or the estimator found it outside: then the pattern goes there, bounded by the
+   geofence alone), plan with :func:`plan_pattern` from that
    measurement's waypoint (its planned position), around the primary estimate, with the CRLB
    covariance of the same anchors at the estimate (``covariance_bound_m2(fisher_information(
    anchors, estimate, exponent, sigma_db))``; zeros without shadowing). The estimate must also
@@ -123,10 +125,14 @@ def should_replan(predicted_error_m: npt.ArrayLike | None, params: ActiveSearch,
                   estimate_enu_m: npt.ArrayLike | None = None,
                   area: AreaBox | None = None, misfit: npt.ArrayLike | None = None,
                   readings: npt.ArrayLike | None = None,
-                  off_line: npt.ArrayLike | None = None) -> BoolArray:
+                  off_line: npt.ArrayLike | None = None,
+                  outside: npt.ArrayLike | None = None) -> BoolArray:
     """True (...) where the predicted error (metres) is below ``params.trigger_error_m``;
     NaN, inf and None are False. With ``estimate_enu_m`` (..., 3) and ``area``, also requires
-    the estimate inside the area (rule 1: no pattern around an estimate outside the survey).
+    the estimate inside the area (rule 1: no pattern around an estimate outside the survey),
+    except where ``outside`` (...) is True: the estimator itself found the emitter outside
+    the survey (ML-CH's likelihood-ratio test), and the pattern goes there, within the
+    geofence (:func:`plan_pattern` with ``area`` None).
     With ``misfit`` and ``readings``, also requires the estimate to explain the readings
     (:func:`explains_readings`): the CRLB at a wrong estimate can be small (a fix clipped into
     the far corner of the area sits close to the anchors), and a pattern there never finds
@@ -138,7 +144,10 @@ def should_replan(predicted_error_m: npt.ArrayLike | None, params: ActiveSearch,
     ok = np.isfinite(err) & (err < params.trigger_error_m)
     if estimate_enu_m is not None and area is not None:
         est = np.asarray(estimate_enu_m, dtype=float)
-        ok = ok & np.all(np.isfinite(est[..., :2]), axis=-1) & area.contains(est)
+        placed = area.contains(est)
+        if outside is not None:
+            placed = placed | np.asarray(outside, dtype=bool)
+        ok = ok & np.all(np.isfinite(est[..., :2]), axis=-1) & placed
     if misfit is not None and readings is not None:
         ok = ok & explains_readings(misfit, readings)
     if off_line is not None:
@@ -147,7 +156,7 @@ def should_replan(predicted_error_m: npt.ArrayLike | None, params: ActiveSearch,
 
 
 def plan_pattern(estimate_enu_m: npt.ArrayLike, covariance_m2: npt.ArrayLike,
-                 start_enu_m: npt.ArrayLike, altitude_up_m: float, area: AreaBox,
+                 start_enu_m: npt.ArrayLike, altitude_up_m: float, area: AreaBox | None,
                  params: ActiveSearch, home_enu_m: npt.ArrayLike | None = None,
                  geofence_m: float | None = None) -> Pattern:
     """Two legs through the estimate along the principal axes of its covariance.
@@ -159,9 +168,11 @@ def plan_pattern(estimate_enu_m: npt.ArrayLike, covariance_m2: npt.ArrayLike,
         means unknown: both half-legs ``max_half_leg_m``, along east and north.
     start_enu_m : (..., 3) where the vehicle is (the trigger measurement's position).
     altitude_up_m : the flight altitude (ENU up, metres): the up column of every waypoint.
-    area : the survey rectangle; every waypoint is moved to its nearest point inside.
+    area : the survey rectangle; every waypoint is moved to its nearest point inside. None for
+        an estimate found outside the survey: only the geofence then bounds the pattern.
     home_enu_m, geofence_m : with both, every waypoint is also kept within ``geofence_m``
-        (horizontal metres) of home: moved to the nearest point of area and disc.
+        (horizontal metres) of home: moved to the nearest point of area and disc (of the disc
+        alone without an area).
 
     Half-leg along axis i: min(max(floor, uncertainty_sigmas * sqrt(lambda_i)), max_half_leg_m)
     with lambda_i the covariance's eigenvalue. ``leg_points`` points evenly from -half to +half.
@@ -223,11 +234,12 @@ def plan_pattern(estimate_enu_m: npt.ArrayLike, covariance_m2: npt.ArrayLike,
     )
 
 
-def left_pattern(estimate_enu_m: npt.ArrayLike, pattern: Pattern, area: AreaBox,
+def left_pattern(estimate_enu_m: npt.ArrayLike, pattern: Pattern, area: AreaBox | None,
                  params: ActiveSearch) -> BoolArray:
     """True (...) where the estimate has left the pattern: horizontally farther than
     ``fallback_factor`` times the longer half-leg from the pattern's centre, or outside the
-    area. A NaN estimate (no fix yet) or a NaN pattern has not left."""
+    area (not checked with ``area`` None: a pattern planned outside the survey). A NaN
+    estimate (no fix yet) or a NaN pattern has not left."""
     est = np.asarray(estimate_enu_m, dtype=float)
     centre = pattern.centre_enu_m
     finite = (np.all(np.isfinite(est[..., :2]), axis=-1)
@@ -235,6 +247,8 @@ def left_pattern(estimate_enu_m: npt.ArrayLike, pattern: Pattern, area: AreaBox,
     reach = params.fallback_factor * np.max(pattern.half_legs_m, axis=-1)
     with np.errstate(invalid="ignore"):
         far = np.linalg.norm(est[..., :2] - centre[..., :2], axis=-1) > reach
+    if area is None:
+        return np.asarray(finite & far)
     outside = ~area.contains(np.where(finite[..., None], est[..., :2], 0.0))
     return np.asarray(finite & (far | outside))
 
@@ -256,10 +270,13 @@ def _principal_axes(cov: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]
     return axes, sigmas, usable
 
 
-def _constrain(points: FloatArray, area: AreaBox, home: FloatArray | None,
+def _constrain(points: FloatArray, area: AreaBox | None, home: FloatArray | None,
                geofence_m: float | None) -> FloatArray:
     """(east, north) points (..., 2) moved to the nearest point inside the area, and, with a
-    home (broadcastable (..., 2)) and geofence radius, of the area within that radius."""
+    home (broadcastable (..., 2)) and geofence radius, of the area within that radius (of the
+    disc alone without an area)."""
+    if area is None:
+        return _into_disc(points, home, geofence_m)
     inside = area.clip(points)
     if home is None or geofence_m is None:
         return inside
@@ -269,6 +286,19 @@ def _constrain(points: FloatArray, area: AreaBox, home: FloatArray | None,
         return inside
     nearest = _nearest_in_area_and_disc(points, area, home, geofence_m)
     return np.where(ok[..., None], inside, nearest)
+
+
+def _into_disc(points: FloatArray, home: FloatArray | None,
+               geofence_m: float | None) -> FloatArray:
+    """(east, north) points (..., 2) moved radially onto the disc of ``geofence_m`` about
+    ``home`` where they lie beyond it (unchanged without a home and radius)."""
+    if home is None or geofence_m is None:
+        return points
+    offset = points - home
+    reach = np.linalg.norm(offset, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(reach > geofence_m, geofence_m / reach, 1.0)
+    return np.asarray(home + offset * scale)
 
 
 def _nearest_in_area_and_disc(points: FloatArray, area: AreaBox, centre: FloatArray,
