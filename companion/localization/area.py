@@ -14,6 +14,9 @@ import numpy.typing as npt
 
 FloatArray = npt.NDArray[np.float64]
 
+COMPASS_POINTS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
+"""Compass points clockwise from north, 45 degrees apart."""
+
 
 @dataclass(frozen=True)
 class AreaBox:
@@ -60,6 +63,14 @@ class AreaBox:
         uv = self.to_local(points_enu_m)
         return ((uv[..., 0] >= -margin_m) & (uv[..., 0] <= self.width_m + margin_m)
                 & (uv[..., 1] >= -margin_m) & (uv[..., 1] <= self.height_m + margin_m))
+
+    def compass_from_centre(self, points_enu_m: npt.ArrayLike) -> npt.NDArray[np.str_]:
+        """The compass point (N, NE, E, ..., NW) (...) of each point seen from the centre."""
+        centre = self.from_local(np.array([self.width_m / 2, self.height_m / 2]))
+        offset = np.asarray(points_enu_m, dtype=float)[..., :2] - centre
+        bearing = np.degrees(np.arctan2(offset[..., 0], offset[..., 1])) % 360.0
+        return np.asarray(COMPASS_POINTS)[np.round(np.nan_to_num(bearing) / 45.0).astype(int)
+                                          % 8]
 
     def clip(self, points_enu_m: npt.ArrayLike) -> FloatArray:
         """Points (..., k) with their (east, north) moved to the nearest point of the rectangle;

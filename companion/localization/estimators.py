@@ -20,11 +20,13 @@ inside the area and keep every estimate inside it. None depends on the SRL/DRL r
 
 from __future__ import annotations
 
-from typing import ClassVar
+from dataclasses import fields
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
 
+from companion.localization.area import AreaBox
 from companion.localization.bounds import crlb_m
 from companion.localization.lls import BatchFix, NoFix, SolverOptions
 from companion.localization.ml import MlProblem
@@ -141,6 +143,7 @@ class MaximumLikelihoodChannel(_EveryAnchor):
         self.problem = ChannelProblem.growing(batch_shape, target_up_m)
         self._previous = np.full((*batch_shape, 3), np.nan)
         self._scale = np.full(batch_shape, np.nan)
+        self._released = np.zeros(batch_shape, dtype=bool)
         self.fit: ChannelFit | None = None
         """The newest fit (None before the third anchor)."""
 
@@ -149,18 +152,34 @@ class MaximumLikelihoodChannel(_EveryAnchor):
         self.problem.add(history.positions_enu_m[-1], history.ranges_m[..., -1])
         if history.n < 3:
             return None
-        fit = self.problem.solve((self._previous, start.position_enu_m),
-                                 area=self._options.area, scale_starts_ln=self._scale,
-                                 covariance=not self._batch_shape,
-                                 decorrelation_m=self._options.decorrelation_m)
+        fit = self._solve(start)
         no_fix = np.where(start.spread_m < self._options.min_anchor_spread_m, NoFix.COLLINEAR,
                           fit.no_fix)
         ok = no_fix == NoFix.FIX
         position = np.where(ok[..., None], fit.position_enu_m, np.nan)
         self._previous = np.where(ok[..., None], position, self._previous)
         self._scale = np.where(ok, fit.scale_ln, self._scale)
+        self._released = self._released | (ok & fit.outside)
         self.fit = fit
         return Selection(None, BatchFix(position, no_fix.astype(np.int64), start.spread_m))
+
+    def _solve(self, start: BatchFix) -> ChannelFit:
+        """The fit of every row: inside the area, except rows that have found the emitter
+        outside it once (``_released``), fitted without the area from then on: the evidence
+        has overruled the prior that the emitter is in the survey, and the next anchor must
+        not pull the fit back to the edge."""
+        area = self._options.area
+
+        def solve(bounded: AreaBox | None) -> ChannelFit:
+            return self.problem.solve((self._previous, start.position_enu_m), area=bounded,
+                                      scale_starts_ln=self._scale,
+                                      covariance=not self._batch_shape,
+                                      decorrelation_m=self._options.decorrelation_m)
+
+        fit = solve(area)
+        if area is None or not self._released.any():
+            return fit
+        return _rows_from(self._released, solve(None), fit)
 
     def own_covariance_m2(self) -> FloatArray | None:
         """The newest fit's sandwich covariance (live only; NaN in a batch, so None)."""
@@ -169,10 +188,27 @@ class MaximumLikelihoodChannel(_EveryAnchor):
         return np.asarray(self.fit.covariance_m2)
 
     def outside_direction(self) -> str | None:
-        """The newest fit's compass point from the survey's centre when it lies outside."""
-        if self.fit is None or self.fit.outside.ndim or not bool(self.fit.outside):
+        """The compass point from the survey's centre of the newest fit where it lies outside
+        the survey: found so by the test, or fitted without the area since (live only)."""
+        area = self._options.area
+        fit = self.fit
+        if fit is None or area is None or fit.outside.ndim or not bool(fit.ok):
             return None
-        return str(self.fit.direction())
+        if bool(fit.outside):
+            return str(fit.direction())
+        if bool(self._released) and not bool(area.contains(fit.position_enu_m)):
+            return str(area.compass_from_centre(fit.position_enu_m))
+        return None
+
+
+def _rows_from(rows: npt.NDArray[np.bool_], chosen: ChannelFit, other: ChannelFit) -> ChannelFit:
+    """A batch of fits: ``chosen``'s where ``rows`` (batch) is True, ``other``'s elsewhere."""
+    def pick(a: Any, b: Any) -> Any:
+        mask = rows.reshape(rows.shape + (1,) * (np.ndim(a) - rows.ndim))
+        return np.where(mask, a, b)
+
+    return ChannelFit(**{f.name: pick(getattr(chosen, f.name), getattr(other, f.name))
+                         for f in fields(ChannelFit)})
 
 
 @register

@@ -226,6 +226,28 @@ def test_left_pattern() -> None:
     assert not bool(left_pattern([150.0, 150.0, 0.0], nan_pattern, box, params))
 
 
+def test_an_estimate_found_outside_replans_there_within_the_geofence() -> None:
+    box = _box()
+    params = ActiveSearch(trigger_error_m=30.0, min_half_leg_m=0.0, uncertainty_sigmas=4.0)
+    south = [[150.0, -120.0, 0.0]]
+    # outside the area: no re-plan unless the estimator itself found it outside
+    assert should_replan([5.0], params, area=box, estimate_enu_m=south).tolist() == [False]
+    assert should_replan([5.0], params, area=box, estimate_enu_m=south,
+                         outside=[True]).tolist() == [True]
+    home = np.array([150.0, 150.0, 0.0])
+    pattern = plan_pattern(south[0], np.diag([20.0**2, 20.0**2]), [150.0, 0.0, 0.0], ALT, None,
+                           params, home, 250.0)
+    wp = pattern.waypoints_enu_m
+    # centred on the estimate, not moved into the survey; never beyond the geofence
+    assert np.all(wp[:, 1] < 0.0)
+    assert np.linalg.norm(wp[:, :2] - home[:2], axis=1).max() <= 250.0 + 1e-9
+    assert np.linalg.norm(wp[:, :2] - home[:2], axis=1).max() == pytest.approx(250.0)
+    # an estimate staying near it has not left, though it lies outside the survey
+    assert not bool(left_pattern([150.0, -110.0, 0.0], pattern, None, params))
+    assert bool(left_pattern([150.0, -110.0, 0.0], pattern, box, params))
+    assert bool(left_pattern([150.0, 150.0, 0.0], pattern, None, params))
+
+
 def test_parameters_are_checked() -> None:
     with pytest.raises(ValueError, match="leg_points"):
         ActiveSearch(leg_points=1)

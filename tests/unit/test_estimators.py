@@ -196,3 +196,31 @@ def test_the_warmed_up_solver_compiles_nothing_more_in_flight_or_in_batch(
     refine_ml(np.broadcast_to(lawnmower[:20], (3, 20, 3)), np.tile(ranges, (3, 1)),
               (np.broadcast_to(TARGET, (3, 3)),), np.zeros(3), weights=np.ones((3, 20)))
     assert [len(k.signatures) for k in kernels] == compiled
+
+
+def test_ml_ch_follows_an_emitter_outside_the_survey_once_found(lawnmower: np.ndarray) -> None:
+    """An emitter 110 m south of the survey: once ML-CH's test finds it outside, its later fits
+    leave the area constraint (no fall back to the edge as anchors come in), it stays reported
+    outside towards S, and it ends as near the truth as its own predicted error says (every
+    anchor lies north of it, so range scale and distance trade off: 4-21 m over seeds 0-5,
+    predicted 11-15 m RMS)."""
+    target = np.array([150.0, -110.0, 0.0])
+    anchors = np.vstack([lawnmower[:, :2].T, np.full(len(lawnmower), 40.0)]).T
+    true_m = np.linalg.norm(anchors - target, axis=1)
+    rng = np.random.default_rng(3)
+    # true exponent 3 while alpha = 2 is assumed, 1 dB of shadowing
+    ranges = true_m ** 1.5 * 10 ** (rng.normal(0.0, 1.0, len(true_m)) / 20.0)
+    tracker = Tracker(make_strategy("ML-CH"), "DRL", SolverOptions(area=AREA), (), 0.0)
+    directions = []
+    for n in range(1, len(ranges) + 1):
+        step = tracker.update(History(anchors[:n], ranges[:n]))
+        directions.append(tracker.strategy.outside_direction())
+    first = next(i for i, d in enumerate(directions) if d is not None)
+    assert first < 60
+    assert set(directions[first:]) == {"S"}
+    covariance = tracker.strategy.own_covariance_m2()
+    assert covariance is not None
+    predicted_m = math.sqrt(np.trace(covariance))
+    error_m = float(np.linalg.norm(step.estimate_enu_m[:2] - target[:2]))
+    assert error_m < 2.5 * predicted_m < 50.0
+    assert not AREA.contains(step.estimate_enu_m)
