@@ -169,7 +169,8 @@ class SearchPlan:
         }
         where = ("" if primary.outside is None
                  else f" outside the survey, towards {primary.outside}")
-        line = (f"search: re-planned at wp {self._trigger_index + 1} ({primary.predicted_by} "
+        label = "crlb" if primary.predicted_by == "crlb" else "pred"
+        line = (f"search: re-planned at wp {self._trigger_index + 1} ({label} "
                 f"{primary.predicted_error_m:.1f} m < {self.params.trigger_error_m:g} m): "
                 f"{len(wp)} waypoints around ({estimate[0]:.1f}, {estimate[1]:.1f}){where}, "
                 f"half-legs {pattern.half_legs_m[0]:.0f} and {pattern.half_legs_m[1]:.0f} m")
