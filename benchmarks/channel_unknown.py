@@ -1,13 +1,15 @@
 """ML-CH (channel unknown) in a mismatched, correlated world: its error, the error it predicts
 for itself and how often the truth falls inside its 95 % region. Prints figures, not a test.
 
-    python benchmarks/channel_unknown.py [--trials 200] [--seed 1] [--smoke]
+    python benchmarks/channel_unknown.py [--trials 100] [--seed 1] [--smoke]
 
-The world (``mismatched_readings``, a stand-in until companion/world.py lands): the paper's
-121-waypoint survey at 20 m, a true exponent of 4 while the estimators assume 2, the true PL0
-8 dB above the assumed, shadowing of 7 dB correlated between anchors as
-sigma^2 exp(-|p_i - p_j| / dc) (Gudmundson), and optionally 10 % of the anchors in runs of
-three dropped by 30 dB (an obstacle). Per case, over a 5 x 5 grid of interior targets:
+The world is :class:`companion.world.SimulatedWorld` (the draws ``companion simulate`` makes):
+the paper's survey at 20 m, a true exponent of 4 while the estimators assume 2, the true PL0
+8 dB above the assumed, 7 dB of shadowing (independent, or Gudmundson-correlated over
+dc = 30 m as the random-Fourier-feature field), an isotropic antenna, no sensitivity limit;
+optionally 10 % of the anchors in runs of three read 30 dB low (an obstacle). Anchors either
+at the 121 waypoints (30 m apart) or as 10 m bins of continuous readings every metre of the
+path (``binning.bin_by_travel``, 361 bins). Per case, over a 5 x 5 grid of interior targets:
 
 * RMSE of ML (PL0 and exponent assumed), ML-PL0 and ML-CH (dc given, and estimated from
   the residuals); ML-CH's predicted RMS error (sqrt trace of its sandwich covariance);
@@ -15,26 +17,31 @@ three dropped by 30 dB (an obstacle). Per case, over a 5 x 5 grid of interior ta
   covariance (ML-CH's, and the i.i.d. CRLB's at the assumed exponent, the old claim);
 * RMSE against the CRLB at the assumed exponent, i.i.d. (the old claim) and against the CRLB
   with PL0 and the exponent unknown and correlated shadowing (``bounds.channel_crlb_m``);
-* the fitted exponent, PL0 correction and sigma.
+* the fitted exponent, PL0 correction, sigma and dc.
 
-Then the information of dense readings along the path (iid against correlated), and the
-outside test: an emitter 60 m south of the survey, and emitters on its southern edge.
+Then the information of dense readings along the path (iid against correlated), the outside
+test (emitters 0-200 m south of the survey: the called-outside rate; 0 m is the edge, a false
+call) for waypoints and bins, and the cost of ML-CH's covariance at 400 bins.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import time
 
 import numpy as np
 import numpy.typing as npt
 
+from companion.channel import PathLossModel
 from companion.localization.area import AreaBox
+from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, crlb_m, horizontal_covariance_m2
 from companion.localization.ml import refine_ml
-from companion.localization.ml_channel import fit_channel
+from companion.localization.ml_channel import ChannelProblem, fit_channel
 from companion.mission import SurveyArea, area_corners_enu_m, parallel_track_enu_m
+from companion.world import SimulatedWorld
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -45,32 +52,54 @@ TRUE_EXPONENT = 4.0
 PL0_ERROR_DB = 8.0
 SIGMA_DB = 7.0
 DECORRELATION_M = 30.0
+READING_STEP_M = 1.0
+"""Continuous readings every metre of the path (10 Hz at 10 m/s)."""
+BIN_M = 10.0
 CHI2_2_95 = 5.991
 """The 95 % point of chi^2 with 2 degrees of freedom: the ellipse of a 95 % region."""
+ASSUMED = PathLossModel(tx_power_dbm=20.0, pl0_db=40.0, exponent=ASSUMED_EXPONENT,
+                        shadowing_sigma_db=SIGMA_DB)
 
 
-def mismatched_readings(anchors_enu_m: FloatArray, targets_enu_m: FloatArray, trials: int,
-                        rng: np.random.Generator, *, decorrelation_m: float,
-                        outliers: bool) -> FloatArray:
-    """Measured ranges (T, trials, S), metres, as the assumed eq. (1) (alpha = 2, PL0 as
-    assumed) turns the readings of the true channel into distances: ln rho = (PL0 error) ln 10
-    / 20 + 2 ln d - X ln 10 / 20, X ~ N(0, C), C = sigma^2 exp(-|p_i - p_j| / dc); with
-    ``outliers`` 10 % of the anchors per trial, in runs of three, read 30 dB low."""
-    size = len(anchors_enu_m)
-    gaps = np.linalg.norm(anchors_enu_m[:, None] - anchors_enu_m[None], axis=-1)
-    corr = np.exp(-gaps / decorrelation_m) if decorrelation_m > 0 else np.eye(size)
-    factor = np.linalg.cholesky(SIGMA_DB**2 * corr + 1e-9 * np.eye(size))
-    shadow = rng.standard_normal((len(targets_enu_m), trials, size)) @ factor.T
-    if outliers:
-        runs = size // 30  # 10 % of the anchors in runs of three
-        first = rng.integers(0, size - 2, (len(targets_enu_m), trials, runs))
-        hit = np.zeros(shadow.shape, dtype=bool)
-        for k in range(3):
-            np.put_along_axis(hit, first + k, True, axis=-1)
-        shadow = shadow - 30.0 * hit
-    d = np.linalg.norm(targets_enu_m[:, None, :] - anchors_enu_m[None], axis=-1)  # (T, S)
-    loss_db = PL0_ERROR_DB + 10.0 * TRUE_EXPONENT * np.log10(d)[:, None, :] - shadow
-    return np.asarray(10.0 ** (loss_db / (10.0 * ASSUMED_EXPONENT)))
+def world(decorrelation_m: float) -> SimulatedWorld:
+    """The true world: eq. (1) with n = 4 and PL0 8 dB above the assumed, no noise floor."""
+    true = PathLossModel(tx_power_dbm=ASSUMED.tx_power_dbm,
+                         pl0_db=ASSUMED.pl0_db + PL0_ERROR_DB, exponent=TRUE_EXPONENT,
+                         shadowing_sigma_db=SIGMA_DB)
+    return SimulatedWorld(channel=true, decorrelation_m=decorrelation_m)
+
+
+def densify(waypoints_enu_m: FloatArray, step_m: float) -> FloatArray:
+    """Positions (N, 3) every ``step_m`` metres (about) along the legs between waypoints."""
+    points = [waypoints_enu_m[:1]]
+    for a, b in itertools.pairwise(waypoints_enu_m):
+        k = max(round(float(np.linalg.norm(b - a)) / step_m), 1)
+        points.append(a + (b - a) * (np.arange(1, k + 1) / k)[:, None])
+    return np.concatenate(points)
+
+
+def readings(target_enu_m: FloatArray, trials: int, key: tuple[int, ...], *,
+             decorrelation_m: float, binned: bool) -> tuple[FloatArray, FloatArray]:
+    """Anchors (S, 3) and the ranges (trials, S), metres, the assumed eq. (1) makes of the
+    world's readings: at the waypoints, or binned per ``BIN_M`` of continuous readings."""
+    waypoints = parallel_track_enu_m(SURVEY, ALTITUDE_M)
+    points = densify(waypoints, READING_STEP_M) if binned else waypoints
+    draw = world(decorrelation_m).draw(target_enu_m, field_key=key, batch=(trials,))
+    ranges = ASSUMED.distance_m(draw.rssi_dbm(points))
+    if not binned:
+        return waypoints, ranges
+    bins = [bin_by_travel(points, row, BIN_M) for row in ranges]
+    return bins[0].positions_enu_m, np.stack([b.ranges_m for b in bins])
+
+
+def with_drops(ranges_m: FloatArray, rng: np.random.Generator) -> FloatArray:
+    """10 % of each trial's anchors, in runs of three, read 30 dB low (ranges x 10^1.5)."""
+    size = ranges_m.shape[-1]
+    first = rng.integers(0, size - 2, (len(ranges_m), size // 30))
+    hit = np.zeros(ranges_m.shape, dtype=bool)
+    for k in range(3):
+        np.put_along_axis(hit, first + k, True, axis=-1)
+    return np.where(hit, ranges_m * 10.0 ** (30.0 / (10.0 * ASSUMED_EXPONENT)), ranges_m)
 
 
 def _coverage(error: FloatArray, cov: FloatArray) -> float:
@@ -84,17 +113,23 @@ def _rmse(error: FloatArray) -> float:
     return float(np.sqrt(np.nanmean(np.sum(error**2, axis=-1))))
 
 
-def run_case(anchors: FloatArray, targets: FloatArray, area: AreaBox, trials: int,
-             rng: np.random.Generator, *, decorrelation_m: float, outliers: bool) -> None:
-    """One world: print every figure of the module docstring."""
-    ranges = mismatched_readings(anchors, targets, trials, rng, decorrelation_m=decorrelation_m,
-                                 outliers=outliers)
+def run_case(targets: FloatArray, area: AreaBox, trials: int, seed: int, *,
+             decorrelation_m: float, outliers: bool, binned: bool) -> None:
+    """One world and one kind of anchor: print every figure of the module docstring."""
+    rng = np.random.default_rng([seed, 1])
+    per_target = [readings(t, trials, (seed, int(decorrelation_m), k), binned=binned,
+                           decorrelation_m=decorrelation_m) for k, t in enumerate(targets)]
+    anchors = per_target[0][0]
+    ranges = np.stack([r for _, r in per_target])
+    if outliers:
+        ranges = np.stack([with_drops(r, rng) for r in ranges])
     truth = np.broadcast_to(targets[:, None, :], (*ranges.shape[:2], 3))
     start = (np.broadcast_to(area.from_local(np.array([150.0, 150.0])).tolist() + [0.0],
                              truth.shape),)
     label = (f"dc {decorrelation_m:.0f} m" if decorrelation_m > 0 else "independent") + (
         ", 10 % 30 dB drops" if outliers else "")
-    print(f"\n== {label} ==")
+    kind = f"{len(anchors)} bins of {BIN_M:.0f} m" if binned else f"{len(anchors)} waypoints"
+    print(f"\n== {label}; {kind} ==")
     naive = horizontal_covariance_m2(anchors, truth, ASSUMED_EXPONENT, SIGMA_DB)
     naive_rms = float(np.sqrt(np.mean(crlb_m(anchors, targets, ASSUMED_EXPONENT, SIGMA_DB)**2)))
     bound = float(np.sqrt(np.mean(channel_crlb_m(anchors, targets, TRUE_EXPONENT, SIGMA_DB,
@@ -112,18 +147,22 @@ def run_case(anchors: FloatArray, targets: FloatArray, area: AreaBox, trials: in
         error = (fit.position_enu_m - truth)[..., :2].reshape(-1, 2)
         predicted = float(np.sqrt(np.nanmean(fit.predicted_error_m() ** 2)))
         rmse = _rmse(error)
-        print(f"{name:>16}: RMSE {rmse:6.2f} m, predicted {predicted:6.2f} m, 95 % coverage "
+        print(f"{name:>16}: RMSE {rmse:6.2f} m, predicted {predicted:6.2f} m (median "
+              f"{np.nanmedian(fit.predicted_error_m()):.2f}), 95 % coverage "
               f"{_coverage(error, fit.covariance_m2.reshape(-1, 2, 2)):.3f}; "
               f"RMSE/claimed CRLB {rmse / naive_rms:.1f}x, RMSE/channel CRLB "
               f"{rmse / bound:.2f}x ({bound:.2f} m); no fix {np.mean(~fit.ok):.3f}; "
               f"{1e6 * took / fit.ok.size:.0f} us a fit")
         if dc is None:
+            fitted = fit.decorrelation_m[np.isfinite(fit.decorrelation_m)]
+            q25, q50, q75 = np.quantile(fitted, [0.25, 0.5, 0.75])
             print(f"{'':>16}  exponent {np.nanmean(fit.exponent(ASSUMED_EXPONENT)):.2f} +- "
                   f"{np.nanstd(fit.exponent(ASSUMED_EXPONENT)):.2f} (true {TRUE_EXPONENT}), PL0 "
                   f"correction {np.nanmean(fit.pl0_correction_db(ASSUMED_EXPONENT)):.1f} +- "
                   f"{np.nanstd(fit.pl0_correction_db(ASSUMED_EXPONENT)):.1f} dB (true "
                   f"{PL0_ERROR_DB}), sigma {np.nanmean(fit.sigma_db(ASSUMED_EXPONENT)):.1f} dB "
-                  f"(true {SIGMA_DB}), dc fitted {np.nanmedian(fit.decorrelation_m):.0f} m")
+                  f"(true {SIGMA_DB}), dc fitted median {q50:.1f} m, quartiles {q25:.1f}-"
+                  f"{q75:.1f} m (true {decorrelation_m:g})")
 
 
 def dense_information() -> None:
@@ -140,28 +179,49 @@ def dense_information() -> None:
               f"dc {DECORRELATION_M:.0f} m {corr:6.2f} m")
 
 
-def outside_test(anchors: FloatArray, area: AreaBox, trials: int,
-                 rng: np.random.Generator) -> None:
-    """How often an emitter south of the survey is called outside (and S), and one on the
-    southern edge wrongly so."""
-    print("\n== outside the survey (dc 30 m) ==")
-    for label, target in (("60 m south", [150.0, -60.0, 0.0]), ("on the south edge",
-                                                                [150.0, 0.0, 0.0])):
-        targets = np.array([target])
-        ranges = mismatched_readings(anchors, targets, trials, rng,
-                                     decorrelation_m=DECORRELATION_M, outliers=False)
-        start = (np.full((*ranges.shape[:2], 3), [150.0, 150.0, 0.0]),)
-        fit = fit_channel(anchors, ranges, start, 0.0, area=area, covariance=False,
-                          decorrelation_m=DECORRELATION_M)
-        south = np.mean(fit.direction() == "S")
-        error = np.linalg.norm((fit.position_enu_m - targets[:, None])[..., :2], axis=-1)
-        print(f"  {label:>18}: called outside {np.mean(fit.outside):.3f}, towards S "
-              f"{south:.3f}; median error of the reported estimate {np.nanmedian(error):.1f} m")
+def outside_test(area: AreaBox, trials: int, seed: int) -> None:
+    """How often an emitter 0-200 m south of the survey is called outside (0 m: on the south
+    edge, inside, a false call), waypoints against bins, dc given and fitted."""
+    print(f"\n== outside the survey (dc {DECORRELATION_M:.0f} m, {trials} trials a point) ==")
+    for binned in (False, True):
+        for dc in (DECORRELATION_M, None):
+            rates = []
+            for south in (0.0, 30.0, 60.0, 100.0, 150.0, 200.0):
+                target = np.array([150.0, -south, 0.0])
+                anchors, ranges = readings(target, trials, (seed, 9, int(south)),
+                                           decorrelation_m=DECORRELATION_M, binned=binned)
+                start = (np.full((trials, 3), [150.0, 150.0, 0.0]),)
+                fit = fit_channel(anchors, ranges, start, 0.0, area=area, covariance=False,
+                                  decorrelation_m=dc)
+                rates.append(f"{south:.0f} m {np.mean(fit.outside & (fit.direction() == 'S')):.3f}")
+            kind = "bins" if binned else "waypoints"
+            given = "dc given" if dc else "dc fitted"
+            print(f"  {kind:>9}, {given}: called outside (S) at " + ", ".join(rates))
+
+
+def covariance_cost(area: AreaBox) -> None:
+    """Wall time of one live ML-CH solve at 400 bins, with and without its covariance."""
+    anchors, ranges = readings(np.array([137.0, 101.0, 0.0]), 1, (1, 2, 3),
+                               decorrelation_m=DECORRELATION_M, binned=True)
+    more = np.concatenate([anchors, anchors[-39:] + [0.0, 5.0, 0.0]])[:400]
+    rho = np.concatenate([ranges[0], ranges[0, -39:]])[:400]
+    problem = ChannelProblem.of(more, rho, 0.0)
+    start = (np.array([150.0, 150.0, 0.0]),)
+    print(f"\n== cost of a live solve at {len(more)} bins (best of 20) ==")
+    for label, covariance, dc in (("no covariance", False, None),
+                                  ("covariance, dc given", True, DECORRELATION_M),
+                                  ("covariance, dc fitted", True, None)):
+        best = math.inf
+        for _ in range(20):
+            t0 = time.perf_counter()
+            problem.solve(start, area=area, covariance=covariance, decorrelation_m=dc)
+            best = min(best, time.perf_counter() - t0)
+        print(f"  {label:>22}: {1e3 * best:.2f} ms")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=200)
+    ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--smoke", action="store_true",
                     help="a few trials: checks that the script runs (its figures mean nothing)")
@@ -169,18 +229,19 @@ def main() -> None:
     trials = 4 if args.smoke else args.trials
     if args.smoke:
         print("smoke run: it checks that the script runs; its figures mean nothing")
-    rng = np.random.default_rng(args.seed)
-    anchors = parallel_track_enu_m(SURVEY, ALTITUDE_M)
     area = AreaBox.from_corners(area_corners_enu_m(SURVEY))
     grid = np.linspace(30.0, 270.0, 5)
     targets = np.array([[e, n, 0.0] for e in grid for n in grid])
-    print(f"{len(anchors)} anchors, {len(targets)} targets x {trials} trials; true exponent "
-          f"{TRUE_EXPONENT}, assumed {ASSUMED_EXPONENT}; PL0 {PL0_ERROR_DB} dB off; sigma "
-          f"{SIGMA_DB} dB")
-    for dc, outliers in ((0.0, False), (DECORRELATION_M, False), (DECORRELATION_M, True)):
-        run_case(anchors, targets, area, trials, rng, decorrelation_m=dc, outliers=outliers)
+    print(f"{len(targets)} targets x {trials} trials; true exponent {TRUE_EXPONENT}, assumed "
+          f"{ASSUMED_EXPONENT}; PL0 {PL0_ERROR_DB} dB off; sigma {SIGMA_DB} dB; the world of "
+          f"companion/world.py")
+    for binned in (False, True):
+        for dc, outliers in ((0.0, False), (DECORRELATION_M, False), (DECORRELATION_M, True)):
+            run_case(targets, area, trials, args.seed, decorrelation_m=dc, outliers=outliers,
+                     binned=binned)
     dense_information()
-    outside_test(anchors, area, trials * 5, rng)
+    outside_test(area, trials * 5, args.seed)
+    covariance_cost(area)
 
 
 if __name__ == "__main__":

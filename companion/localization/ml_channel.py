@@ -34,7 +34,8 @@ Predicted error. The sandwich covariance A^-1 B A^-1 of the M-estimate (Huber 19
 A = sum psi'(u_i) J_i J_i^T and B = s^2 kappa sum_ij R_ij J_i J_j^T, J_i = d r_i / d(x, y, a, b),
 kappa the mean squared psi-score (n - 4 degrees of freedom) and R_ij = exp(-|p_i - p_j| / dc)
 Gudmundson's correlation of the shadowing between anchors p_i and p_j (``decorrelation_m``
-given, or estimated from the lag-one correlation of the residual scores along the flight). It
+given, or estimated from the residual scores' correlogram over pairwise distance, the fit's
+absorption of the shadowing accounted for: ``ml_channel_kernel.correlogram_decorrelation_m``). It
 covers the error under mismatch (the exponent is fitted), outliers (psi bounded) and
 correlation, where the i.i.d. CRLB at the assumed exponent does not. The fit is O(anchors) per
 pass; the covariance O(anchors^2) pairs (compiled), computed only where asked.

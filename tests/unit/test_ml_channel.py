@@ -4,19 +4,23 @@ references: scipy's least_squares, crlb_m, and simulated mismatched worlds."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
+from companion.channel import PathLossModel
 from companion.localization import History, NoFix, SolverOptions, Tracker, make_strategy
 from companion.localization import ml_channel_kernel as kernel
 from companion.localization.area import AreaBox
+from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, crlb_m
 from companion.localization.ml import warm_up
 from companion.localization.ml_channel import ChannelProblem, fit_channel
 from companion.mission import SurveyArea, area_corners_enu_m, parallel_track_enu_m
+from companion.world import SimulatedWorld
 
 SURVEY = SurveyArea(width_m=300, height_m=300, track_spacing_m=30, waypoint_spacing_m=30)
 AREA = AreaBox.from_corners(area_corners_enu_m(SURVEY))
@@ -43,6 +47,30 @@ def _world(anchors: np.ndarray, target: np.ndarray, trials: int, *, sigma_db: fl
         sigma_db**2 * corr + 1e-9 * np.eye(size)).T
     d = np.linalg.norm(anchors - target, axis=1)
     return 10.0 ** ((pl0_error_db + 10 * exponent * np.log10(d) - shadow) / 20.0)
+
+
+ASSUMED = PathLossModel(tx_power_dbm=20.0, pl0_db=40.0, exponent=2.0)
+
+
+def _real_world(points: np.ndarray, target: np.ndarray, trials: int, *, sigma_db: float,
+                decorrelation_m: float, key: int) -> np.ndarray:
+    """Ranges (trials, P) the assumed channel (alpha = 2, PL0 40 dB) measures at ``points`` in
+    companion/world.py's world of n = 4, PL0 6 dB higher and Gudmundson-correlated shadowing
+    (the draws ``companion simulate`` makes)."""
+    true = PathLossModel(tx_power_dbm=20.0, pl0_db=46.0, exponent=4.0,
+                         shadowing_sigma_db=sigma_db)
+    draw = SimulatedWorld(channel=true, decorrelation_m=decorrelation_m).draw(
+        target, field_key=(key,), batch=(trials,))
+    return ASSUMED.distance_m(draw.rssi_dbm(points))
+
+
+def _path(waypoints: np.ndarray, step_m: float) -> np.ndarray:
+    """Positions every ``step_m`` (about) along the legs between ``waypoints`` (N, 3)."""
+    legs = [waypoints[:1]]
+    for a, b in itertools.pairwise(waypoints):
+        k = max(round(float(np.linalg.norm(b - a)) / step_m), 1)
+        legs.append(a + (b - a) * (np.arange(1, k + 1) / k)[:, None])
+    return np.concatenate(legs)
 
 
 def _starts(trials: int) -> tuple[np.ndarray]:
@@ -175,17 +203,42 @@ def test_an_emitter_outside_the_survey_is_reported_outside_towards_it(
 def test_predicted_region_covers_the_error_under_correlated_shadowing(
         lawnmower: np.ndarray) -> None:
     trials = 300
-    ranges = _world(lawnmower, TARGET, trials, sigma_db=6.0, decorrelation_m=30.0, seed=21)
-    fit = fit_channel(lawnmower, ranges, _starts(trials), 0.0, area=AREA,
-                      decorrelation_m=30.0)
+    ranges = _real_world(lawnmower, TARGET, trials, sigma_db=6.0, decorrelation_m=30.0, key=21)
+    fit = fit_channel(lawnmower, ranges, _starts(trials), 0.0, area=AREA, decorrelation_m=30.0)
     error = (fit.position_enu_m - TARGET)[:, :2]
     inside = np.einsum("ni,nij,nj->n", error, np.linalg.inv(fit.covariance_m2), error) <= 5.991
-    assert 0.88 <= inside.mean() <= 0.99
+    assert 0.90 <= inside.mean() <= 0.99
     # the i.i.d. CRLB at the assumed exponent covers far less
     naive = float(crlb_m(lawnmower, TARGET, 2.0, 6.0))
     assert np.sqrt(np.mean(np.sum(error**2, axis=1))) > 0.5 * naive
     assert float(np.median(fit.predicted_error_m())) > float(
         crlb_m(lawnmower, TARGET, 4.0, 6.0))
+
+
+@pytest.mark.xfail(strict=True, reason="issue 13 open: with dc estimated from one survey's "
+                   "residuals the region covers 0.88 here (the target is 0.90-0.99)")
+def test_predicted_region_covers_the_error_with_dc_estimated(lawnmower: np.ndarray) -> None:
+    trials = 300
+    ranges = _real_world(lawnmower, TARGET, trials, sigma_db=6.0, decorrelation_m=30.0, key=21)
+    fit = fit_channel(lawnmower, ranges, _starts(trials), 0.0, area=AREA, decorrelation_m=None)
+    error = (fit.position_enu_m - TARGET)[:, :2]
+    inside = np.einsum("ni,nij,nj->n", error, np.linalg.inv(fit.covariance_m2), error) <= 5.991
+    assert 0.90 <= inside.mean() <= 0.99
+
+
+def test_decorrelation_estimated_on_a_long_binned_flight() -> None:
+    # a 600 x 600 m survey read every metre, binned per 10 m (1,240 bins): the residuals'
+    # correlogram gives dc within 20 % of the truth (median over trials)
+    survey = SurveyArea(width_m=600, height_m=600, track_spacing_m=30, waypoint_spacing_m=30)
+    path = _path(parallel_track_enu_m(survey, 20.0), 1.0)
+    target = np.array([290.0, 310.0, 0.0])
+    trials = 12
+    ranges = _real_world(path, target, trials, sigma_db=6.0, decorrelation_m=30.0, key=5)
+    bins = [bin_by_travel(path, row, 10.0) for row in ranges]
+    anchors = bins[0].positions_enu_m
+    fit = fit_channel(anchors, np.stack([b.ranges_m for b in bins]), _starts(trials), 0.0)
+    assert fit.ok.all()
+    assert abs(float(np.median(fit.decorrelation_m)) - 30.0) < 6.0
 
 
 def test_channel_crlb_reduces_to_crlb_m_and_grows_with_correlation(
