@@ -56,7 +56,7 @@ from companion.flight.vehicle import MavsdkVehicle
 from companion.flight.watch import watch_link, watch_state
 from companion.flight.waypoints import plan_waypoints, position_enu_m, resolve_origin
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
-from companion.localization import REFERENCES, STRATEGIES, Reference, ml
+from companion.localization import REFERENCES, STRATEGIES, Reference, warmup
 from companion.localization.area import AreaBox
 from companion.mission import area_corners_enu_m
 from companion.radio import RadioDriver, make_driver
@@ -390,7 +390,7 @@ async def fly(mission: Mission, options: FlightOptions,
                                          "mission or guided")
     radio = radio or radio_for(mission)
     # the compiled ML solver is loaded before the vehicle streams, not at the first estimate
-    await asyncio.to_thread(ml.warm_up)
+    await asyncio.to_thread(warmup.warm_up)
     try:
         async with MavsdkVehicle(options.url) as vehicle:
             home = await vehicle.wait_ready()

@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.localization import ml_kernel
+from companion.localization.anchor_arrays import AnchorArrays, kernel_array
 from companion.localization.area import AreaBox
 from companion.localization.lls import NoFix
 
@@ -55,63 +56,22 @@ class MlFit:
         return self.no_fix == NoFix.FIX
 
 
-class MlProblem:
-    """A batch of ML problems as the compiled solver takes them: anchors (ENU metres) shared by
-    the batch (1, S, 3) or one set per row (B, S, 3), log measured ranges and weights (B, S), the
-    known target altitude (B,, ENU up metres); rows B = prod(batch), contiguous float64.
-
-    Built whole (:meth:`of`), or grown one anchor at a time (:meth:`growing`, :meth:`add`), as
-    the ML estimators do over a flight: each new reading's log is then taken once, not at every
-    later waypoint, and (PL0 known) the local model at the previous estimate is the one kept
-    from the last solve plus the new anchor's share."""
+class MlProblem(AnchorArrays):
+    """A batch of ML problems as the compiled solver takes them (:class:`~companion.
+    localization.anchor_arrays.AnchorArrays`). Grown one anchor at a time with PL0 known, the
+    local model at the previous estimate is the one kept from the last solve plus the new
+    anchor's share."""
 
     def __init__(self, anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
                  z_t: FloatArray, batch: tuple[int, ...], count: int) -> None:
-        self._anchors, self._log_range, self._weight = anchors, log_range, weight
-        self.z_t, self.batch, self.count = z_t, batch, count
-        self._usable = (weight[:, :count] > 0).sum(axis=1)
+        super().__init__(anchors, log_range, weight, z_t, batch, count)
         # each row's last local model and position, and how many anchors it holds (-1: none)
         self._cache = np.zeros((len(z_t), 12))
         self._cache_count = np.full(len(z_t), -1, dtype=np.int64)
 
-    @staticmethod
-    def of(anchors_enu_m: FloatArray, ranges_m: FloatArray, target_up_m: npt.ArrayLike,
-           weights: FloatArray | None = None) -> MlProblem:
-        """``ranges_m`` (..., S), NaN = missing, from anchors (S, 3) or (..., S, 3); optional
-        0/1 ``weights`` (..., S) leave anchors out."""
-        batch = ranges_m.shape[:-1]
-        size = ranges_m.shape[-1]
-        log_range, weight = _log_ranges(ranges_m.reshape(-1, size))
-        if weights is not None:
-            weight = weight * np.broadcast_to(weights, ranges_m.shape).reshape(-1, size)
-        anchors = anchors_enu_m.reshape(-1 if anchors_enu_m.ndim > 2 else 1, size, 3)
-        return MlProblem(_kernel_array(anchors), log_range, _kernel_array(weight),
-                         _rows(target_up_m, batch), batch, size)
-
-    @staticmethod
-    def growing(batch: tuple[int, ...], target_up_m: npt.ArrayLike,
-                capacity: int = 32) -> MlProblem:
-        """No anchor yet; :meth:`add` appends one shared by the batch."""
-        rows = math.prod(batch)
-        return MlProblem(np.zeros((1, capacity, 3)), np.zeros((rows, capacity)),
-                         np.zeros((rows, capacity)), _rows(target_up_m, batch), batch, 0)
-
-    def add(self, position_enu_m: FloatArray, ranges_m: FloatArray) -> None:
-        """Append the anchor at ``position_enu_m`` (3,) with its ranges (batch), NaN = none."""
-        if self.count == self._log_range.shape[1]:
-            grow = max(self.count, 1)
-            self._anchors = np.concatenate([self._anchors, np.zeros((1, grow, 3))], axis=1)
-            pad = np.zeros((len(self.z_t), grow))
-            self._log_range = np.concatenate([self._log_range, pad], axis=1)
-            self._weight = np.concatenate([self._weight, pad], axis=1)
-        log_range, weight = _log_ranges(np.asarray(ranges_m, dtype=float).reshape(-1, 1))
-        self._anchors[0, self.count] = position_enu_m
-        self._log_range[:, self.count] = log_range[:, 0]
-        self._weight[:, self.count] = weight[:, 0]
-        self._usable += weight[:, 0] > 0
+    def _appended(self) -> None:
         ml_kernel.extend_cache(self._anchors, self._log_range, self._weight, self.z_t,
                                self.count, self._cache, self._cache_count)
-        self.count += 1
 
     def solve(self, starts_enu_m: Sequence[FloatArray], *, area: AreaBox | None = None,
               unknown_pl0: bool = False) -> MlFit:
@@ -133,7 +93,7 @@ class MlProblem:
         box = np.empty(0) if area is None else np.array([*area.corner_enu_m, *area.along,
                                                          area.width_m, area.height_m])
         ml_kernel.solve_rows(self._anchors, self._log_range, self._weight, self.z_t,
-                             self.count, _kernel_array(starts), no_fix == NoFix.FIX,
+                             self.count, kernel_array(starts), no_fix == NoFix.FIX,
                              unknown_pl0, box, xy, cost, bias, singular, self._cache,
                              self._cache_count)
         no_fix[singular] = NoFix.COLLINEAR
@@ -147,7 +107,7 @@ class MlProblem:
     def cost(self, position_enu_m: FloatArray, unknown_pl0: bool = False) -> FloatArray:
         """The sum of squared log residuals (batch) at ``position_enu_m`` (batch, 3), its
         (east, north); NaN where the position is."""
-        xy = _kernel_array(np.nan_to_num(
+        xy = kernel_array(np.nan_to_num(
             np.broadcast_to(position_enu_m[..., :2], (*self.batch, 2))).reshape(-1, 2))
         cost = np.empty(len(self.z_t))
         ml_kernel.costs(self._anchors, self._log_range, self._weight, self.z_t, self.count, xy,
@@ -181,17 +141,15 @@ def refine_ml(anchors_enu_m: FloatArray, ranges_m: FloatArray,
 
 
 def warm_up() -> None:
-    """Compile (on a cold numba cache, seconds) or load (tenths of a second) the solvers (ML's
-    and ML-CH's), so that a live flight does not pay it at its first ML estimate."""
+    """Compile (on a cold numba cache, seconds) or load (tenths of a second) ML's solver, so
+    that a live flight does not pay it at its first ML estimate (``localization.warm_up``
+    does every estimator's)."""
     anchors = np.array([[0.0, 0.0, 10.0], [50.0, 0.0, 10.0], [0.0, 50.0, 10.0],
                         [50.0, 50.0, 10.0]])
     ranges = np.linalg.norm(anchors - np.array([20.0, 30.0, 0.0]), axis=1)
     start = np.array([25.0, 25.0, 0.0])
     refine_ml(anchors, ranges, (start,), 0.0, area=AreaBox((0.0, 0.0), (1.0, 0.0), 50.0, 50.0))
     log_cost(anchors, ranges, start)
-    from companion.localization import ml_channel  # it imports this module: not at the top
-
-    ml_channel.warm_up()
 
 
 def misfit(anchors_enu_m: FloatArray, ranges_m: FloatArray, position_enu_m: FloatArray,
@@ -210,22 +168,3 @@ def misfit(anchors_enu_m: FloatArray, ranges_m: FloatArray, position_enu_m: Floa
 def pl0_correction_db(log_bias: npt.ArrayLike, exponent: float) -> FloatArray:
     """dB to add to the assumed PL0 (eq. 1) so that it matches the fitted bias c."""
     return np.asarray(-10.0 * exponent * np.asarray(log_bias) / math.log(10.0))
-
-
-def _log_ranges(ranges_m: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """ln rho (B, S) and the weight 1 where a range is finite, 0 (and ln 1) where it is NaN."""
-    weight = (~np.isnan(ranges_m)).astype(float)
-    safe = np.where(weight > 0, ranges_m, 1.0)
-    return _kernel_array(np.log(np.maximum(safe, 1e-6))), weight
-
-
-def _rows(target_up_m: npt.ArrayLike, batch: tuple[int, ...]) -> FloatArray:
-    """The target altitude per row (B,)."""
-    return _kernel_array(np.broadcast_to(np.asarray(target_up_m, dtype=float), batch)
-                         .reshape(-1))
-
-
-def _kernel_array(values: npt.ArrayLike) -> FloatArray:
-    """``values`` as the kernels take every array: float64, C-contiguous and writable (numba
-    compiles a kernel again for each layout or a read-only array), copied only if need be."""
-    return np.require(values, dtype=float, requirements=["C", "W"])

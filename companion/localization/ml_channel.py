@@ -62,9 +62,9 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.localization import ml_channel_kernel as kernel
+from companion.localization.anchor_arrays import AnchorArrays, kernel_array
 from companion.localization.area import AreaBox
 from companion.localization.lls import NoFix
-from companion.localization.ml import _kernel_array, _log_ranges, _rows
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -139,54 +139,9 @@ class ChannelFit:
         return np.asarray(np.sqrt(np.abs(np.trace(self.covariance_m2, axis1=-2, axis2=-1))))
 
 
-class ChannelProblem:
-    """A batch of ML-CH problems: anchors (ENU metres) shared (1, S, 3) or per row (B, S, 3),
-    log measured ranges and 0/1 weights (B, S), the known target altitude (B,); built whole
-    (:meth:`of`) or grown one anchor at a time (:meth:`growing`, :meth:`add`)."""
-
-    def __init__(self, anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
-                 z_t: FloatArray, batch: tuple[int, ...], count: int) -> None:
-        self._anchors, self._log_range, self._weight = anchors, log_range, weight
-        self.z_t, self.batch, self.count = z_t, batch, count
-        self._usable = (weight[:, :count] > 0).sum(axis=1)
-
-    @staticmethod
-    def of(anchors_enu_m: FloatArray, ranges_m: FloatArray, target_up_m: npt.ArrayLike,
-           weights: FloatArray | None = None) -> ChannelProblem:
-        """``ranges_m`` (..., S), NaN = missing, from anchors (S, 3) or (..., S, 3); optional
-        0/1 ``weights`` (..., S) leave anchors out."""
-        batch = ranges_m.shape[:-1]
-        size = ranges_m.shape[-1]
-        log_range, weight = _log_ranges(ranges_m.reshape(-1, size))
-        if weights is not None:
-            weight = weight * np.broadcast_to(weights, ranges_m.shape).reshape(-1, size)
-        anchors = anchors_enu_m.reshape(-1 if anchors_enu_m.ndim > 2 else 1, size, 3)
-        return ChannelProblem(_kernel_array(anchors), log_range, _kernel_array(weight),
-                              _rows(target_up_m, batch), batch, size)
-
-    @staticmethod
-    def growing(batch: tuple[int, ...], target_up_m: npt.ArrayLike,
-                capacity: int = 32) -> ChannelProblem:
-        """No anchor yet; :meth:`add` appends one shared by the batch."""
-        rows = math.prod(batch)
-        return ChannelProblem(np.zeros((1, capacity, 3)), np.zeros((rows, capacity)),
-                              np.zeros((rows, capacity)), _rows(target_up_m, batch), batch, 0)
-
-    def add(self, position_enu_m: FloatArray, ranges_m: FloatArray) -> None:
-        """Append the anchor at ``position_enu_m`` (3,) with its ranges (batch), NaN = none
-        (amortised O(batch): the buffers double when full)."""
-        if self.count == self._log_range.shape[1]:
-            grow = max(self.count, 1)
-            self._anchors = np.concatenate([self._anchors, np.zeros((1, grow, 3))], axis=1)
-            pad = np.zeros((len(self.z_t), grow))
-            self._log_range = np.concatenate([self._log_range, pad], axis=1)
-            self._weight = np.concatenate([self._weight, pad], axis=1)
-        log_range, weight = _log_ranges(np.asarray(ranges_m, dtype=float).reshape(-1, 1))
-        self._anchors[0, self.count] = position_enu_m
-        self._log_range[:, self.count] = log_range[:, 0]
-        self._weight[:, self.count] = weight[:, 0]
-        self._usable += weight[:, 0] > 0
-        self.count += 1
+class ChannelProblem(AnchorArrays):
+    """A batch of ML-CH problems as the compiled solver takes them (:class:`~companion.
+    localization.anchor_arrays.AnchorArrays`)."""
 
     def solve(self, starts_enu_m: Sequence[FloatArray], *, area: AreaBox | None = None,
               scale_starts_ln: FloatArray | None = None, covariance: bool = True,
@@ -206,7 +161,7 @@ class ChannelProblem:
         has_start = np.isfinite(starts).all(axis=2).any(axis=0)
         no_fix = np.where((self._usable < MIN_ANCHORS) | ~has_start, NoFix.TOO_FEW_ANCHORS,
                           NoFix.FIX).astype(np.int64)
-        scale0 = (np.full(rows, np.nan) if scale_starts_ln is None else _kernel_array(
+        scale0 = (np.full(rows, np.nan) if scale_starts_ln is None else kernel_array(
             np.broadcast_to(scale_starts_ln, self.batch).reshape(-1)))
         box = _box(area)
         out = self._fit(starts, scale0, no_fix == NoFix.FIX, box)
@@ -273,7 +228,7 @@ class ChannelProblem:
         used = np.full(rows, np.nan)
         dc = np.full(rows, np.nan if decorrelation_m is None else float(decorrelation_m))
         kernel.sandwich_rows(self._anchors, self._log_range, self._weight, self.z_t,
-                             self.count, _kernel_array(fit), dc, _flags(active), cov,
+                             self.count, kernel_array(fit), dc, _flags(active), cov,
                              info, used)
         return cov, info, used
 
@@ -282,7 +237,7 @@ class ChannelProblem:
         """The kernel's fit (B, 8) of the ``active`` rows (NaN elsewhere)."""
         out = np.full((len(self.z_t), 8), np.nan)
         kernel.solve_rows(self._anchors, self._log_range, self._weight, self.z_t, self.count,
-                          _kernel_array(starts), scale0, _flags(active), box, out)
+                          kernel_array(starts), scale0, _flags(active), box, out)
         return out
 
     def _outside(self, area: AreaBox, starts: FloatArray, out: FloatArray,
@@ -294,12 +249,12 @@ class ChannelProblem:
         the unconstrained estimate (B, 3) and the adjusted likelihood ratio."""
         rows = len(self.z_t)
         edge_starts = np.concatenate([out[None, :, :2], starts])
-        free = self._fit(_kernel_array(edge_starts), _kernel_array(out[:, 4]), on_edge,
+        free = self._fit(kernel_array(edge_starts), kernel_array(out[:, 4]), on_edge,
                          np.empty(0))
         valid = on_edge & (_identified(free) == NoFix.FIX) & ~area.contains(free[:, :2], 0.0)
         constrained_cost = np.full(rows, np.nan)
         kernel.profile_costs(self._anchors, self._log_range, self._weight, self.z_t, self.count,
-                             _kernel_array(out[:, :2]), _kernel_array(free[:, 4]),
+                             kernel_array(out[:, :2]), kernel_array(free[:, 4]),
                              _flags(valid), constrained_cost)
         ratio = 2.0 * (constrained_cost - free[:, 5])
         cov4, info, used = self.sandwich(free, valid, decorrelation_m)

@@ -17,12 +17,12 @@ from companion.localization import (
     SolverOptions,
     Tracker,
     make_strategy,
-    ml,
     ml_kernel,
 )
 from companion.localization.area import AreaBox
 from companion.localization.bounds import crlb_m
 from companion.localization.ml import MlProblem, pl0_correction_db, refine_ml
+from companion.localization.warmup import warm_up
 from companion.mission import SurveyArea, area_corners_enu_m, parallel_track_enu_m
 
 SURVEY = SurveyArea(width_m=300, height_m=300, track_spacing_m=30, waypoint_spacing_m=30)
@@ -187,7 +187,7 @@ def test_the_warmed_up_solver_compiles_nothing_more_in_flight_or_in_batch(
         lawnmower: np.ndarray) -> None:
     # fly warms the compiled solver up before the vehicle streams; a second specialisation
     # (a read-only or strided array) would compile again at the first live estimate
-    ml.warm_up()
+    warm_up()
     kernels = (ml_kernel.solve_rows, ml_kernel.costs)
     compiled = [len(k.signatures) for k in kernels]
     ranges = np.linalg.norm(lawnmower[:20] - TARGET, axis=1)

@@ -17,8 +17,8 @@ from companion.localization import ml_channel_kernel as kernel
 from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, crlb_m
-from companion.localization.ml import warm_up
 from companion.localization.ml_channel import ChannelProblem, fit_channel
+from companion.localization.warmup import warm_up
 from companion.mission import SurveyArea, area_corners_enu_m, parallel_track_enu_m
 from companion.world import SimulatedWorld
 
