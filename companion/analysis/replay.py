@@ -199,6 +199,29 @@ def binned_anchors(field_log: FieldLog, mission: Mission,
     return anchors, mission, fit, fitted
 
 
+def sampled_channel_fit(field_log: FieldLog, mission: Mission) -> ChannelFit | None:
+    """For a flight sampled continuously (``reading`` records; its measurements are the
+    bins), the channel fitted to every kept reading with the bins as anchors, as a check of
+    the mission's path loss (None for a waypoint flight, or when the fit finds nothing)."""
+    kept = [r for r in field_log.readings if r.kept and r.rssi_dbm is not None]
+    if not kept or len(field_log.measurements) < 6:
+        return None
+    ms = field_log.measurements
+    position = np.array([[r.east_m, r.north_m, r.up_m] for r in kept], dtype=float)
+    rssi = np.array([r.rssi_dbm for r in kept], dtype=float)
+    bins = np.array([[m.east_m, m.north_m, m.up_m] for m in ms], dtype=float)
+    lo, hi = position[:, :2].min(axis=0), position[:, :2].max(axis=0)
+    area_flown = AreaBox((float(lo[0]), float(lo[1])), (1.0, 0.0),
+                         float(max(hi[0] - lo[0], 1.0)), float(max(hi[1] - lo[1], 1.0)))
+    try:
+        return fit_channel(bins, np.array([m.rssi_dbm for m in ms], dtype=float), position,
+                           rssi, travel_m(position), mission.localization.target_up_m,
+                           area_flown)
+    except FieldLogError as e:
+        log.warning("%s: no channel fit of the readings (%s)", field_log.path, e)
+        return None
+
+
 def replay_log(field_log: FieldLog, bin_m: float | None = None,
                progress: Progress = no_progress) -> Replay:
     """Re-run every registered strategy x reference over the log's anchors: its measurements,
@@ -217,8 +240,9 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
         bin_m = bin_m or mission.localization.bin_m
         anchors, mission, fit, fitted = binned_anchors(field_log, mission, bin_m)
     else:
-        bin_m = None
         anchors = waypoint_anchors(field_log)
+        fit = sampled_channel_fit(field_log, mission)
+        bin_m = mission.localization.bin_m if fit is not None else None
     loc, channel = mission.localization, mission.radio.channel()
     primary_cfg = field_log.header.get("primary") or {}
     reference: Reference = ("SRL" if primary_cfg.get("reference", loc.reference) == "SRL"
@@ -260,7 +284,7 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                                      estimates, fresh[key], predicted[key], error,
                                      anchors_used.get(key, ())))
     tracks.sort(key=lambda t: not t.primary)
-    if bin_m is None:
+    if not continuous(field_log):
         _check_against_log(field_log, tracks)
     return Replay(field_log, mission, log_origin(field_log, mission), positions,
                   anchors.rssi_dbm, ranges, anchors.flight_distance_m, truth, tuple(tracks),
