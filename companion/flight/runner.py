@@ -56,7 +56,7 @@ from companion.flight.vehicle import MavsdkVehicle
 from companion.flight.watch import watch_link, watch_state
 from companion.flight.waypoints import plan_waypoints, position_enu_m, resolve_origin
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
-from companion.localization import REFERENCES, STRATEGIES, Reference, ml
+from companion.localization import REFERENCES, STRATEGIES, Reference, warmup
 from companion.localization.area import AreaBox
 from companion.mission import area_corners_enu_m
 from companion.radio import RadioDriver, make_driver
@@ -340,7 +340,8 @@ class _Flight:
         est = f"({position[0]:7.1f}, {position[1]:7.1f})" if has else "no fix yet"
         err = "" if true_error is None else f" err {true_error:6.1f} m"
         bound = ("" if primary.predicted_error_m is None
-                 else f" {primary.predicted_by} {primary.predicted_error_m:5.1f} m")
+                 else f" {'crlb' if primary.predicted_by == 'crlb' else 'pred'} "
+                      f"{primary.predicted_error_m:5.1f} m")
         outside = ("" if primary.outside is None
                    else f" outside the survey, towards {primary.outside}")
         self.console(f"wp {index + 1:4d}/{self.plan.planned_waypoints} {distance_m:7.0f} m  "
@@ -389,7 +390,7 @@ async def fly(mission: Mission, options: FlightOptions,
                                          "mission or guided")
     radio = radio or radio_for(mission)
     # the compiled ML solver is loaded before the vehicle streams, not at the first estimate
-    await asyncio.to_thread(ml.warm_up)
+    await asyncio.to_thread(warmup.warm_up)
     try:
         async with MavsdkVehicle(options.url) as vehicle:
             home = await vehicle.wait_ready()
