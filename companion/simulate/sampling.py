@@ -9,15 +9,12 @@ belongs to bin floor(s_k / bin_m), s_k the travel along the readings. A bin's ra
 geometric mean of its kept readings' ranges (the dB-mean RSSI through eq. 1), NaN when every
 reading in it is lost.
 
-Two differences from a flight, both for the batch (docs/sampling.md, "Continuous sampling in the
-Monte Carlo"):
-
-* a bin's position is the mean position of the readings taken in it, kept or lost, so that the
-  trials of a batch share their anchors (the flight's is the mean of the kept ones: with 10 %
-  dropouts about 0.2 m away in a 10 m bin);
-* optionally (``readings_per_bin`` = K) only K evenly spaced readings of each bin are read: a
-  reading of a correlated world costs a 128-term field evaluation per trial, and every reading
-  of the realistic survey is 10,801 per trial. The bins are still those of every reading.
+One difference from a flight, for the batch (docs/sampling.md, "Continuous sampling in the
+Monte Carlo"): a bin's position is the mean position of the readings taken in it, kept or lost,
+so that the trials of a batch share their anchors (the flight's is the mean of the kept ones:
+with 10 % dropouts about 0.2 m away in a 10 m bin). On request (``readings_per_bin`` = K) only
+K evenly spaced readings of each bin are read (a reading of a correlated world costs a 128-term
+field evaluation per trial); the bins are still those of every reading.
 """
 
 from __future__ import annotations
