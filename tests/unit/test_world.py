@@ -208,13 +208,13 @@ def test_realistic_mission_world() -> None:
 
 def test_simulate_realistic_end_to_end(tmp_path: Path) -> None:
     """`companion simulate missions/realistic.yaml` in a subprocess (few trials, the active
-    search included, so at the waypoints: it does not sample continuously) writes its summary
-    with finite RMSEs."""
+    search included, so at the waypoints: it does not sample continuously; its primary ML, as
+    it re-estimates per trial with ML or ML-PL0) writes its summary with finite RMSEs."""
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "companion.cli", "simulate",
                         "missions/realistic.yaml", "--trials", "6", "--grid", "2",
                         "--strategies", "CUM,ML", "--workers", "1", "--no-figures",
-                        "--sample-rate", "0", "--out", str(out)], cwd=REPO,
+                        "--sample-rate", "0", "--primary", "ML", "--out", str(out)], cwd=REPO,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "active search" in r.stdout
