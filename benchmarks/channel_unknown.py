@@ -1,7 +1,7 @@
 """ML-CH (channel unknown) in a mismatched, correlated world: its error, the error it predicts
 for itself and how often the truth falls inside its 95 % region. Prints figures, not a test.
 
-    python benchmarks/channel_unknown.py [--trials 100] [--seed 1] [--smoke]
+    python benchmarks/channel_unknown.py [--trials 100] [--seed 1] [--target-offset-m 0] [--smoke]
 
 The world is :class:`companion.world.SimulatedWorld` (the draws ``companion simulate`` makes):
 the paper's survey at 20 m, a true exponent of 4 while the estimators assume 2, the true PL0
@@ -9,7 +9,9 @@ the paper's survey at 20 m, a true exponent of 4 while the estimators assume 2, 
 dc = 30 m as the random-Fourier-feature field), an isotropic antenna, no sensitivity limit;
 optionally 10 % of the anchors in runs of three read 30 dB low (an obstacle). Anchors either
 at the 121 waypoints (30 m apart) or as 10 m bins of continuous readings every metre of the
-path (``binning.bin_by_travel``, 361 bins). Per case, over a 5 x 5 grid of interior targets:
+path (``binning.bin_by_travel``, 361 bins, their spans passed as ``spans_m``). Per case, over
+a 5 x 5 grid of interior targets (shifted by ``--target-offset-m`` east and north: with another
+seed, the held-out check of ``ml_channel_kernel.DC_SAFETY_FACTOR``, fitted at seed 1, offset 0):
 
 * RMSE of ML (PL0 and exponent assumed), ML-PL0 and ML-CH (dc given, and estimated from
   the residuals); ML-CH's predicted RMS error (sqrt trace of its sandwich covariance);
@@ -38,8 +40,12 @@ from companion.channel import PathLossModel
 from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, crlb_m, horizontal_covariance_m2
+from companion.localization.lls import SolverOptions
 from companion.localization.ml import refine_ml
 from companion.localization.ml_channel import ChannelProblem, fit_channel
+from companion.localization.ml_channel_kernel import DC_SAFETY_FACTOR
+from companion.localization.strategies import History, make_strategy
+from companion.localization.tracker import Tracker
 from companion.mission import SurveyArea, area_corners_enu_m, parallel_track_enu_m
 from companion.world import SimulatedWorld
 
@@ -79,17 +85,18 @@ def densify(waypoints_enu_m: FloatArray, step_m: float) -> FloatArray:
 
 
 def readings(target_enu_m: FloatArray, trials: int, key: tuple[int, ...], *,
-             decorrelation_m: float, binned: bool) -> tuple[FloatArray, FloatArray]:
-    """Anchors (S, 3) and the ranges (trials, S), metres, the assumed eq. (1) makes of the
-    world's readings: at the waypoints, or binned per ``BIN_M`` of continuous readings."""
+             decorrelation_m: float, binned: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Anchors (S, 3), the ranges (trials, S), metres, the assumed eq. (1) makes of the world's
+    readings, and the anchors' spans (S,), metres of travel: at the waypoints (points, 0), or
+    binned per ``BIN_M`` of continuous readings."""
     waypoints = parallel_track_enu_m(SURVEY, ALTITUDE_M)
     points = densify(waypoints, READING_STEP_M) if binned else waypoints
     draw = world(decorrelation_m).draw(target_enu_m, field_key=key, batch=(trials,))
     ranges = ASSUMED.distance_m(draw.rssi_dbm(points))
     if not binned:
-        return waypoints, ranges
+        return waypoints, ranges, np.zeros(len(waypoints))
     bins = [bin_by_travel(points, row, BIN_M) for row in ranges]
-    return bins[0].positions_enu_m, np.stack([b.ranges_m for b in bins])
+    return bins[0].positions_enu_m, np.stack([b.ranges_m for b in bins]), bins[0].spans_m
 
 
 def with_drops(ranges_m: FloatArray, rng: np.random.Generator) -> FloatArray:
@@ -119,8 +126,8 @@ def run_case(targets: FloatArray, area: AreaBox, trials: int, seed: int, *,
     rng = np.random.default_rng([seed, 1])
     per_target = [readings(t, trials, (seed, int(decorrelation_m), k), binned=binned,
                            decorrelation_m=decorrelation_m) for k, t in enumerate(targets)]
-    anchors = per_target[0][0]
-    ranges = np.stack([r for _, r in per_target])
+    anchors, spans = per_target[0][0], per_target[0][2]
+    ranges = np.stack([r for _, r, _ in per_target])
     if outliers:
         ranges = np.stack([with_drops(r, rng) for r in ranges])
     truth = np.broadcast_to(targets[:, None, :], (*ranges.shape[:2], 3))
@@ -142,7 +149,8 @@ def run_case(targets: FloatArray, area: AreaBox, trials: int, seed: int, *,
               f"{_coverage(error, naive.reshape(-1, 2, 2)):.3f})")
     for name, dc in (("ML-CH, dc given", decorrelation_m), ("ML-CH, dc fitted", None)):
         t0 = time.perf_counter()
-        fit = fit_channel(anchors, ranges, start, 0.0, area=area, decorrelation_m=dc)
+        fit = fit_channel(anchors, ranges, start, 0.0, area=area, decorrelation_m=dc,
+                          spans_m=spans)
         took = time.perf_counter() - t0
         error = (fit.position_enu_m - truth)[..., :2].reshape(-1, 2)
         predicted = float(np.sqrt(np.nanmean(fit.predicted_error_m() ** 2)))
@@ -161,8 +169,9 @@ def run_case(targets: FloatArray, area: AreaBox, trials: int, seed: int, *,
                   f"correction {np.nanmean(fit.pl0_correction_db(ASSUMED_EXPONENT)):.1f} +- "
                   f"{np.nanstd(fit.pl0_correction_db(ASSUMED_EXPONENT)):.1f} dB (true "
                   f"{PL0_ERROR_DB}), sigma {np.nanmean(fit.sigma_db(ASSUMED_EXPONENT)):.1f} dB "
-                  f"(true {SIGMA_DB}), dc fitted median {q50:.1f} m, quartiles {q25:.1f}-"
-                  f"{q75:.1f} m (true {decorrelation_m:g})")
+                  f"(true {SIGMA_DB}), dc used ({DC_SAFETY_FACTOR:g} x the correlogram's) "
+                  f"median {q50:.1f} m, quartiles {q25:.1f}-{q75:.1f} m (true "
+                  f"{decorrelation_m:g})")
 
 
 def dense_information() -> None:
@@ -188,11 +197,12 @@ def outside_test(area: AreaBox, trials: int, seed: int) -> None:
             rates = []
             for south in (0.0, 30.0, 60.0, 100.0, 150.0, 200.0):
                 target = np.array([150.0, -south, 0.0])
-                anchors, ranges = readings(target, trials, (seed, 9, int(south)),
-                                           decorrelation_m=DECORRELATION_M, binned=binned)
+                anchors, ranges, spans = readings(target, trials, (seed, 9, int(south)),
+                                                  decorrelation_m=DECORRELATION_M,
+                                                  binned=binned)
                 start = (np.full((trials, 3), [150.0, 150.0, 0.0]),)
                 fit = fit_channel(anchors, ranges, start, 0.0, area=area, covariance=False,
-                                  decorrelation_m=dc)
+                                  decorrelation_m=dc, spans_m=spans)
                 rates.append(f"{south:.0f} m {np.mean(fit.outside & (fit.direction() == 'S')):.3f}")
             kind = "bins" if binned else "waypoints"
             given = "dc given" if dc else "dc fitted"
@@ -201,11 +211,12 @@ def outside_test(area: AreaBox, trials: int, seed: int) -> None:
 
 def covariance_cost(area: AreaBox) -> None:
     """Wall time of one live ML-CH solve at 400 bins, with and without its covariance."""
-    anchors, ranges = readings(np.array([137.0, 101.0, 0.0]), 1, (1, 2, 3),
-                               decorrelation_m=DECORRELATION_M, binned=True)
+    anchors, ranges, spans = readings(np.array([137.0, 101.0, 0.0]), 1, (1, 2, 3),
+                                      decorrelation_m=DECORRELATION_M, binned=True)
     more = np.concatenate([anchors, anchors[-39:] + [0.0, 5.0, 0.0]])[:400]
     rho = np.concatenate([ranges[0], ranges[0, -39:]])[:400]
-    problem = ChannelProblem.of(more, rho, 0.0)
+    span = np.concatenate([spans, spans[-39:]])[:400]
+    problem = ChannelProblem.of(more, rho, 0.0, spans_m=span)
     start = (np.array([150.0, 150.0, 0.0]),)
     print(f"\n== cost of a live solve at {len(more)} bins (best of 20) ==")
     for label, covariance, dc in (("no covariance", False, None),
@@ -217,12 +228,33 @@ def covariance_cost(area: AreaBox) -> None:
             problem.solve(start, area=area, covariance=covariance, decorrelation_m=dc)
             best = min(best, time.perf_counter() - t0)
         print(f"  {label:>22}: {1e3 * best:.2f} ms")
+    live_update_cost(more, rho, span, area)
+
+
+def live_update_cost(anchors: FloatArray, ranges: FloatArray, spans: FloatArray,
+                     area: AreaBox) -> None:
+    """Wall time of the live ML-CH estimator's update (the Tracker, covariance on, dc
+    estimated: again only when anchors or scale move 10 %) at each of bins 361-400."""
+    options = SolverOptions(area=area, anchor_span_m=float(np.median(spans)))
+    tracker = Tracker(make_strategy("ML-CH"), "DRL", options)
+    took = []
+    for n in range(1, len(anchors) + 1):
+        t0 = time.perf_counter()
+        tracker.update(History(anchors[:n], ranges[:n]))
+        if n > len(anchors) - 40:
+            took.append(time.perf_counter() - t0)
+    ms = 1e3 * np.array(took)
+    print(f"  live update, dc estimated, bins {len(anchors) - 39}-{len(anchors)}: median "
+          f"{np.median(ms):.2f} ms, mean {np.mean(ms):.2f} ms, max {np.max(ms):.2f} ms "
+          f"({int(np.sum(ms > 2.0 * np.median(ms)))} of {len(ms)} re-estimated dc)")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--target-offset-m", type=float, default=0.0,
+                    help="shift the target grid east and north (metres): held-out targets")
     ap.add_argument("--smoke", action="store_true",
                     help="a few trials: checks that the script runs (its figures mean nothing)")
     args = ap.parse_args()
@@ -230,9 +262,10 @@ def main() -> None:
     if args.smoke:
         print("smoke run: it checks that the script runs; its figures mean nothing")
     area = AreaBox.from_corners(area_corners_enu_m(SURVEY))
-    grid = np.linspace(30.0, 270.0, 5)
+    grid = np.linspace(30.0, 270.0, 5) + args.target_offset_m
     targets = np.array([[e, n, 0.0] for e in grid for n in grid])
-    print(f"{len(targets)} targets x {trials} trials; true exponent {TRUE_EXPONENT}, assumed "
+    print(f"{len(targets)} targets (grid offset {args.target_offset_m:g} m) x {trials} trials, "
+          f"seed {args.seed}; true exponent {TRUE_EXPONENT}, assumed "
           f"{ASSUMED_EXPONENT}; PL0 {PL0_ERROR_DB} dB off; sigma {SIGMA_DB} dB; the world of "
           f"companion/world.py")
     for binned in (False, True):

@@ -189,15 +189,19 @@ class Localization(_Section):
             raise ValueError(f"strategy: unknown {self.strategy!r}; one of {', '.join(STRATEGIES)}")
         return self
 
-    def solver(self, survey: Survey, decorrelation_m: float = 0.0) -> SolverOptions:
+    def solver(self, survey: Survey, decorrelation_m: float = 0.0,
+               anchor_span_m: float = 0.0) -> SolverOptions:
         """The solver options these settings describe, with ``survey``'s rectangle as the area
         constraint when ``area_constraint`` is on; ``decorrelation_m`` is the mission's
-        ``radio.shadowing_decorrelation_m`` (0: ML-CH estimates it from its residuals)."""
+        ``radio.shadowing_decorrelation_m`` (0: ML-CH estimates it from its residuals),
+        ``anchor_span_m`` the metres of travel an anchor averages (``bin_m`` with continuous
+        sampling, 0 at waypoints)."""
         area = AreaBox.from_corners(area_corners_enu_m(survey.area()))
         return SolverOptions(min_anchor_spread_m=self.min_anchor_spread_m,
                              degenerate=self.degenerate,
                              area=area if self.area_constraint else None,
-                             decorrelation_m=decorrelation_m or None)
+                             decorrelation_m=decorrelation_m or None,
+                             anchor_span_m=anchor_span_m)
 
 
 class Simulation(_Section):
@@ -242,8 +246,10 @@ class Mission(_Section):
 
     def solver(self) -> SolverOptions:
         """The solver options of the whole mission: ``localization`` over ``survey``, with the
-        radio's shadowing decorrelation distance for ML-CH's covariance."""
-        return self.localization.solver(self.survey, self.radio.shadowing_decorrelation_m)
+        radio's shadowing decorrelation distance and, with continuous sampling, the bins' span
+        (``localization.bin_m``) for ML-CH's covariance."""
+        span = self.localization.bin_m if self.radio.sample_rate_hz > 0 else 0.0
+        return self.localization.solver(self.survey, self.radio.shadowing_decorrelation_m, span)
 
 
 def parse_mission(data: Any, source: str = "mission") -> Mission:

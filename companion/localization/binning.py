@@ -4,7 +4,11 @@ Reading k belongs to bin floor(s_k / bin_m), where s_k is the distance travelled
 positions of the readings, ENU metres) up to it. A bin's anchor is the mean position of its
 usable readings and their mean log range: the dB-domain mean of eq. (1), where shadowing is
 Gaussian, so ``exp(mean(ln rho))`` (the geometric mean range). Lost readings (NaN) move the
-travel on but enter no mean; a bin without a usable reading gives no anchor.
+travel on but enter no mean; a bin without a usable reading gives no anchor. A bin's span is
+the travel its readings stand for: N usable readings from travel s_first to s_last span
+(s_last - s_first) N / (N - 1) metres (each reading a step of travel; 0 for a single
+reading), which ML-CH's covariance takes (``spans_m``) to treat a bin as the mean of the
+shadowing over that stretch.
 
 :class:`TravelBinner` does it reading by reading (a live flight: each call O(1));
 :func:`bin_by_travel` does the same over a whole log at once and gives the same anchors.
@@ -25,24 +29,28 @@ IntArray = npt.NDArray[np.int64]
 @dataclass(frozen=True)
 class TravelBin:
     """One anchor: ``position_enu_m`` (3,) mean position, ``range_m`` geometric mean range,
-    ``readings`` usable readings in it, ``index`` the bin number along the travel."""
+    ``readings`` usable readings in it, ``index`` the bin number along the travel, ``span_m``
+    the metres of travel its readings stand for (module docstring)."""
 
     index: int
     position_enu_m: tuple[float, float, float]
     range_m: float
     readings: int
+    span_m: float = 0.0
 
 
 @dataclass(frozen=True)
 class TravelBins:
     """Every bin of a log: ``positions_enu_m`` (M, 3), ``ranges_m`` (M,), ``readings`` (M,)
-    and ``index`` (M,) the bin numbers; ``member`` (N,) the bin number of each reading."""
+    and ``index`` (M,) the bin numbers; ``member`` (N,) the bin number of each reading;
+    ``spans_m`` (M,) the metres of travel each bin stands for (module docstring)."""
 
     positions_enu_m: FloatArray
     ranges_m: FloatArray
     readings: IntArray
     index: IntArray
     member: IntArray
+    spans_m: FloatArray
 
 
 class TravelBinner:
@@ -58,6 +66,7 @@ class TravelBinner:
         self._sum_position = np.zeros(3)
         self._sum_log_range = 0.0
         self._count = 0
+        self._first_m = self._last_m = 0.0
 
     def add(self, position_enu_m: npt.ArrayLike, range_m: float) -> TravelBin | None:
         """Take one reading (NaN range = lost); return the bin it closed, if any."""
@@ -69,6 +78,9 @@ class TravelBinner:
         closed = self.flush() if index != self._index else None
         self._index = index
         if math.isfinite(range_m) and range_m > 0:
+            if self._count == 0:
+                self._first_m = self.travel_m
+            self._last_m = self.travel_m
             self._sum_position += position
             self._sum_log_range += math.log(range_m)
             self._count += 1
@@ -80,11 +92,19 @@ class TravelBinner:
             return None
         mean = self._sum_position / self._count
         out = TravelBin(self._index, (float(mean[0]), float(mean[1]), float(mean[2])),
-                        math.exp(self._sum_log_range / self._count), self._count)
+                        math.exp(self._sum_log_range / self._count), self._count,
+                        float(_span_m(self._last_m - self._first_m, self._count)))
         self._sum_position = np.zeros(3)
         self._sum_log_range = 0.0
         self._count = 0
         return out
+
+
+def _span_m(extent_m: npt.ArrayLike, count: npt.ArrayLike) -> FloatArray:
+    """The travel N readings from first to last ``extent_m`` apart stand for: extent N / (N - 1)
+    (0 for one reading)."""
+    n = np.asarray(count, dtype=float)
+    return np.where(n > 1, np.asarray(extent_m, dtype=float) * n / np.maximum(n - 1, 1), 0.0)
 
 
 def travel_m(positions_enu_m: FloatArray) -> FloatArray:
@@ -102,13 +122,18 @@ def bin_by_travel(positions_enu_m: npt.ArrayLike, ranges_m: npt.ArrayLike,
     ranges = np.asarray(ranges_m, dtype=float).reshape(-1)
     if len(positions) == 0:
         return TravelBins(np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64),
-                          np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    member = (travel_m(positions) // bin_m).astype(np.int64)
+                          np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))
+    travel = travel_m(positions)
+    member = (travel // bin_m).astype(np.int64)
     usable = np.isfinite(ranges) & (ranges > 0)
     index, inverse = np.unique(member[usable], return_inverse=True)
     count = np.bincount(inverse, minlength=len(index))
     sums = np.stack([np.bincount(inverse, positions[usable, k], len(index)) for k in range(3)],
                     axis=1)
     log_sum = np.bincount(inverse, np.log(ranges[usable]), len(index))
+    first = np.full(len(index), np.inf)
+    last = np.full(len(index), -np.inf)
+    np.minimum.at(first, inverse, travel[usable])
+    np.maximum.at(last, inverse, travel[usable])
     return TravelBins(sums / count[:, None], np.exp(log_sum / count), count.astype(np.int64),
-                      index.astype(np.int64), member)
+                      index.astype(np.int64), member, _span_m(last - first, count))

@@ -20,6 +20,7 @@ inside the area and keep every estimate inside it. None depends on the SRL/DRL r
 
 from __future__ import annotations
 
+import math
 from dataclasses import fields
 from typing import Any, ClassVar
 
@@ -129,12 +130,19 @@ class MaximumLikelihoodUnknownPl0(MaximumLikelihood):
 class MaximumLikelihoodChannel(_EveryAnchor):
     """ML-CH: robust dB-domain ML with PL0 and the exponent unknown, over every anchor so far.
 
-    Each update adds the newest anchor and refits from the previous estimate and scale, so it
-    costs O(anchors); live (batch shape ()) it also computes the sandwich covariance
-    (O(anchors^2) pairs, compiled). No fix while the anchors lie on one line."""
+    Each update adds the newest anchor (averaging ``SolverOptions.anchor_span_m`` metres of
+    travel) and refits from the previous estimate and scale, so it costs O(anchors); live
+    (batch shape ()) it also computes the sandwich covariance (O(anchors^2) pairs, compiled).
+    With ``decorrelation_m`` None, dc is estimated from the residuals (the costly part) at the
+    first fix and again once the anchors have grown by ``DC_REFRESH_FRACTION`` or the robust
+    scale has moved by it since; between, the last estimate is used as given. No fix while the
+    anchors lie on one line."""
 
     name = "ML-CH"
     predicts_own_error = True
+    DC_REFRESH_FRACTION: ClassVar[float] = 0.1
+    """dc is estimated again when the anchors or the robust scale have moved by this fraction
+    since the last estimate."""
 
     def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
               target_up_m: FloatArray) -> None:
@@ -146,13 +154,17 @@ class MaximumLikelihoodChannel(_EveryAnchor):
         self._released = np.zeros(batch_shape, dtype=bool)
         self.fit: ChannelFit | None = None
         """The newest fit (None before the third anchor)."""
+        self._dc: float | None = None
+        self._dc_anchors, self._dc_scale = 0, 0.0
 
     def select(self, history: History, solve: SetSolver) -> Selection | None:
         start = self.weighted_fix(history)
-        self.problem.add(history.positions_enu_m[-1], history.ranges_m[..., -1])
+        self.problem.add(history.positions_enu_m[-1], history.ranges_m[..., -1],
+                         self._options.anchor_span_m)
         if history.n < 3:
             return None
-        fit = self._solve(start)
+        decorrelation_m = self._decorrelation_m()
+        fit = self._solve(start, decorrelation_m)
         no_fix = np.where(start.spread_m < self._options.min_anchor_spread_m, NoFix.COLLINEAR,
                           fit.no_fix)
         ok = no_fix == NoFix.FIX
@@ -161,9 +173,30 @@ class MaximumLikelihoodChannel(_EveryAnchor):
         self._scale = np.where(ok, fit.scale_ln, self._scale)
         self._released = self._released | (ok & fit.outside)
         self.fit = fit
+        if decorrelation_m is None:
+            self._keep_decorrelation(fit)
         return Selection(None, BatchFix(position, no_fix.astype(np.int64), start.spread_m))
 
-    def _solve(self, start: BatchFix) -> ChannelFit:
+    def _decorrelation_m(self) -> float | None:
+        """The dc of this update's covariance: the mission's, the last estimate while it
+        stands, or None (estimate it now)."""
+        if self._options.decorrelation_m is not None or self._batch_shape:
+            return self._options.decorrelation_m
+        scale = self._scale.item() if self._scale.size else np.nan
+        grown = self.problem.count >= (1.0 + self.DC_REFRESH_FRACTION) * self._dc_anchors
+        moved = not abs(scale - self._dc_scale) <= self.DC_REFRESH_FRACTION * self._dc_scale
+        return None if self._dc is None or grown or moved else self._dc
+
+    def _keep_decorrelation(self, fit: ChannelFit) -> None:
+        """Keep a live fit's newly estimated dc, its anchor count and scale."""
+        if self._batch_shape or not bool(fit.ok):
+            return
+        dc = float(fit.decorrelation_m)
+        if math.isfinite(dc):
+            self._dc, self._dc_anchors, self._dc_scale = dc, self.problem.count, float(
+                fit.scale_ln)
+
+    def _solve(self, start: BatchFix, decorrelation_m: float | None) -> ChannelFit:
         """The fit of every row: inside the area, except rows that have found the emitter
         outside it once (``_released``), fitted without the area from then on: the evidence
         has overruled the prior that the emitter is in the survey, and the next anchor must
@@ -174,7 +207,7 @@ class MaximumLikelihoodChannel(_EveryAnchor):
             return self.problem.solve((self._previous, start.position_enu_m), area=bounded,
                                       scale_starts_ln=self._scale,
                                       covariance=not self._batch_shape,
-                                      decorrelation_m=self._options.decorrelation_m)
+                                      decorrelation_m=decorrelation_m)
 
         fit = solve(area)
         if area is None or not self._released.any():

@@ -76,12 +76,15 @@ class SolverOptions:
     to pick the side of a straight row of anchors.
     ``decorrelation_m``: Gudmundson's decorrelation distance of the shadowing that ML-CH's
     covariance assumes (metres); None estimates it from the fit's residuals.
+    ``anchor_span_m``: the metres of travel each anchor's reading averages (``localization.bin_m``
+    with continuous sampling; 0 = point readings at waypoints), which ML-CH's covariance takes.
     """
 
     min_anchor_spread_m: float = 2.0
     degenerate: Degenerate = "no_fix"
     area: AreaBox | None = None
     decorrelation_m: float | None = None
+    anchor_span_m: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -227,7 +227,7 @@ class ChannelProblem(AnchorArrays):
         info = np.full((rows, 2, 2), np.nan)
         used = np.full(rows, np.nan)
         dc = np.full(rows, np.nan if decorrelation_m is None else float(decorrelation_m))
-        kernel.sandwich_rows(self._anchors, self._log_range, self._weight, self.z_t,
+        kernel.sandwich_rows(self._anchors, self._spans, self._log_range, self._weight, self.z_t,
                              self.count, kernel_array(fit), dc, _flags(active), cov,
                              info, used)
         return cov, info, used
@@ -272,10 +272,12 @@ class ChannelProblem(AnchorArrays):
 def fit_channel(anchors_enu_m: FloatArray, ranges_m: FloatArray,
                 starts_enu_m: Sequence[FloatArray], target_up_m: npt.ArrayLike, *,
                 area: AreaBox | None = None, weights: FloatArray | None = None,
-                covariance: bool = True, decorrelation_m: float | None = None) -> ChannelFit:
+                covariance: bool = True, decorrelation_m: float | None = None,
+                spans_m: FloatArray | None = None) -> ChannelFit:
     """ML-CH fits of anchors (S, 3) or (..., S, 3) with ranges (..., S) (NaN = missing) from
-    the likeliest of ``starts_enu_m``; see :meth:`ChannelProblem.solve`."""
-    problem = ChannelProblem.of(anchors_enu_m, ranges_m, target_up_m, weights)
+    the likeliest of ``starts_enu_m``, the anchors averaging ``spans_m`` (S,) or (..., S)
+    metres of travel each (bins; None = point readings); see :meth:`ChannelProblem.solve`."""
+    problem = ChannelProblem.of(anchors_enu_m, ranges_m, target_up_m, weights, spans_m)
     return problem.solve(starts_enu_m, area=area, covariance=covariance,
                          decorrelation_m=decorrelation_m)
 

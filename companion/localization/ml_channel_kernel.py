@@ -56,6 +56,12 @@ DC_TOLERANCE = 0.01
 """dc's fixed point is reached when a step moves log dc by less than this (1 %)."""
 DC_GRID = 24
 """Points of the log-dc grid before the golden-section refinement."""
+DC_SAFETY_FACTOR = 1.5
+"""An estimated dc is used at this multiple of the correlogram's (a calibrated factor, the last
+resort issue 13 allows): one survey's estimate errs short exactly where the error is large
+(the fit absorbs the slow part of the field), so the region at the estimate covers 0.86-0.89.
+Fitted on benchmarks/channel_unknown.py seed 1 (40 trials x 25 targets, six worlds: 1.5 gives
+0.930-0.963) and checked on held-out seeds and targets (docs/localization.md)."""
 GOLDEN_STEPS = 20
 """Golden-section steps refining log dc (the bracket shrinks 0.618^20 ~ 7e-5 of a grid step)."""
 LOCAL_SIZE = 14
@@ -71,6 +77,12 @@ def _schur(m: tuple[float, float, float, float], ak: float, bk: float, al: float
     """[ak, bk] M_tt^-1 [al, bl]^T with M_tt = [[s0, s1], [s1, s2]], ``m`` = (s0, s1, s2,
     1 / det M_tt)."""
     return (m[2] * ak * al - m[1] * (ak * bl + bk * al) + m[0] * bk * bl) * m[3]
+
+
+@numba.njit(inline="always")
+def _row_spans(spans: FloatArray, b: int) -> FloatArray:
+    """Row ``b``'s anchor spans (S,): the batch's shared set or its own."""
+    return spans[0 if spans.shape[0] == 1 else b]
 
 
 @_jit
@@ -345,7 +357,8 @@ def profile_costs(anchors: FloatArray, log_range: FloatArray, weight: FloatArray
 
 
 @_jit
-def sandwich_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
+def sandwich_rows(anchors: FloatArray, spans: FloatArray, log_range: FloatArray,
+                  weight: FloatArray,
                   z_t: FloatArray, count: int, fit: FloatArray, decorrelation_m: FloatArray,
                   active: npt.NDArray[np.bool_], cov: FloatArray, info: FloatArray,
                   used_dc: FloatArray) -> None:
@@ -355,16 +368,22 @@ def sandwich_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray
 
     A = sum_i psi'(u_i) J_i J_i^T, B = s^2 kappa sum_ij R_ij J_i J_j^T with J_i = dr_i /
     d(x, y, a, b), u_i = r_i / s, kappa = sum psi(u_i)^2 / (n - tr(A^-1 B / (s^2 kappa)))
-    (the residuals' degrees of freedom, n - 4 when independent) and R_ij =
-    exp(-|p_i - p_j| / dc) (Gudmundson) over the anchors' 3D distance. ``decorrelation_m``
+    (the residuals' degrees of freedom, n - 4 when independent) and R_ij the correlation of
+    the shadowing's means over anchor i's and j's spans (``spans`` (A, S), metres of travel
+    each anchor averages, 0 = a point reading), Gudmundson's exp(-|s - t| / dc) averaged over
+    both (:func:`segment_covariance` over the anchors' 3D distance, normalised by the two
+    spans' own; exp(-|p_i - p_j| / dc) between points). ``decorrelation_m``
     (B,) gives dc; 0 = independent, NaN = estimated from the psi-scores
-    (:func:`correlogram_decorrelation_m`), the value used into ``used_dc``.
+    (``DC_SAFETY_FACTOR`` x :func:`correlogram_decorrelation_m`), the value used into
+    ``used_dc``.
     """
     size = log_range.shape[1]
     jac = np.empty((size, 4))
     psi = np.empty(size)
     dpsi = np.empty(size)
     index = np.empty(size, dtype=np.int64)
+    own = np.empty(size)
+    apart = np.empty(size)
     a_mat = np.empty((4, 4))
     a_inv = np.empty((4, 4))
     b_mat = np.empty((4, 4))
@@ -372,6 +391,7 @@ def sandwich_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray
         if not active[row]:
             continue
         an = _row_anchors(anchors, row)
+        sp = _row_spans(spans, row)
         x, y, icept, slope, scale = fit[row, 0], fit[row, 1], fit[row, 2], fit[row, 3], \
             fit[row, 4]
         n = 0
@@ -404,7 +424,8 @@ def sandwich_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray
         a_inv[:] = np.linalg.inv(a_mat)
         dc = decorrelation_m[row]
         if math.isnan(dc):
-            dc = correlogram_decorrelation_m(an, index[:n], psi[:n], dpsi[:n], jac[:n], a_inv)
+            dc = DC_SAFETY_FACTOR * correlogram_decorrelation_m(an, sp, index[:n], psi[:n],
+                                                                dpsi[:n], jac[:n], a_inv)
         used_dc[row] = dc
         b_mat[:] = 0.0
         for k in range(n):
@@ -412,6 +433,9 @@ def sandwich_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray
                 for q in range(4):
                     b_mat[p, q] += jac[k, p] * jac[k, q]
         if dc > 0.0:
+            _own_variances(sp, index[:n], dc, own)
+            for k in range(n):  # apart: exp(-h / dc) apart_k apart_m (segment_covariance)
+                apart[k] = _sinhc(0.5 * sp[index[k]] / dc) / math.sqrt(own[k])
             for k in range(n):
                 pk = an[index[k]]
                 for m in range(k + 1, n):
@@ -420,7 +444,11 @@ def sandwich_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray
                                   + (pk[2] - pm[2]) ** 2)
                     if h > 40.0 * dc:
                         continue  # exp(-40) of a term: nothing
-                    rho = math.exp(-h / dc)
+                    if h >= 0.5 * (sp[index[k]] + sp[index[m]]):
+                        rho = math.exp(-h / dc) * apart[k] * apart[m]
+                    else:
+                        rho = segment_covariance(h, sp[index[k]], sp[index[m]],
+                                                 dc) / math.sqrt(own[k] * own[m])
                     for p in range(4):
                         for q in range(4):
                             b_mat[p, q] += rho * (jac[k, p] * jac[m, q] + jac[m, p] * jac[k, q])
@@ -448,11 +476,14 @@ def sandwich_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray
 
 
 @_jit
-def correlogram_decorrelation_m(an: FloatArray, index: npt.NDArray[np.int64], psi: FloatArray,
+def correlogram_decorrelation_m(an: FloatArray, spans: FloatArray,
+                                index: npt.NDArray[np.int64], psi: FloatArray,
                                 dpsi: FloatArray, jac: FloatArray, a_inv: FloatArray) -> float:
     """Gudmundson's dc (metres; 0 = independent) of the shadowing behind a fit's psi-scores
-    ``psi`` (n,) at the anchors ``an[index]`` (ENU metres), by weighted least squares on their
-    correlogram over pairwise distance, the fit's absorption of the shadowing accounted for.
+    ``psi`` (n,) at the anchors ``an[index]`` (ENU metres) of ``spans[index]`` (metres of
+    travel averaged, 0 = points; the correlation of :func:`sandwich_rows`), by weighted
+    least squares on their correlogram over pairwise distance, the fit's absorption of the
+    shadowing accounted for.
 
     Lag classes of width w (the median step between consecutive anchors, metres): class 0 the
     anchors themselves, class q >= 1 the pairs w (q - 1/2) <= h < w (q + 1/2) (closer pairs
@@ -461,7 +492,8 @@ def correlogram_decorrelation_m(an: FloatArray, index: npt.NDArray[np.int64], ps
 
         E[S_q] = s^2 T_q(dc),   T_q = sum_(i,j in q) [(I - H) E (I - H)^T]_ij,
 
-    E_ij = exp(-h_ij / dc) and H = J A^-1 J^T D the fit's hat matrix (J the Jacobian rows
+    E_ij the correlation at lag h_ij (exp(-h_ij / dc) between points; in S_q's model the
+    spans taken all at their median) and H = J A^-1 J^T D the fit's hat matrix (J the Jacobian rows
     ``jac`` (n, 4), D = diag(``dpsi``), ``a_inv`` = (J^T D J)^-1): the residuals r = (I - H) e
     of a shadowing e ~ N(0, s^2 E) (linearised), so the lags lose what the fit (offset,
     exponent and position) absorbed, the residual degrees of freedom. It minimises
@@ -515,23 +547,25 @@ def correlogram_decorrelation_m(an: FloatArray, index: npt.NDArray[np.int64], ps
         sub_lag[sub] = (sub + 0.5) * width / SUBCLASSES
         sub_class[sub] = max(int(sub_lag[sub] / width + 0.5), 1)
     low, high = math.log(width / 20.0), math.log(3.0 * longest)
+    span = np.median(spans[index])
     absorbed = np.zeros(classes + 1)
     # the fixed point log dc = g(log dc), g the fit with the absorption at its argument,
     # found by secant steps from g(independent) (plain iteration creeps up it slowly)
-    _absorption_m(an, index, dpsi, jac, a_inv, lag, which, 0.0, absorbed)
-    x_old = _best_log_dc(total, pair_count, sub_count, sub_class, sub_lag, n, absorbed, low,
-                         high)
+    _absorption_m(an, spans, index, dpsi, jac, a_inv, lag, which, 0.0, absorbed)
+    x_old = _best_log_dc(total, pair_count, sub_count, sub_class, sub_lag, n, span, absorbed,
+                         low, high)
     if x_old <= low + 1e-9:
         return 0.0
-    _absorption_m(an, index, dpsi, jac, a_inv, lag, which, math.exp(x_old), absorbed)
-    x = _best_log_dc(total, pair_count, sub_count, sub_class, sub_lag, n, absorbed, low, high)
+    _absorption_m(an, spans, index, dpsi, jac, a_inv, lag, which, math.exp(x_old), absorbed)
+    x = _best_log_dc(total, pair_count, sub_count, sub_class, sub_lag, n, span, absorbed, low,
+                     high)
     f_old = x - x_old
     for _ in range(DC_PASSES):
         if abs(x - x_old) < DC_TOLERANCE:
             break
-        _absorption_m(an, index, dpsi, jac, a_inv, lag, which, math.exp(x), absorbed)
-        g = _best_log_dc(total, pair_count, sub_count, sub_class, sub_lag, n, absorbed, low,
-                         high)
+        _absorption_m(an, spans, index, dpsi, jac, a_inv, lag, which, math.exp(x), absorbed)
+        g = _best_log_dc(total, pair_count, sub_count, sub_class, sub_lag, n, span, absorbed,
+                         low, high)
         f = g - x
         if abs(f) < DC_TOLERANCE:
             x = g
@@ -548,8 +582,50 @@ def _distance(a: FloatArray, b: FloatArray) -> float:
     return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
 
 
+@numba.njit(inline="always")
+def _sinhc(x: float) -> float:
+    """sinh(x) / x (1 at 0)."""
+    return 1.0 if x < 1e-8 else math.sinh(x) / x
+
+
+@numba.njit(inline="always")
+def _phi(x: float, dc: float) -> float:
+    """Phi(x) = int_0^|x| (|x| - u) exp(-u / dc) du = dc^2 (exp(-|x| / dc) - 1 + |x| / dc), the
+    double antiderivative of the exponential correlation (metres^2)."""
+    y = abs(x) / dc
+    return dc * dc * (math.expm1(-y) + y)
+
+
 @_jit
-def _absorption_m(an: FloatArray, index: npt.NDArray[np.int64], dpsi: FloatArray,
+def segment_covariance(h: float, span_i: float, span_j: float, dc: float) -> float:
+    """The double average of exp(-|s - t| / dc) over two collinear segments of ``span_i`` and
+    ``span_j`` metres (0 = a point) whose centres are ``h`` metres apart (dc > 0, metres): the
+    covariance, per unit variance of the field, of the field's means over them.
+
+    Apart (h >= (span_i + span_j) / 2) it is exp(-h / dc) sinhc(span_i / 2dc) sinhc(span_j / 2dc)
+    (sinhc x = sinh x / x); overlapping, [Phi(b_i - a_j) - Phi(a_i - a_j) - Phi(b_i - b_j)
+    + Phi(a_i - b_j)] / (span_i span_j) with the segments [a, b] and :func:`_phi`. One
+    segment's own: 2 (dc / L)^2 (L / dc - 1 + exp(-L / dc))."""
+    if h >= 0.5 * (span_i + span_j):
+        return math.exp(-h / dc) * _sinhc(0.5 * span_i / dc) * _sinhc(0.5 * span_j / dc)
+    li, lj = max(span_i, 1e-6 * dc), max(span_j, 1e-6 * dc)
+    a_i, b_i, a_j, b_j = -0.5 * li, 0.5 * li, h - 0.5 * lj, h + 0.5 * lj
+    return (_phi(b_i - a_j, dc) - _phi(a_i - a_j, dc) - _phi(b_i - b_j, dc)
+            + _phi(a_i - b_j, dc)) / (li * lj)
+
+
+@_jit
+def _own_variances(spans: FloatArray, index: npt.NDArray[np.int64], dc: float,
+                   out: FloatArray) -> None:
+    """``out[k]`` = the variance factor :func:`segment_covariance` (0, L, L) of anchor
+    ``index[k]``'s span L (1 for a point)."""
+    for k in range(len(index)):
+        out[k] = segment_covariance(0.0, spans[index[k]], spans[index[k]], dc)
+
+
+@_jit
+def _absorption_m(an: FloatArray, spans: FloatArray, index: npt.NDArray[np.int64],
+                  dpsi: FloatArray,
                   jac: FloatArray, a_inv: FloatArray, lag: FloatArray,
                   which: npt.NDArray[np.int64], dc: float, out: FloatArray) -> None:
     """sum over each lag class of (H E + E H^T - H E H^T)_ij at ``dc`` (0 = E = I) into
@@ -561,11 +637,14 @@ def _absorption_m(an: FloatArray, index: npt.NDArray[np.int64], dpsi: FloatArray
     for i in range(n):
         y[i] = dpsi[i] * jac[i]
     if dc > 0.0:
+        own = np.empty(n)
+        _own_variances(spans, index, dc, own)
         p = 0
         for i in range(n):
             for j in range(i + 1, n):
                 if lag[p] < 40.0 * dc:
-                    e = math.exp(-lag[p] / dc)
+                    e = segment_covariance(lag[p], spans[index[i]], spans[index[j]],
+                                           dc) / math.sqrt(own[i] * own[j])
                     for c in range(4):
                         y[j, c] += dpsi[i] * e * jac[i, c]
                         y[i, c] += dpsi[j] * e * jac[j, c]
@@ -596,14 +675,18 @@ def _absorption_m(an: FloatArray, index: npt.NDArray[np.int64], dpsi: FloatArray
 @_jit
 def _correlogram_misfit(log_dc: float, total: FloatArray, pair_count: FloatArray,
                         sub_count: FloatArray, sub_class: npt.NDArray[np.int64],
-                        sub_lag: FloatArray, n: int, absorbed: FloatArray) -> float:
-    """sum_q (S_q - s^2 T_q)^2 / N_q at dc = exp(``log_dc``), s^2 >= 0 at its best."""
+                        sub_lag: FloatArray, n: int, span: float, absorbed: FloatArray
+                        ) -> float:
+    """sum_q (S_q - s^2 T_q)^2 / N_q at dc = exp(``log_dc``), s^2 >= 0 at its best; anchors
+    of ``span`` metres (0 = points)."""
     dc = math.exp(log_dc)
+    own = segment_covariance(0.0, span, span, dc)
     model = np.zeros(len(total))
     model[0] = float(n)
     for f in range(len(sub_count)):
         if sub_count[f] > 0.0:
-            model[sub_class[f]] += sub_count[f] * math.exp(-sub_lag[f] / dc)
+            model[sub_class[f]] += sub_count[f] * segment_covariance(sub_lag[f], span, span,
+                                                                     dc) / own
     model -= absorbed
     cross = own = 0.0
     for q in range(len(total)):
@@ -620,7 +703,7 @@ def _correlogram_misfit(log_dc: float, total: FloatArray, pair_count: FloatArray
 
 @_jit
 def _best_log_dc(total: FloatArray, pair_count: FloatArray, sub_count: FloatArray,
-                 sub_class: npt.NDArray[np.int64], sub_lag: FloatArray, n: int,
+                 sub_class: npt.NDArray[np.int64], sub_lag: FloatArray, n: int, span: float,
                  absorbed: FloatArray, low: float, high: float) -> float:
     """The log dc in [low, high] of least :func:`_correlogram_misfit`: the best of a grid of
     ``DC_GRID`` points, refined by golden section between its neighbours."""
@@ -628,26 +711,28 @@ def _best_log_dc(total: FloatArray, pair_count: FloatArray, sub_count: FloatArra
     best, best_k = math.inf, 0
     for k in range(DC_GRID):
         value = _correlogram_misfit(low + k * step, total, pair_count, sub_count, sub_class,
-                                    sub_lag, n, absorbed)
+                                    sub_lag, n, span, absorbed)
         if value < best:
             best, best_k = value, k
     a = low + max(best_k - 1, 0) * step
     b = low + min(best_k + 1, DC_GRID - 1) * step
     ratio = 0.5 * (math.sqrt(5.0) - 1.0)
     c, d = b - ratio * (b - a), a + ratio * (b - a)
-    fc = _correlogram_misfit(c, total, pair_count, sub_count, sub_class, sub_lag, n, absorbed)
-    fd = _correlogram_misfit(d, total, pair_count, sub_count, sub_class, sub_lag, n, absorbed)
+    fc = _correlogram_misfit(c, total, pair_count, sub_count, sub_class, sub_lag, n, span,
+                             absorbed)
+    fd = _correlogram_misfit(d, total, pair_count, sub_count, sub_class, sub_lag, n, span,
+                             absorbed)
     for _ in range(GOLDEN_STEPS):
         if fc < fd:
             b, d, fd = d, c, fc
             c = b - ratio * (b - a)
             fc = _correlogram_misfit(c, total, pair_count, sub_count, sub_class, sub_lag, n,
-                                     absorbed)
+                                     span, absorbed)
         else:
             a, c, fc = c, d, fd
             d = a + ratio * (b - a)
             fd = _correlogram_misfit(d, total, pair_count, sub_count, sub_class, sub_lag, n,
-                                     absorbed)
+                                     span, absorbed)
     middle = 0.5 * (a + b)
     if best_k == 0 and best <= min(fc, fd):
         return low
