@@ -215,8 +215,6 @@ def test_predicted_region_covers_the_error_under_correlated_shadowing(
         crlb_m(lawnmower, TARGET, 4.0, 6.0))
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13 open: with dc estimated from one survey's "
-                   "residuals the region covers 0.88 here (the target is 0.90-0.99)")
 def test_predicted_region_covers_the_error_with_dc_estimated(lawnmower: np.ndarray) -> None:
     trials = 300
     ranges = _real_world(lawnmower, TARGET, trials, sigma_db=6.0, decorrelation_m=30.0, key=21)
@@ -236,9 +234,47 @@ def test_decorrelation_estimated_on_a_long_binned_flight() -> None:
     ranges = _real_world(path, target, trials, sigma_db=6.0, decorrelation_m=30.0, key=5)
     bins = [bin_by_travel(path, row, 10.0) for row in ranges]
     anchors = bins[0].positions_enu_m
-    fit = fit_channel(anchors, np.stack([b.ranges_m for b in bins]), _starts(trials), 0.0)
+    fit = fit_channel(anchors, np.stack([b.ranges_m for b in bins]), _starts(trials), 0.0,
+                      spans_m=bins[0].spans_m)
     assert fit.ok.all()
-    assert abs(float(np.median(fit.decorrelation_m)) - 30.0) < 6.0
+    estimated = fit.decorrelation_m / kernel.DC_SAFETY_FACTOR  # the correlogram's own
+    assert abs(float(np.median(estimated)) - 30.0) < 6.0
+
+
+@pytest.mark.parametrize("decorrelation_m", [30.0, None])
+def test_predicted_region_covers_the_error_with_binned_readings(
+        lawnmower: np.ndarray, decorrelation_m: float | None) -> None:
+    # readings every metre binned per 10 m (361 bins): the covariance treats a bin as the
+    # shadowing's mean over its 10 m, given dc or estimating it
+    trials = 200
+    path = _path(lawnmower, 1.0)
+    ranges = _real_world(path, TARGET, trials, sigma_db=6.0, decorrelation_m=30.0, key=22)
+    bins = [bin_by_travel(path, row, 10.0) for row in ranges]
+    np.testing.assert_allclose(np.median(bins[0].spans_m), 10.0)
+    fit = fit_channel(bins[0].positions_enu_m, np.stack([b.ranges_m for b in bins]),
+                      _starts(trials), 0.0, area=AREA, decorrelation_m=decorrelation_m,
+                      spans_m=bins[0].spans_m)
+    error = (fit.position_enu_m - TARGET)[:, :2]
+    inside = np.einsum("ni,nij,nj->n", error, np.linalg.inv(fit.covariance_m2), error) <= 5.991
+    assert 0.90 <= inside.mean() <= 0.99
+
+
+def test_segment_covariance_is_the_double_average_of_the_correlation() -> None:
+    # oracle: the mean of exp(-|s - t| / dc) over fine grids of the two segments
+    def numeric(h: float, li: float, lj: float, dc: float) -> float:
+        s = np.linspace(-li / 2, li / 2, 1201) if li > 0 else np.zeros(1)
+        t = h + (np.linspace(-lj / 2, lj / 2, 1201) if lj > 0 else np.zeros(1))
+        return float(np.exp(-np.abs(s[:, None] - t[None]) / dc).mean())
+
+    for h, li, lj in ((0.0, 10.0, 10.0), (10.0, 10.0, 10.0), (4.0, 10.0, 6.0),
+                      (40.0, 10.0, 3.0), (2.0, 0.0, 10.0), (25.0, 0.0, 0.0)):
+        assert kernel.segment_covariance(h, li, lj, 30.0) == pytest.approx(
+            numeric(h, li, lj, 30.0), rel=2e-3)
+    # adjacent 10 m bins correlate 0.81 where points 10 m apart correlate exp(-1/3) = 0.72
+    own = kernel.segment_covariance(0.0, 10.0, 10.0, 30.0)
+    assert kernel.segment_covariance(10.0, 10.0, 10.0, 30.0) / own == pytest.approx(0.806,
+                                                                                  abs=1e-3)
+    assert kernel.segment_covariance(10.0, 0.0, 0.0, 30.0) == math.exp(-10.0 / 30.0)
 
 
 def test_channel_crlb_reduces_to_crlb_m_and_grows_with_correlation(
