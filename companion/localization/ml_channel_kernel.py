@@ -639,12 +639,18 @@ def _absorption_m(an: FloatArray, spans: FloatArray, index: npt.NDArray[np.int64
     if dc > 0.0:
         own = np.empty(n)
         _own_variances(spans, index, dc, own)
+        apart = np.empty(n)  # apart: exp(-h / dc) apart_i apart_j (segment_covariance)
+        for i in range(n):
+            apart[i] = _sinhc(0.5 * spans[index[i]] / dc) / math.sqrt(own[i])
         p = 0
         for i in range(n):
             for j in range(i + 1, n):
                 if lag[p] < 40.0 * dc:
-                    e = segment_covariance(lag[p], spans[index[i]], spans[index[j]],
-                                           dc) / math.sqrt(own[i] * own[j])
+                    if lag[p] >= 0.5 * (spans[index[i]] + spans[index[j]]):
+                        e = math.exp(-lag[p] / dc) * apart[i] * apart[j]
+                    else:
+                        e = segment_covariance(lag[p], spans[index[i]], spans[index[j]],
+                                               dc) / math.sqrt(own[i] * own[j])
                     for c in range(4):
                         y[j, c] += dpsi[i] * e * jac[i, c]
                         y[i, c] += dpsi[j] * e * jac[j, c]
