@@ -189,18 +189,16 @@ class Localization(_Section):
             raise ValueError(f"strategy: unknown {self.strategy!r}; one of {', '.join(STRATEGIES)}")
         return self
 
-    def solver(self, survey: Survey, decorrelation_m: float = 0.0,
-               anchor_span_m: float = 0.0) -> SolverOptions:
+    def solver(self, survey: Survey, anchor_span_m: float = 0.0) -> SolverOptions:
         """The solver options these settings describe, with ``survey``'s rectangle as the area
-        constraint when ``area_constraint`` is on; ``decorrelation_m`` is the mission's
-        ``radio.shadowing_decorrelation_m`` (0: ML-CH estimates it from its residuals),
-        ``anchor_span_m`` the metres of travel an anchor averages (``bin_m`` with continuous
-        sampling, 0 at waypoints)."""
+        constraint when ``area_constraint`` is on; ``anchor_span_m`` the metres of travel an
+        anchor averages (``bin_m`` with continuous sampling, 0 at waypoints). ML-CH estimates
+        the shadowing's decorrelation distance from its residuals (its region covers the error
+        better so than with the world's own dc given: docs/localization.md)."""
         area = AreaBox.from_corners(area_corners_enu_m(survey.area()))
         return SolverOptions(min_anchor_spread_m=self.min_anchor_spread_m,
                              degenerate=self.degenerate,
                              area=area if self.area_constraint else None,
-                             decorrelation_m=decorrelation_m or None,
                              anchor_span_m=anchor_span_m)
 
 
@@ -245,11 +243,10 @@ class Mission(_Section):
     search: Search = Search()
 
     def solver(self) -> SolverOptions:
-        """The solver options of the whole mission: ``localization`` over ``survey``, with the
-        radio's shadowing decorrelation distance and, with continuous sampling, the bins' span
-        (``localization.bin_m``) for ML-CH's covariance."""
+        """The solver options of the whole mission: ``localization`` over ``survey``, with, for
+        continuous sampling, the bins' span (``localization.bin_m``) for ML-CH's covariance."""
         span = self.localization.bin_m if self.radio.sample_rate_hz > 0 else 0.0
-        return self.localization.solver(self.survey, self.radio.shadowing_decorrelation_m, span)
+        return self.localization.solver(self.survey, span)
 
 
 def parse_mission(data: Any, source: str = "mission") -> Mission:
