@@ -18,8 +18,9 @@ boundary targets apart (the estimators use the area constraint, the bound does n
 2. ML-CH's predicted error: the share of trials whose true error lies inside the 95 % ellipse of
    its sandwich covariance, at a few flight distances and the last bin (in a batch the tracker
    computes no covariance, so ``ml_channel.fit_channel(..., covariance=True)`` is fitted again on
-   the same anchors from the tracker's estimate), with its predicted RMS error beside the true
-   one. Goal: about 95 %.
+   the same anchors from the tracker's estimate, the bins' span and the dc as the tracker has
+   them: estimated from the residuals), with its predicted RMS error beside the true one. Goal:
+   about 95 %.
 3. Waypoint readings against continuous sampling on the same flight and the same worlds (the
    waypoint readings are the shadowing field at the waypoints): ML, ML-PL0, ML-CH.
 4. The active search: the Monte Carlo does not sample continuously there, and says so.
@@ -88,7 +89,8 @@ class _ChannelChunk:
             c = self.checkpoints.index(n - 1)
             fit = fit_channel(anchors[:n], ranges[..., :n], (step.estimate_enu_m,), z,
                               area=spec.solver.area, covariance=True,
-                              decorrelation_m=spec.solver.decorrelation_m)
+                              decorrelation_m=spec.solver.decorrelation_m,
+                              spans_m=np.full(n, spec.solver.anchor_span_m))
             error = fit.position_enu_m[..., :2] - truth[..., :2]
             cov = np.where(fit.ok[..., None, None], fit.covariance_m2, np.nan)
             ok = np.isfinite(cov).all(axis=(-2, -1))
