@@ -116,7 +116,8 @@ def test_fly_sitl_stub_samples_continuously(tmp_path: Path,
     assert row.final_error_m < 5.0
     # and fits the channel to every kept reading, as a check of the mission's free space
     fit = result.analyses[0].replay.channel_fit
-    assert fit is not None and fit.readings == sum(r.kept for r in log.readings)
+    assert fit is not None
+    assert fit.readings == sum(r.kept for r in log.readings)
     assert fit.exponent == pytest.approx(2.0, abs=0.1)
     assert np.linalg.norm(fit.position_enu_m[:2] - [40.0, 25.0]) < 5.0
 
