@@ -64,7 +64,9 @@ simulation:
   targets: both
   seed: 1
 search:                      # what to fly once the estimate is good (docs/search.md)
-  mode: active               # re-plan to a pattern around the estimate
+  mode: lawnmower            # the whole survey: with shadowing correlated over 30 m a short
+                             # pattern reads nearly the same field (docs/realistic.md); fly
+                             # --search active follows an emitter found outside (docs/search.md)
   trigger_error_m: 25        # re-plan once the predicted error (CRLB) is below this
   leg_points: 41             # waypoints per leg of the pattern (two legs)
   uncertainty_sigmas: 4      # half-leg in standard deviations of the estimate

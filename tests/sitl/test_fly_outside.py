@@ -27,7 +27,8 @@ def test_active_search_goes_to_an_emitter_outside_the_survey(
         "radio.simulated_target_enu_m": TARGET, "radio.shadowing_sigma_db": 1.0,
         "radio.shadowing_decorrelation_m": 0.0,
         "radio.truth": {"exponent": 3.0, "pl0_db": 20.0}, "radio.sample_rate_hz": 10.0,
-        "search.trigger_error_m": 10.0, "flight.max_distance_from_home_m": 450.0})
+        "search.mode": "active", "search.trigger_error_m": 10.0,
+        "flight.max_distance_from_home_m": 450.0})
     mission_path = tmp_path / "outside.yaml"
     mission_path.write_text(yaml.safe_dump(mission.model_dump(mode="json")))
     log_path = tmp_path / "flight.jsonl"

@@ -214,7 +214,8 @@ def test_simulate_realistic_end_to_end(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "companion.cli", "simulate",
                         "missions/realistic.yaml", "--trials", "6", "--grid", "2",
                         "--strategies", "CUM,ML", "--workers", "1", "--no-figures",
-                        "--sample-rate", "0", "--primary", "ML", "--out", str(out)], cwd=REPO,
+                        "--sample-rate", "0", "--search", "active", "--primary", "ML",
+                        "--out", str(out)], cwd=REPO,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "active search" in r.stdout
