@@ -156,11 +156,13 @@ def test_active_search_refuses_continuous_sampling(tmp_path: Path) -> None:
     """search.mode active with continuous sampling: one line naming the field and the fix,
     nothing written; through the CLI, exit code 2."""
     with pytest.raises(ConfigError, match=r"^search.mode: .*--search lawnmower"):
-        run_simulate_job(realistic(**{"simulation.trials": 2}), tmp_path / "o", ("ML",))
+        run_simulate_job(realistic(**{"simulation.trials": 2, "search.mode": "active"}),
+                         tmp_path / "o", ("ML",))
     assert not (tmp_path / "o").exists()
     r = subprocess.run([sys.executable, "-m", "companion.cli", "simulate",
-                        "missions/realistic.yaml", "--trials", "2", "--grid", "2",
-                        "--out", str(tmp_path / "c")], cwd=REPO, capture_output=True, text=True,
+                        "missions/realistic.yaml", "--trials", "2", "--grid", "2", "--search",
+                        "active", "--out", str(tmp_path / "c")], cwd=REPO, capture_output=True,
+                       text=True,
                        timeout=120)
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1
