@@ -96,8 +96,7 @@ def row_local(anchors: FloatArray, b: int, log_range: FloatArray, v: FloatArray,
         w = v[i]
         if w == 0.0:
             continue
-        dx, dy, dz = x - an[i, 0], y - an[i, 1], z_t - an[i, 2]
-        ln_d = 0.5 * math.log(max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2))
+        ln_d = _ln_distance(an, i, x, y, z_t)
         s0 += w
         s1 += w * ln_d
         s2 += w * ln_d * ln_d
@@ -189,6 +188,13 @@ def _lm(anchors: FloatArray, b: int, log_range: FloatArray, v: FloatArray, z_t: 
     local[12], local[13] = x, y
 
 
+@numba.njit(inline="always", error_model="numpy")
+def _ln_distance(an: FloatArray, i: int, x: float, y: float, z_t: float) -> float:
+    """ln of the 3D distance (metres) from anchor ``i`` to (x, y, z_t), floored near 0."""
+    dx, dy, dz = x - an[i, 0], y - an[i, 1], z_t - an[i, 2]
+    return 0.5 * math.log(max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2))
+
+
 @_jit
 def _residuals(anchors: FloatArray, b: int, log_range: FloatArray, usable: FloatArray,
                z_t: float, x: float, y: float, icept: float, slope: float, count: int,
@@ -199,8 +205,7 @@ def _residuals(anchors: FloatArray, b: int, log_range: FloatArray, usable: Float
     for i in range(count):
         if usable[i] == 0.0:
             continue
-        dx, dy, dz = x - an[i, 0], y - an[i, 1], z_t - an[i, 2]
-        ln_d = 0.5 * math.log(max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2))
+        ln_d = _ln_distance(an, i, x, y, z_t)
         out[k] = log_range[b, i] - icept - slope * ln_d
         k += 1
     return k
@@ -225,8 +230,7 @@ def _huber_weights(anchors: FloatArray, b: int, log_range: FloatArray, usable: F
         if usable[i] == 0.0:
             v[i] = 0.0
             continue
-        dx, dy, dz = x - an[i, 0], y - an[i, 1], z_t - an[i, 2]
-        ln_d = 0.5 * math.log(max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2))
+        ln_d = _ln_distance(an, i, x, y, z_t)
         r = abs(log_range[b, i] - icept - slope * ln_d)
         v[i] = 1.0 if r <= limit else limit / r
 
@@ -286,8 +290,7 @@ def huber_profile(anchors: FloatArray, b: int, log_range: FloatArray, usable: Fl
     for i in range(count):
         if usable[i] == 0.0:
             continue
-        dx, dy, dz = x - an[i, 0], y - an[i, 1], z_t - an[i, 2]
-        ln_d = 0.5 * math.log(max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2))
+        ln_d = _ln_distance(an, i, x, y, z_t)
         u = abs(log_range[b, i] - local[9] - local[10] * ln_d) / scale
         total += 0.5 * u * u if u <= HUBER_K else HUBER_K * u - 0.5 * HUBER_K * HUBER_K
     return total
