@@ -35,7 +35,8 @@ A = sum psi'(u_i) J_i J_i^T and B = s^2 kappa sum_ij R_ij J_i J_j^T, J_i = d r_i
 kappa the mean squared psi-score (n - 4 degrees of freedom) and R_ij = exp(-|p_i - p_j| / dc)
 Gudmundson's correlation of the shadowing between anchors p_i and p_j (``decorrelation_m``
 given, or estimated from the residual scores' correlogram over pairwise distance, the fit's
-absorption of the shadowing accounted for: ``ml_channel_kernel.correlogram_decorrelation_m``). It
+absorption of the shadowing accounted for:
+``ml_channel_correlogram.correlogram_decorrelation_m``). It
 covers the error under mismatch (the exponent is fitted), outliers (psi bounded) and
 correlation, where the i.i.d. CRLB at the assumed exponent does not. The fit is O(anchors) per
 pass; the covariance O(anchors^2) pairs (compiled), computed only where asked.
@@ -65,6 +66,7 @@ from companion.localization import ml_channel_kernel as kernel
 from companion.localization.anchor_arrays import AnchorArrays, kernel_array
 from companion.localization.area import AreaBox
 from companion.localization.lls import NoFix
+from companion.localization.ml_channel_sandwich import sandwich_rows
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -227,9 +229,8 @@ class ChannelProblem(AnchorArrays):
         info = np.full((rows, 2, 2), np.nan)
         used = np.full(rows, np.nan)
         dc = np.full(rows, np.nan if decorrelation_m is None else float(decorrelation_m))
-        kernel.sandwich_rows(self._anchors, self._spans, self._log_range, self._weight, self.z_t,
-                             self.count, kernel_array(fit), dc, _flags(active), cov,
-                             info, used)
+        sandwich_rows(self._anchors, self._spans, self._log_range, self._weight, self.z_t,
+                      self.count, kernel_array(fit), dc, _flags(active), cov, info, used)
         return cov, info, used
 
     def _fit(self, starts: FloatArray, scale0: FloatArray, active: npt.NDArray[np.bool_],

@@ -18,6 +18,9 @@ from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, crlb_m
 from companion.localization.ml_channel import ChannelProblem, fit_channel
+from companion.localization.ml_channel_correlogram import DC_SAFETY_FACTOR
+from companion.localization.ml_channel_sandwich import sandwich_rows
+from companion.localization.shadowing_correlation import segment_covariance
 from companion.localization.warmup import warm_up
 from companion.mission import SurveyArea, area_corners_enu_m, parallel_track_enu_m
 from companion.world import SimulatedWorld
@@ -237,7 +240,7 @@ def test_decorrelation_estimated_on_a_long_binned_flight() -> None:
     fit = fit_channel(anchors, np.stack([b.ranges_m for b in bins]), _starts(trials), 0.0,
                       spans_m=bins[0].spans_m)
     assert fit.ok.all()
-    estimated = fit.decorrelation_m / kernel.DC_SAFETY_FACTOR  # the correlogram's own
+    estimated = fit.decorrelation_m / DC_SAFETY_FACTOR  # the correlogram's own
     assert abs(float(np.median(estimated)) - 30.0) < 6.0
 
 
@@ -268,13 +271,13 @@ def test_segment_covariance_is_the_double_average_of_the_correlation() -> None:
 
     for h, li, lj in ((0.0, 10.0, 10.0), (10.0, 10.0, 10.0), (4.0, 10.0, 6.0),
                       (40.0, 10.0, 3.0), (2.0, 0.0, 10.0), (25.0, 0.0, 0.0)):
-        assert kernel.segment_covariance(h, li, lj, 30.0) == pytest.approx(
+        assert segment_covariance(h, li, lj, 30.0) == pytest.approx(
             numeric(h, li, lj, 30.0), rel=2e-3)
     # adjacent 10 m bins correlate 0.81 where points 10 m apart correlate exp(-1/3) = 0.72
-    own = kernel.segment_covariance(0.0, 10.0, 10.0, 30.0)
-    assert kernel.segment_covariance(10.0, 10.0, 10.0, 30.0) / own == pytest.approx(0.806,
+    own = segment_covariance(0.0, 10.0, 10.0, 30.0)
+    assert segment_covariance(10.0, 10.0, 10.0, 30.0) / own == pytest.approx(0.806,
                                                                                   abs=1e-3)
-    assert kernel.segment_covariance(10.0, 0.0, 0.0, 30.0) == math.exp(-10.0 / 30.0)
+    assert segment_covariance(10.0, 0.0, 0.0, 30.0) == math.exp(-10.0 / 30.0)
 
 
 def test_channel_crlb_reduces_to_crlb_m_and_grows_with_correlation(
@@ -301,7 +304,7 @@ def test_channel_crlb_reduces_to_crlb_m_and_grows_with_correlation(
 
 def test_the_warmed_up_solver_compiles_nothing_more(lawnmower: np.ndarray) -> None:
     warm_up()
-    kernels = (kernel.solve_rows, kernel.sandwich_rows, kernel.profile_costs)
+    kernels = (kernel.solve_rows, sandwich_rows, kernel.profile_costs)
     compiled = [len(k.signatures) for k in kernels]
     ranges = _world(lawnmower[:30], TARGET, 3, sigma_db=3.0)
     tracker = Tracker(make_strategy("ML-CH"), "DRL", SolverOptions(area=AREA))

@@ -1,0 +1,146 @@
+"""ML-CH's predicted error: the sandwich covariance of a robust fit's (x, y, a, b) with the
+shadowing's correlation between anchors, and the reduced Huber information of the position
+(compiled; :func:`sandwich_rows`). Arrays as in :mod:`~companion.localization.ml_channel_kernel`."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from companion.localization.ml_channel_correlogram import (
+    DC_SAFETY_FACTOR,
+    correlogram_decorrelation_m,
+)
+from companion.localization.ml_channel_kernel import HUBER_K, row_spans, schur
+from companion.localization.ml_kernel import MIN_DISTANCE_SQ_M2, _row_anchors
+from companion.localization.shadowing_correlation import (
+    own_variances,
+    segment_covariance,
+    sinhc,
+)
+
+FloatArray = npt.NDArray[np.float64]
+
+_jit = numba.njit(cache=True, error_model="numpy", nogil=True)
+
+
+@_jit
+def sandwich_rows(anchors: FloatArray, spans: FloatArray, log_range: FloatArray,
+                  weight: FloatArray,
+                  z_t: FloatArray, count: int, fit: FloatArray, decorrelation_m: FloatArray,
+                  active: npt.NDArray[np.bool_], cov: FloatArray, info: FloatArray,
+                  used_dc: FloatArray) -> None:
+    """The sandwich covariance A^-1 B A^-1 (B, 4, 4) of (x, y, a, b) of every ``active`` row's
+    ``fit`` (B, >= 5: x, y, a, b, scale), and the reduced Huber information ``info`` (B, 2, 2)
+    of the position (1/m^2, the curvature of sum rho(r / s)).
+
+    A = sum_i psi'(u_i) J_i J_i^T, B = s^2 kappa sum_ij R_ij J_i J_j^T with J_i = dr_i /
+    d(x, y, a, b), u_i = r_i / s, kappa = sum psi(u_i)^2 / (n - tr(A^-1 B / (s^2 kappa)))
+    (the residuals' degrees of freedom, n - 4 when independent) and R_ij the correlation of
+    the shadowing's means over anchor i's and j's spans (``spans`` (A, S), metres of travel
+    each anchor averages, 0 = a point reading), Gudmundson's exp(-|s - t| / dc) averaged over
+    both (:func:`segment_covariance` over the anchors' 3D distance, normalised by the two
+    spans' own; exp(-|p_i - p_j| / dc) between points). ``decorrelation_m``
+    (B,) gives dc; 0 = independent, NaN = estimated from the psi-scores
+    (``DC_SAFETY_FACTOR`` x :func:`correlogram_decorrelation_m`), the value used into
+    ``used_dc``.
+    """
+    size = log_range.shape[1]
+    jac = np.empty((size, 4))
+    psi = np.empty(size)
+    dpsi = np.empty(size)
+    index = np.empty(size, dtype=np.int64)
+    own = np.empty(size)
+    apart = np.empty(size)
+    a_mat = np.empty((4, 4))
+    a_inv = np.empty((4, 4))
+    b_mat = np.empty((4, 4))
+    for row in range(log_range.shape[0]):
+        if not active[row]:
+            continue
+        an = _row_anchors(anchors, row)
+        sp = row_spans(spans, row)
+        x, y, icept, slope, scale = fit[row, 0], fit[row, 1], fit[row, 2], fit[row, 3], \
+            fit[row, 4]
+        n = 0
+        for i in range(count):
+            if weight[row, i] == 0.0:
+                continue
+            dx, dy, dz = x - an[i, 0], y - an[i, 1], z_t[row] - an[i, 2]
+            d2 = max(dx * dx + dy * dy + dz * dz, MIN_DISTANCE_SQ_M2)
+            ln_d = 0.5 * math.log(d2)
+            u = (log_range[row, i] - icept - slope * ln_d) / scale
+            psi[n] = min(max(u, -HUBER_K), HUBER_K)
+            dpsi[n] = 1.0 if abs(u) <= HUBER_K else 0.0
+            jac[n, 0], jac[n, 1] = -slope * dx / d2, -slope * dy / d2
+            jac[n, 2], jac[n, 3] = -1.0, -ln_d
+            index[n] = i
+            n += 1
+        kappa = 0.0
+        for k in range(n):
+            kappa += psi[k] * psi[k]
+        a_mat[:] = 0.0
+        for k in range(n):
+            for p in range(4):
+                for q in range(4):
+                    a_mat[p, q] += dpsi[k] * jac[k, p] * jac[k, q]
+        if n < 5 or not abs(np.linalg.det(a_mat)) > 0.0:
+            cov[row] = np.nan
+            info[row] = np.nan
+            used_dc[row] = np.nan
+            continue
+        a_inv[:] = np.linalg.inv(a_mat)
+        dc = decorrelation_m[row]
+        if math.isnan(dc):
+            dc = DC_SAFETY_FACTOR * correlogram_decorrelation_m(an, sp, index[:n], psi[:n],
+                                                                dpsi[:n], jac[:n], a_inv)
+        used_dc[row] = dc
+        b_mat[:] = 0.0
+        for k in range(n):
+            for p in range(4):
+                for q in range(4):
+                    b_mat[p, q] += jac[k, p] * jac[k, q]
+        if dc > 0.0:
+            own_variances(sp, index[:n], dc, own)
+            for k in range(n):  # apart: exp(-h / dc) apart_k apart_m (segment_covariance)
+                apart[k] = sinhc(0.5 * sp[index[k]] / dc) / math.sqrt(own[k])
+            for k in range(n):
+                pk = an[index[k]]
+                for m in range(k + 1, n):
+                    pm = an[index[m]]
+                    h = math.sqrt((pk[0] - pm[0]) ** 2 + (pk[1] - pm[1]) ** 2
+                                  + (pk[2] - pm[2]) ** 2)
+                    if h > 40.0 * dc:
+                        continue  # exp(-40) of a term: nothing
+                    if h >= 0.5 * (sp[index[k]] + sp[index[m]]):
+                        rho = math.exp(-h / dc) * apart[k] * apart[m]
+                    else:
+                        rho = segment_covariance(h, sp[index[k]], sp[index[m]],
+                                                 dc) / math.sqrt(own[k] * own[m])
+                    for p in range(4):
+                        for q in range(4):
+                            b_mat[p, q] += rho * (jac[k, p] * jac[m, q] + jac[m, p] * jac[k, q])
+        # degrees of freedom of the residuals: tr((I - P) R) = n - tr(A^-1 B) (n - 4 when
+        # independent; fewer when correlated, where the fit absorbs part of the shadowing)
+        dof = float(n)
+        for p in range(4):
+            for q in range(4):
+                dof -= a_inv[p, q] * b_mat[q, p]
+        kappa /= max(dof, 1.0)
+        for p in range(4):
+            for q in range(4):
+                total = 0.0
+                for k in range(4):
+                    for m in range(4):
+                        total += a_inv[p, k] * b_mat[k, m] * a_inv[m, q]
+                cov[row, p, q] = scale * scale * kappa * total
+        # the reduced (a, b profiled) Huber curvature of the position: A's Schur complement / s^2
+        m4 = (a_mat[2, 2], a_mat[2, 3], a_mat[3, 3],
+              1.0 / (a_mat[2, 2] * a_mat[3, 3] - a_mat[2, 3] ** 2))
+        for p in range(2):
+            for q in range(2):
+                info[row, p, q] = (a_mat[p, q] - schur(m4, a_mat[p, 2], a_mat[p, 3], a_mat[q, 2],
+                                                        a_mat[q, 3])) / (scale * scale)
