@@ -11,9 +11,10 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.localization.shadowing_correlation import (
-    own_variances,
+    anchor_correlation,
+    distance,
     segment_covariance,
-    sinhc,
+    span_factors,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -72,7 +73,7 @@ def correlogram_decorrelation_m(an: FloatArray, spans: FloatArray,
         return 0.0
     gaps = np.empty(n - 1)
     for k in range(n - 1):
-        gaps[k] = _distance(an[index[k]], an[index[k + 1]])
+        gaps[k] = distance(an[index[k]], an[index[k + 1]])
     width = np.median(gaps)
     pairs = n * (n - 1) // 2
     lag = np.empty(pairs)
@@ -80,7 +81,7 @@ def correlogram_decorrelation_m(an: FloatArray, spans: FloatArray,
     p = 0
     for i in range(n):
         for j in range(i + 1, n):
-            lag[p] = _distance(an[index[i]], an[index[j]])
+            lag[p] = distance(an[index[i]], an[index[j]])
             longest = max(longest, lag[p])
             p += 1
     if not width > 0.0 or not longest > width:
@@ -141,12 +142,6 @@ def correlogram_decorrelation_m(an: FloatArray, spans: FloatArray,
     return 0.0 if x <= low + 1e-9 else math.exp(x)
 
 
-@numba.njit(inline="always")
-def _distance(a: FloatArray, b: FloatArray) -> float:
-    """|a - b| of two ENU points (metres)."""
-    return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
-
-
 @_jit
 def _absorption_m(an: FloatArray, spans: FloatArray, index: npt.NDArray[np.int64],
                   dpsi: FloatArray,
@@ -162,19 +157,14 @@ def _absorption_m(an: FloatArray, spans: FloatArray, index: npt.NDArray[np.int64
         y[i] = dpsi[i] * jac[i]
     if dc > 0.0:
         own = np.empty(n)
-        own_variances(spans, index, dc, own)
-        apart = np.empty(n)  # apart: exp(-h / dc) apart_i apart_j (segment_covariance)
-        for i in range(n):
-            apart[i] = sinhc(0.5 * spans[index[i]] / dc) / math.sqrt(own[i])
+        apart = np.empty(n)
+        span_factors(spans, index, dc, own, apart)
         p = 0
         for i in range(n):
             for j in range(i + 1, n):
                 if lag[p] < 40.0 * dc:
-                    if lag[p] >= 0.5 * (spans[index[i]] + spans[index[j]]):
-                        e = math.exp(-lag[p] / dc) * apart[i] * apart[j]
-                    else:
-                        e = segment_covariance(lag[p], spans[index[i]], spans[index[j]],
-                                               dc) / math.sqrt(own[i] * own[j])
+                    e = anchor_correlation(lag[p], spans[index[i]], spans[index[j]], dc,
+                                           own[i], own[j], apart[i], apart[j])
                     for c in range(4):
                         y[j, c] += dpsi[i] * e * jac[i, c]
                         y[i, c] += dpsi[j] * e * jac[j, c]

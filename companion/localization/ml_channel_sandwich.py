@@ -17,9 +17,9 @@ from companion.localization.ml_channel_correlogram import (
 from companion.localization.ml_channel_kernel import HUBER_K, row_spans, schur
 from companion.localization.ml_kernel import MIN_DISTANCE_SQ_M2, _row_anchors
 from companion.localization.shadowing_correlation import (
-    own_variances,
-    segment_covariance,
-    sinhc,
+    anchor_correlation,
+    distance,
+    span_factors,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -104,22 +104,14 @@ def sandwich_rows(anchors: FloatArray, spans: FloatArray, log_range: FloatArray,
                 for q in range(4):
                     b_mat[p, q] += jac[k, p] * jac[k, q]
         if dc > 0.0:
-            own_variances(sp, index[:n], dc, own)
-            for k in range(n):  # apart: exp(-h / dc) apart_k apart_m (segment_covariance)
-                apart[k] = sinhc(0.5 * sp[index[k]] / dc) / math.sqrt(own[k])
+            span_factors(sp, index[:n], dc, own, apart)
             for k in range(n):
-                pk = an[index[k]]
                 for m in range(k + 1, n):
-                    pm = an[index[m]]
-                    h = math.sqrt((pk[0] - pm[0]) ** 2 + (pk[1] - pm[1]) ** 2
-                                  + (pk[2] - pm[2]) ** 2)
+                    h = distance(an[index[k]], an[index[m]])
                     if h > 40.0 * dc:
                         continue  # exp(-40) of a term: nothing
-                    if h >= 0.5 * (sp[index[k]] + sp[index[m]]):
-                        rho = math.exp(-h / dc) * apart[k] * apart[m]
-                    else:
-                        rho = segment_covariance(h, sp[index[k]], sp[index[m]],
-                                                 dc) / math.sqrt(own[k] * own[m])
+                    rho = anchor_correlation(h, sp[index[k]], sp[index[m]], dc, own[k],
+                                             own[m], apart[k], apart[m])
                     for p in range(4):
                         for q in range(4):
                             b_mat[p, q] += rho * (jac[k, p] * jac[m, q] + jac[m, p] * jac[k, q])

@@ -17,6 +17,12 @@ _jit = numba.njit(cache=True, error_model="numpy", nogil=True)
 
 
 @numba.njit(inline="always")
+def distance(a: FloatArray, b: FloatArray) -> float:
+    """|a - b| of two ENU points (metres)."""
+    return math.sqrt((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2)
+
+
+@numba.njit(inline="always")
 def sinhc(x: float) -> float:
     """sinh(x) / x (1 at 0)."""
     return 1.0 if x < 1e-8 else math.sinh(x) / x
@@ -49,9 +55,23 @@ def segment_covariance(h: float, span_i: float, span_j: float, dc: float) -> flo
 
 
 @_jit
-def own_variances(spans: FloatArray, index: npt.NDArray[np.int64], dc: float,
-                   out: FloatArray) -> None:
-    """``out[k]`` = the variance factor :func:`segment_covariance` (0, L, L) of anchor
-    ``index[k]``'s span L (1 for a point)."""
+def span_factors(spans: FloatArray, index: npt.NDArray[np.int64], dc: float, own: FloatArray,
+                 apart: FloatArray) -> None:
+    """Per anchor ``index[k]`` of span L (metres, 0 = a point), the factors of
+    :func:`anchor_correlation`: ``own[k]`` the variance factor :func:`segment_covariance`
+    (0, L, L) (1 for a point), ``apart[k]`` = sinhc(L / 2dc) / sqrt(own[k])."""
     for k in range(len(index)):
-        out[k] = segment_covariance(0.0, spans[index[k]], spans[index[k]], dc)
+        own[k] = segment_covariance(0.0, spans[index[k]], spans[index[k]], dc)
+        apart[k] = sinhc(0.5 * spans[index[k]] / dc) / math.sqrt(own[k])
+
+
+@numba.njit(inline="always")
+def anchor_correlation(h: float, span_i: float, span_j: float, dc: float, own_i: float,
+                       own_j: float, apart_i: float, apart_j: float) -> float:
+    """The correlation of two anchors' shadowing means (their spans ``span_i``, ``span_j``
+    metres, centres ``h`` metres apart, dc > 0 metres), with :func:`span_factors`' ``own`` and
+    ``apart``: exp(-h / dc) apart_i apart_j once the segments no longer overlap, else
+    :func:`segment_covariance` over sqrt(own_i own_j)."""
+    if h >= 0.5 * (span_i + span_j):
+        return math.exp(-h / dc) * apart_i * apart_j
+    return segment_covariance(h, span_i, span_j, dc) / math.sqrt(own_i * own_j)
