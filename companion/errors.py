@@ -15,10 +15,19 @@ the one place that catches it, prints ``TypeName: message`` on one line and exit
 from __future__ import annotations
 
 
+def one_line(text: str) -> str:
+    """``text`` with every unprintable character (a newline in a YAML key, a NUL from a damaged
+    file) written as its escape, so that an error stays one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 class CompanionError(Exception):
-    """Root of every error the companion raises deliberately."""
+    """Root of every error the companion raises deliberately; its message is one line."""
 
     exit_code: int = 1
+
+    def __init__(self, message: str = "") -> None:
+        super().__init__(one_line(message))
 
 
 class ConfigError(CompanionError):

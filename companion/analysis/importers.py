@@ -20,9 +20,12 @@ message).
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import gc
+import io
 import logging
-import struct
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -159,26 +162,37 @@ Track = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 """Positions over time: time_s, lat_deg, lon_deg, alt_m (AMSL)."""
 
 
+ULOG_POSITION_FIELDS = {"vehicle_global_position": ("lat", "lon", "alt"),
+                        "sensor_gps": ("latitude_deg", "longitude_deg", "altitude_msl_m")}
+"""The ULog topics read for positions, in order of preference, and their lat, lon, alt
+fields (degrees WGS84, metres AMSL)."""
+
+
 def ulog_track(path: Path) -> Track:
     """Positions of a PX4 ULog: ``vehicle_global_position`` (or ``sensor_gps``)."""
     from pyulog import ULog
-    from pyulog.exceptions import ULogException
 
+    said = io.StringIO()  # pyulog prints its corruption notes: logged once, not printed
     try:
-        ulog = ULog(str(path), ["vehicle_global_position", "sensor_gps"])
-    except (ULogException, struct.error) as e:
-        raise FieldLogError(f"{path}: not a readable ULog ({e})") from None
+        with path.open("rb") as f, contextlib.redirect_stdout(said):
+            ulog = ULog(f, ["vehicle_global_position", "sensor_gps"])
+    except OSError as e:
+        raise FieldLogError(f"{path}: cannot read ({e.strerror})") from None
+    except Exception as e:  # pyulog raises whatever a damaged byte provokes
+        raise FieldLogError(f"{path}: not a readable ULog ({_reason(e)})") from None
+    if said.getvalue().strip():
+        log.warning("%s: %s", path, " ".join(dict.fromkeys(said.getvalue().split("\n"))).strip())
     by_name = {d.name: d.data for d in ulog.data_list}
-    if "vehicle_global_position" in by_name:
-        d = by_name["vehicle_global_position"]
-        lat, lon, alt = d["lat"], d["lon"], d["alt"]
-    elif "sensor_gps" in by_name:
-        d = by_name["sensor_gps"]
-        lat, lon, alt = d["latitude_deg"], d["longitude_deg"], d["altitude_msl_m"]
-    else:
-        raise FieldLogError(f"{path}: no vehicle_global_position or sensor_gps messages")
-    return (np.asarray(d["timestamp"], dtype=float) / 1e6, np.asarray(lat, dtype=float),
-            np.asarray(lon, dtype=float), np.asarray(alt, dtype=float))
+    for topic, fields in ULOG_POSITION_FIELDS.items():
+        if topic in by_name:
+            d = by_name[topic]
+            missing = [f for f in ("timestamp", *fields) if f not in d]
+            if missing:
+                raise FieldLogError(f"{path}: {topic} has no {', '.join(missing)} field "
+                                    f"(a damaged or unusual ULog)")
+            return (np.asarray(d["timestamp"], dtype=float) / 1e6,
+                    *(np.asarray(d[f], dtype=float) for f in fields))
+    raise FieldLogError(f"{path}: no vehicle_global_position or sensor_gps messages")
 
 
 def mavlink_track(path: Path) -> Track:
@@ -187,10 +201,20 @@ def mavlink_track(path: Path) -> Track:
     from pymavlink import mavutil
 
     dataflash = path.suffix.lower() == ".bin"
-    try:
-        conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
-    except OSError as e:
-        raise FieldLogError(f"{path}: cannot read ({e.strerror})") from None
+    failure = None
+    with warnings.catch_warnings():
+        # a DataFlash header pymavlink fails on leaves its file open: not ours to report
+        warnings.simplefilter("ignore", ResourceWarning)
+        try:
+            conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
+        except OSError as e:
+            failure = f"cannot read ({e.strerror})"
+        except Exception as e:  # a damaged DataFlash header fails in pymavlink
+            failure = f"not a readable log ({_reason(e)})"
+        if failure is not None:
+            gc.collect()  # its reader is in a reference cycle: close its file here, silently
+    if failure is not None:
+        raise FieldLogError(f"{path}: {failure}")
     rows: list[tuple[float, float, float, float]] = []
     try:
         while (msg := conn.recv_match(type="POS" if dataflash else "GLOBAL_POSITION_INT")):
@@ -198,6 +222,9 @@ def mavlink_track(path: Path) -> Track:
                 rows.append((msg.TimeUS / 1e6, msg.Lat, msg.Lng, msg.Alt))
             else:
                 rows.append((msg._timestamp, msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3))
+    except Exception as e:  # the rows read so far are kept
+        if not rows:
+            raise FieldLogError(f"{path}: not a readable log ({_reason(e)})") from None
     finally:
         conn.close()
     if not rows:
@@ -205,6 +232,12 @@ def mavlink_track(path: Path) -> Track:
                             f"messages")
     a = np.asarray(rows, dtype=float)
     return a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+
+
+def _reason(error: Exception) -> str:
+    """A third-party parser's exception as one short phrase."""
+    text = str(error)
+    return f"{type(error).__name__}: {text[:120]}" if text else type(error).__name__
 
 
 TRACK_READERS: dict[str, Callable[[Path], Track]] = {
