@@ -190,8 +190,8 @@ def ulog_track(path: Path) -> Track:
             if missing:
                 raise FieldLogError(f"{path}: {topic} has no {', '.join(missing)} field "
                                     f"(a damaged or unusual ULog)")
-            return (np.asarray(d["timestamp"], dtype=float) / 1e6,
-                    *(np.asarray(d[f], dtype=float) for f in fields))
+            lat, lon, alt = (np.asarray(d[f], dtype=np.float64) for f in fields)
+            return np.asarray(d["timestamp"], dtype=np.float64) / 1e6, lat, lon, alt
     raise FieldLogError(f"{path}: no vehicle_global_position or sensor_gps messages")
 
 
