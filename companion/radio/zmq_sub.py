@@ -1,13 +1,8 @@
 """The ``zmq`` driver: readings from a GNU Radio flowgraph through its ZMQ PUB Sink.
 
-What the sink sends (gr-zeromq 3.10, ``base_sink_impl::send_message``): one ZMQ message per
-call of its work function, carrying that call's items as the raw bytes of the flowgraph's
-buffer (host order: little-endian on every platform GNU Radio ships for). With a ``key`` set,
-each message is two frames, the key then the data. With ``pass_tags`` on, the data frame starts
-with a tag header (``tag_headers.cc``): magic 0x5FF0 (uint16), version 1 (uint8), the absolute
-offset of the first item and the number of tags (uint64 each, host order), then per tag its
-offset (uint64) and three PMTs (key, value, srcid) in PMT serialization (big-endian, type byte
-first, ``pmt_serialize.cc``); the items follow. The header is skipped; the tags are not used.
+What the sink sends is read by :mod:`companion.radio.zmq_wire` and its socket drained by
+:mod:`companion.radio.zmq_subscriber`; this module holds the two drivers over them and their
+options.
 
 Options (mission ``radio.options``): ``address`` (required: the sink's address as this
 machine reaches it, e.g. ``tcp://127.0.0.1:5555``), ``format`` (required: ``complex64`` for
@@ -20,12 +15,10 @@ per item), ``pass_tags`` and ``key`` as set on the sink (false, ""), ``timeout_s
 ``center_hz`` (the flowgraph's tuned centre, Hz, for IQ recordings only). ``float32`` needs
 ``scale``: ``db`` (each item is a power in dB) or ``linear`` (a power in linear units).
 
-A background thread keeps the socket drained and stamps each message on arrival
-(``time.monotonic()``), so what a reading sees is what the flowgraph is publishing now, not a
-queue of old messages. A reading is over the items that arrive after ``read`` is called:
-``complex64``, the first ``samples`` x ``blocks`` FFT blocks of them (or ``dwell_s`` of signal
-at ``sample_rate_hz`` if longer); ``float32``, every item arriving within ``dwell_s`` of the
-call, and at least the first ``samples``.
+A reading is over the items that arrive after ``read`` is called: ``complex64``, the first
+``samples`` x ``blocks`` FFT blocks of them (or ``dwell_s`` of signal at ``sample_rate_hz`` if
+longer); ``float32``, every item arriving within ``dwell_s`` of the call, and at least the first
+``samples``.
 """
 
 from __future__ import annotations
@@ -34,34 +27,18 @@ import asyncio
 import logging
 import math
 import re
-import struct
-import threading
-import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from companion.errors import ConfigError, ReceiverError
+from companion.errors import ConfigError
 from companion.radio.driver import RadioContext, RadioReading
-from companion.radio.iq_power import (
-    IqCapture,
-    MeasureSettings,
-    band_to_noise_db,
-    missing_package,
-)
-
-if TYPE_CHECKING:
-    import zmq
+from companion.radio.iq_power import IqCapture, MeasureSettings, band_to_noise_db
+from companion.radio.zmq_subscriber import Subscriber, import_zmq
 
 log = logging.getLogger(__name__)
 
-PACKAGE = "pyzmq (a dependency of sssl-companion: pip install pyzmq)"
-POLL_S = 0.05
-"""How often the receiver thread wakes without a message (seconds): the silence check and
-``close`` wait at most this long."""
 DEFAULT_TIMEOUT_S = 2.0
 ADDRESS = re.compile(r"^(tcp|ipc|inproc)://.+")
 FORMATS = {"complex64": np.dtype("<c8"), "float32": np.dtype("<f4")}
@@ -69,232 +46,6 @@ SCALES = ("db", "linear")
 COMMON = ("address", "format", "pass_tags", "key", "timeout_s", "calibration_db")
 OWN = {"complex64": (*COMMON, "sample_rate_hz", "center_hz", *MeasureSettings.OPTIONS),
        "float32": (*COMMON, "scale")}
-
-TAG_HEADER = struct.Struct("<HBQQ")
-"""magic, version, offset of the first item, tag count."""
-TAG_MAGIC, TAG_VERSION = 0x5FF0, 1
-TAG_OFFSET = struct.Struct("<Q")
-_U16, _U32 = struct.Struct(">H"), struct.Struct(">I")
-PMT_FIXED = {0x00: 0, 0x01: 0, 0x06: 0, 0x03: 4, 0x04: 8, 0x05: 16, 0x0B: 8, 0x0D: 8}
-"""PMT types of a fixed payload size (bytes): true, false, null, int32, double, complex,
-uint64, int64."""
-PMT_SYMBOL, PMT_PAIR, PMT_DICT, PMT_VECTOR, PMT_UNIFORM, PMT_TUPLE = 2, 7, 9, 8, 10, 12
-UNIFORM_ITEM_BYTES = (1, 1, 2, 2, 4, 4, 8, 8, 4, 8, 8, 16)
-"""Element size (bytes) of a uniform vector by subtype: u8 s8 u16 s16 u32 s32 u64 s64 f32 f64
-c32 c64."""
-
-
-def _import() -> Any:
-    try:
-        import zmq
-    except ImportError as e:
-        raise missing_package(PACKAGE, "zmq", "zmq", e) from e
-    return zmq
-
-
-class WireError(ValueError):
-    """A message that is not what the configured sink sends."""
-
-
-def _pmt_end(data: memoryview, pos: int) -> int:
-    """The offset just past the serialized PMT starting at ``pos``."""
-    kind = data[pos]
-    pos += 1
-    if kind in PMT_FIXED:
-        return pos + PMT_FIXED[kind]
-    if kind == PMT_SYMBOL:
-        return pos + 2 + _U16.unpack_from(data, pos)[0]
-    if kind in (PMT_PAIR, PMT_DICT):
-        return _pmt_end(data, _pmt_end(data, pos))
-    if kind in (PMT_VECTOR, PMT_TUPLE):
-        count = _U32.unpack_from(data, pos)[0]
-        pos += 4
-        for _ in range(count):
-            pos = _pmt_end(data, pos)
-        return pos
-    if kind == PMT_UNIFORM:
-        subtype = data[pos] & 0x7F  # the high bit is an endianness flag, never set
-        count, pad = _U32.unpack_from(data, pos + 1)[0], data[pos + 5]
-        if subtype >= len(UNIFORM_ITEM_BYTES):
-            raise WireError(f"unknown PMT uniform vector type {subtype}")
-        return pos + 6 + pad + count * UNIFORM_ITEM_BYTES[subtype]
-    raise WireError(f"unknown PMT type {kind:#04x}")
-
-
-def skip_tag_header(data: memoryview) -> int:
-    """The offset of the first item in a message of a sink with ``pass_tags`` on."""
-    try:
-        magic, version, _, tags = TAG_HEADER.unpack_from(data)
-        if (magic, version) != (TAG_MAGIC, TAG_VERSION):
-            raise WireError(f"no GNU Radio tag header (starts {bytes(data[:3]).hex()}; "
-                            "is the sink's pass_tags off? then set radio.options.pass_tags: "
-                            "false)")
-        pos = TAG_HEADER.size
-        for _ in range(tags):
-            pos += TAG_OFFSET.size
-            for _ in range(3):  # key, value, srcid
-                pos = _pmt_end(data, pos)
-    except (struct.error, IndexError) as e:
-        raise WireError("a tag header cut short") from e
-    if pos > len(data):
-        raise WireError("a tag header cut short")
-    return pos
-
-
-def items(message: memoryview, dtype: np.dtype[Any], pass_tags: bool) -> npt.NDArray[Any]:
-    """The items of one data frame, as the sink's ``dtype``."""
-    start = skip_tag_header(message) if pass_tags else 0
-    size = len(message) - start
-    if size % dtype.itemsize:
-        hint = "" if pass_tags else ("; is the sink's pass_tags on? then set "
-                                     "radio.options.pass_tags: true")
-        raise WireError(f"a message of {size} bytes is not a whole number of "
-                        f"{dtype.itemsize}-byte {dtype.name} items (the sink's type or vector "
-                        f"length differ{hint})")
-    return np.frombuffer(message, dtype=dtype, offset=start)
-
-
-@dataclass(kw_only=True)
-class Collection:
-    """The items of one reading as they arrive (monotonic seconds throughout): complete at
-    ``items_needed`` items once ``until_s`` has passed; the arrival times of the first and the
-    last message taken."""
-
-    items_needed: int
-    started_s: float
-    until_s: float
-    done: Callable[[Collection | BaseException], None]
-    chunks: list[npt.NDArray[Any]] = field(default_factory=list)
-    count: int = 0
-    first_s: float = math.nan
-    last_s: float = math.nan
-
-    def add(self, chunk: npt.NDArray[Any], t_s: float) -> bool:
-        """Take a message's items; True when the reading is complete."""
-        if self.count == 0:
-            self.first_s = t_s
-        self.chunks.append(chunk.copy())
-        self.count += chunk.size
-        self.last_s = t_s
-        return self.count >= self.items_needed and t_s >= self.until_s
-
-    def quiet_s(self, now_s: float) -> float:
-        """Seconds since the last message taken, or since the start before the first."""
-        return now_s - (self.last_s if self.count else self.started_s)
-
-    def values(self) -> npt.NDArray[Any]:
-        """Every item taken, in arrival order."""
-        return np.concatenate(self.chunks)
-
-
-class Subscriber:
-    """A SUB socket on a GNU Radio PUB sink, drained by a daemon thread that owns it: each
-    message is stamped on arrival and given to the reading in progress, or dropped."""
-
-    def __init__(self, *, address: str, dtype: np.dtype[Any], pass_tags: bool, key: str,
-                 timeout_s: float) -> None:
-        lib = _import()
-        self.address, self.dtype, self.pass_tags, self.key, self.timeout_s = (
-            address, dtype, pass_tags, key, timeout_s)
-        self._zmq = lib
-        self._context = lib.Context()
-        self._socket: zmq.Socket[Any] = self._context.socket(lib.SUB)
-        try:
-            self._socket.setsockopt(lib.LINGER, 0)
-            self._socket.setsockopt(lib.SUBSCRIBE, key.encode())
-            self._socket.connect(address)
-        except lib.ZMQError as e:
-            self._socket.close()
-            self._context.term()
-            raise ConfigError("radio.options.address", f"{address!r}: {e}") from e
-        self._lock = threading.Lock()
-        self._collection: Collection | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"zmq {address}", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        poller = self._zmq.Poller()
-        poller.register(self._socket, self._zmq.POLLIN)
-        try:
-            while not self._stop.is_set():
-                if poller.poll(POLL_S * 1000):
-                    frames = self._socket.recv_multipart(copy=False)
-                    self._received(frames[-1].buffer, time.monotonic())
-                else:
-                    self._check_silence(time.monotonic())
-        finally:
-            self._socket.close()
-            self._context.term()
-
-    def _received(self, data: memoryview, t_s: float) -> None:
-        with self._lock:
-            collection = self._collection
-            if collection is None:
-                return
-            try:
-                complete = collection.add(items(data, self.dtype, self.pass_tags), t_s)
-            except WireError as e:
-                self._finish(ReceiverError(f"zmq {self.address}: {e}"))
-                return
-            if complete:
-                self._finish(collection)
-
-    def _check_silence(self, now_s: float) -> None:
-        with self._lock:
-            collection = self._collection
-            if collection is not None and collection.quiet_s(now_s) > self.timeout_s:
-                got = (f"{collection.count} of {collection.items_needed} items, then "
-                       if collection.count else "")
-                key = f" with key {self.key!r}" if self.key else ""
-                self._finish(ReceiverError(
-                    f"zmq {self.address}: {got}no message{key} for {self.timeout_s:g} s "
-                    "(radio.options.timeout_s): is the flowgraph running, its PUB sink at "
-                    "that address?"))
-
-    def _finish(self, result: Collection | BaseException) -> None:
-        """Hand ``result`` to the waiting reading and end it (the lock held)."""
-        if self._collection is not None:
-            self._collection.done(result)
-            self._collection = None
-
-    async def collect(self, items_needed: int, min_duration_s: float) -> Collection:
-        """The items arriving from now on: at least ``items_needed``, until at least
-        ``min_duration_s`` seconds from now; ReceiverError after ``timeout_s`` without a
-        message. Never blocks the event loop: the thread settles a future."""
-        loop = asyncio.get_running_loop()
-        future: asyncio.Future[Collection] = loop.create_future()
-
-        def done(result: Collection | BaseException) -> None:
-            loop.call_soon_threadsafe(_settle, future, result)
-
-        now_s = time.monotonic()
-        collection = Collection(items_needed=items_needed, started_s=now_s,
-                                until_s=now_s + min_duration_s, done=done)
-        with self._lock:
-            if self._collection is not None:
-                raise ReceiverError(f"zmq {self.address}: a reading is already in progress")
-            self._collection = collection
-        try:
-            return await future
-        finally:  # cancelled (the caller's timeout): stop collecting
-            with self._lock:
-                if self._collection is collection:
-                    self._collection = None
-
-    def close(self) -> None:
-        """Stop the thread (it closes the socket); blocks up to ``POLL_S``."""
-        self._stop.set()
-        self._thread.join()
-
-
-def _settle(future: asyncio.Future[Collection], result: Collection | BaseException) -> None:
-    if future.done():  # cancelled: the reading timed out in the caller
-        return
-    if isinstance(result, BaseException):
-        future.set_exception(result)
-    else:
-        future.set_result(result)
 
 
 class ZmqIqRadio:
@@ -440,7 +191,7 @@ def from_options(options: dict[str, Any], context: RadioContext) -> ZmqIqRadio |
 def status() -> tuple[bool, str]:
     """Whether pyzmq imports here, and its version."""
     try:
-        zmq = _import()
+        zmq = import_zmq()
     except ConfigError as e:
         return False, e.problem
     return True, (f"pyzmq {zmq.__version__} (libzmq {zmq.zmq_version()}): a GNU Radio ZMQ "

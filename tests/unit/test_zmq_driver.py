@@ -23,7 +23,7 @@ import zmq
 from companion.channel import PathLossModel
 from companion.cli import main
 from companion.errors import ConfigError, ReceiverError
-from companion.radio import zmq_sub
+from companion.radio import zmq_sub, zmq_wire
 from companion.radio.driver import RadioContext
 from companion.radio.zmq_sub import ZmqIqRadio, ZmqPowerRadio, from_options
 
@@ -395,10 +395,10 @@ def test_the_tag_header_is_skipped_exactly() -> None:
     header = tag_header(4096, [(0, RX_TIME), (7, RX_FREQ), (100, TAPS)])
     items = np.arange(6, dtype="<f4")
     message = memoryview(header + items.tobytes())
-    assert zmq_sub.skip_tag_header(message) == len(header)
-    assert zmq_sub.items(message, np.dtype("<f4"), pass_tags=True).tolist() == items.tolist()
-    with pytest.raises(zmq_sub.WireError, match="cut short"):
-        zmq_sub.skip_tag_header(memoryview(header[:-1]))
+    assert zmq_wire.skip_tag_header(message) == len(header)
+    assert zmq_wire.items(message, np.dtype("<f4"), pass_tags=True).tolist() == items.tolist()
+    with pytest.raises(zmq_wire.WireError, match="cut short"):
+        zmq_wire.skip_tag_header(memoryview(header[:-1]))
 
 
 GOOD = {"address": "tcp://127.0.0.1:5555", "format": "float32", "scale": "db"}
