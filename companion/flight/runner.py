@@ -17,6 +17,9 @@ an arrival: the reader samples from the first arrival to the last, and each bin 
 ``localization.bin_m`` metres of travel it closes is the measurement, logged and localized as a
 waypoint's is (``waypoint_index`` the waypoint flown towards). Arrivals still drive the mission,
 its events and its end; bins and arrivals reach the consumer through one queue, in order.
+
+The records logged and the line printed per measurement are built by companion.flight.records;
+what the flight produced is a companion.flight.summary.FlightSummary.
 """
 
 from __future__ import annotations
@@ -26,8 +29,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from datetime import UTC, datetime
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -36,12 +38,20 @@ import numpy as np
 from companion import __version__
 from companion.config import Mission
 from companion.errors import ConfigError, VehicleError
-from companion.fieldlog import Estimate, Event, FieldLogWriter, Measurement
+from companion.fieldlog import Event, FieldLogWriter, Measurement
 from companion.flight.control.base import Arrival, ControlMode
 from companion.flight.control.guided import GuidedControl
 from companion.flight.control.mission import MissionControl
 from companion.flight.control.observe import ObserveControl
 from companion.flight.localizer import LiveEstimate, LiveLocalizer
+from companion.flight.records import (
+    bin_measurement,
+    estimate_record,
+    progress_line,
+    threshold_error_m,
+    utc_now,
+    waypoint_measurement,
+)
 from companion.flight.sampler import (
     BUFFER_REPORTS,
     PositionBuffer,
@@ -50,12 +60,13 @@ from companion.flight.sampler import (
     SamplingSettings,
 )
 from companion.flight.search import Change, SearchPlan, Segment
+from companion.flight.summary import FlightSummary
 from companion.flight.track import PositionTrack
 from companion.flight.types import Home
 from companion.flight.vehicle import MavsdkVehicle
 from companion.flight.watch import watch_link, watch_state
 from companion.flight.waypoints import plan_waypoints, position_enu_m, resolve_origin
-from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
+from companion.geo import GeoOrigin, wgs84_to_enu
 from companion.localization import REFERENCES, STRATEGIES, Reference, warmup
 from companion.localization.area import AreaBox
 from companion.mission import area_corners_enu_m
@@ -99,33 +110,11 @@ class FlightOptions:
     time_scale: float = 1.0
 
 
-@dataclass
-class FlightSummary:
-    """What a flight produced."""
-
-    log_path: Path
-    measurements: int = 0
-    waypoints: int = 0
-    threshold_measurement: int | None = None
-    final: list[LiveEstimate] = field(default_factory=list)
-    events: list[str] = field(default_factory=list)
-    latencies_s: list[float] = field(default_factory=list)
-    """Per measurement: from the telemetry that signalled the arrival (continuous sampling: from
-    the close of the bin) to the logged estimates."""
-    readings: int = 0
-    """Continuous sampling: readings logged (0 in the per-waypoint mode)."""
-
-
 @dataclass(frozen=True)
 class _SegmentEnd:
     """Queued after the last bins of a segment whose last waypoint has been reached."""
 
     segment: Segment
-
-
-def utc_now() -> str:
-    """ISO 8601 UTC time with milliseconds."""
-    return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
 class _Flight:
@@ -227,15 +216,8 @@ class _Flight:
         waypoint is the one flown towards; the search's rules see the last one reached."""
         seg = self.plan.segment
         towards = min(seg.consumed, len(seg) - 1)
-        enu = b.position_enu_m
-        true_range = (None if self.truth is None
-                      else float(np.linalg.norm(np.asarray(enu) - self.truth)))
-        measurement = Measurement(
-            waypoint_index=seg.indices[towards], t_mono_s=b.t_mono_s, t_utc=utc_now(),
-            lat_deg=b.lat_deg, lon_deg=b.lon_deg, alt_rel_m=b.alt_rel_m, east_m=enu[0],
-            north_m=enu[1], up_m=enu[2], rssi_dbm=b.rssi_dbm, range_m=b.range_m,
-            samples=b.readings, flight_distance_m=b.flight_distance_m, true_range_m=true_range)
-        await self.localize(seg, max(seg.consumed - 1, 0), measurement)
+        await self.localize(seg, max(seg.consumed - 1, 0),
+                            bin_measurement(b, seg.indices[towards], self.truth))
         self.summary.latencies_s.append(time.monotonic() - b.closed_s)
 
     async def measure_at(self, seg: Segment, position: int) -> bool:
@@ -269,13 +251,9 @@ class _Flight:
                        saturated=reading.saturated)
             return False
         range_m = float(radio.channel().distance_m(reading.rssi_dbm))
-        true_range = (None if self.truth is None else float(np.linalg.norm(np.asarray(enu) -
-                                                                           self.truth)))
-        await self.localize(seg, position, Measurement(
-            waypoint_index=index, t_mono_s=pos.t_mono_s, t_utc=utc_now(), lat_deg=pos.lat_deg,
-            lon_deg=pos.lon_deg, alt_rel_m=pos.alt_rel_m, east_m=enu[0], north_m=enu[1],
-            up_m=enu[2], rssi_dbm=reading.rssi_dbm, range_m=range_m, samples=reading.samples,
-            flight_distance_m=float(seg.distance_m[position]), true_range_m=true_range))
+        await self.localize(seg, position, waypoint_measurement(
+            waypoint_index=index, position=pos, enu_m=enu, reading=reading, range_m=range_m,
+            flight_distance_m=float(seg.distance_m[position]), truth_enu_m=self.truth))
         return True
 
     async def localize(self, seg: Segment, position: int, m: Measurement) -> None:
@@ -287,7 +265,8 @@ class _Flight:
         self.summary.measurements += 1
         estimates = await asyncio.to_thread(self.localizer.add, (m.east_m, m.north_m, m.up_m),
                                             m.range_m)
-        self.writer.write_all(self._estimate_record(measurement_index, est) for est in estimates)
+        self.writer.write_all(estimate_record(measurement_index, est, self.origin, self.truth)
+                              for est in estimates)
         self.summary.final = estimates
         self._report(m.waypoint_index, measurement_index, m.flight_distance_m, m.rssi_dbm,
                      estimates[0])
@@ -304,32 +283,11 @@ class _Flight:
         self.console(change.console)
         await self.control.take_up(change.segment)
 
-    def _estimate_record(self, measurement_index: int, est: LiveEstimate) -> Estimate:
-        position = est.step.estimate_enu_m
-        has = bool(np.isfinite(position).all())
-        geo = enu_to_wgs84(position, self.origin) if has else None
-        true_error = (float(np.linalg.norm(position - self.truth))
-                      if has and self.truth is not None else None)
-        return Estimate(
-            measurement_index=measurement_index, strategy=est.strategy, reference=est.reference,
-            primary=est.primary, ok=bool(est.step.fix.ok), held=bool(est.step.held) and has,
-            no_fix=est.no_fix_reason, east_m=float(position[0]) if has else None,
-            north_m=float(position[1]) if has else None,
-            up_m=float(position[2]) if has else None,
-            lat_deg=float(geo[0]) if geo is not None else None,
-            lon_deg=float(geo[1]) if geo is not None else None,
-            predicted_error_m=est.predicted_error_m if has else None,
-            true_error_m=true_error)
-
     def _report(self, index: int, measurement_index: int, distance_m: float, rssi_dbm: float,
                 primary: LiveEstimate) -> None:
-        position = primary.step.estimate_enu_m
-        has = bool(np.isfinite(position).all())
-        true_error = (float(np.linalg.norm(position - self.truth))
-                      if self.truth is not None and has else None)
-        # the truth where the radio knows it; the predicted error otherwise, so labelled
-        error, source = ((true_error, "truth") if self.truth is not None
-                         else (primary.predicted_error_m if has else None, "predicted"))
+        """Log ``threshold_reached`` the first time the primary's error drops below theta, and
+        print the measurement's line."""
+        error, source = threshold_error_m(primary, self.truth)
         threshold = self.mission.localization.threshold_m
         if (error is not None and error < threshold
                 and self.summary.threshold_measurement is None):
@@ -337,16 +295,8 @@ class _Flight:
             self.event("threshold_reached", waypoint_index=index,
                        measurement_index=measurement_index, error_m=error, threshold_m=threshold,
                        source=source, flight_distance_m=distance_m)
-        est = f"({position[0]:7.1f}, {position[1]:7.1f})" if has else "no fix yet"
-        err = "" if true_error is None else f" err {true_error:6.1f} m"
-        bound = ("" if primary.predicted_error_m is None
-                 else f" {'crlb' if primary.predicted_by == 'crlb' else 'pred'} "
-                      f"{primary.predicted_error_m:5.1f} m")
-        outside = ("" if primary.outside is None
-                   else f" outside the survey, towards {primary.outside}")
-        self.console(f"wp {index + 1:4d}/{self.plan.planned_waypoints} {distance_m:7.0f} m  "
-                     f"RSSI {rssi_dbm:6.1f} dBm  {primary.strategy}/{primary.reference} "
-                     f"{est}{err}{bound}{outside}")
+        self.console(progress_line(index, self.plan.planned_waypoints, distance_m, rssi_dbm,
+                                   primary, self.truth))
 
     async def run(self) -> None:
         """The TaskGroup: position reader, the arrival source of the control mode, consumer.

@@ -1,10 +1,30 @@
-"""The end-of-flight console table."""
+"""What a flight produced, and its end-of-flight console table."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from pathlib import Path
+
 import numpy as np
 
-from companion.flight.runner import FlightSummary
+from companion.flight.localizer import LiveEstimate
+
+
+@dataclass
+class FlightSummary:
+    """What a flight produced."""
+
+    log_path: Path
+    measurements: int = 0
+    waypoints: int = 0
+    threshold_measurement: int | None = None
+    final: list[LiveEstimate] = field(default_factory=list)
+    events: list[str] = field(default_factory=list)
+    latencies_s: list[float] = field(default_factory=list)
+    """Per measurement: from the telemetry that signalled the arrival (continuous sampling: from
+    the close of the bin) to the logged estimates."""
+    readings: int = 0
+    """Continuous sampling: readings logged (0 in the per-waypoint mode)."""
 
 
 def format_flight_summary(summary: FlightSummary) -> str:

@@ -13,8 +13,9 @@ from companion.config import Mission, load_mission, with_overrides
 from companion.errors import ConfigError, VehicleError
 from companion.fieldlog import read_field_log
 from companion.flight.localizer import LiveLocalizer
-from companion.flight.runner import FlightOptions, FlightSummary, fly, radio_for
+from companion.flight.runner import FlightOptions, fly, radio_for
 from companion.flight.stub_process import StubProcess
+from companion.flight.summary import FlightSummary
 from companion.localization import REFERENCES, STRATEGIES, History, Tracker, make_strategy
 from companion.radio import RadioReading
 from companion.simulate.job import experiments
