@@ -41,7 +41,7 @@ from companion.channel import PathLossModel
 from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, crlb_m, horizontal_covariance_m2
-from companion.localization.lls import SolverOptions
+from companion.localization.fix import SolverOptions
 from companion.localization.ml import refine_ml
 from companion.localization.ml_channel import ChannelProblem, fit_channel
 from companion.localization.ml_channel_correlogram import DC_SAFETY_FACTOR

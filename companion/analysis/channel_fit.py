@@ -27,7 +27,7 @@ from scipy.optimize import minimize_scalar
 from companion.channel import PathLossModel
 from companion.errors import FieldLogError
 from companion.localization.area import AreaBox
-from companion.localization.lls import NoFix
+from companion.localization.fix import NoFix
 from companion.localization.ml_channel import ChannelFit as MlChannelFit
 from companion.localization.ml_channel import fit_channel as fit_ml_channel
 

@@ -6,7 +6,8 @@ on its own.
 """
 
 from companion.localization import estimators as estimators  # registers WLLS, ML, ...
-from companion.localization.lls import BatchFix, NoFix, SolverOptions, locate_set
+from companion.localization.fix import BatchFix, NoFix, SolverOptions
+from companion.localization.lls import locate_set
 from companion.localization.reference import REFERENCES, Reference
 from companion.localization.strategies import (
     STRATEGIES,

@@ -29,7 +29,7 @@ import numpy.typing as npt
 
 from companion.localization.area import AreaBox
 from companion.localization.bounds import crlb_m
-from companion.localization.lls import BatchFix, NoFix, SolverOptions
+from companion.localization.fix import BatchFix, NoFix, SolverOptions
 from companion.localization.ml import MlProblem
 from companion.localization.ml_channel import ChannelFit, ChannelProblem
 from companion.localization.strategies import (

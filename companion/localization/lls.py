@@ -33,72 +33,18 @@ anchors' line.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import IntEnum
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization.area import AreaBox
+from companion.localization.fix import BatchFix, FloatArray, IntArray, NoFix, SolverOptions
 
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
 Columns = list[FloatArray]
 """A vector per batch element stored as one array per coordinate (east, north[, up])."""
-
-Degenerate = Literal["no_fix", "min_norm"]
 
 MAX_SPREAD_RATIO_3D = 10.0
 """The 3D system is used only where the anchors spread at least a tenth as much vertically (in
 their thinnest direction) as horizontally (in their widest)."""
-
-
-class NoFix(IntEnum):
-    """Why an estimate has no fix; ``FIX`` (0) means it has one."""
-
-    FIX = 0
-    TOO_FEW_ANCHORS = 1
-    COLLINEAR = 2
-    MISSING_READING = 3
-    CHANNEL_UNIDENTIFIED = 4
-    """The channel (exponent and PL0) cannot be told apart from the range: the anchors' distances
-    to the estimate are all alike, or the fitted exponent is not positive (ML-CH)."""
-
-
-@dataclass(frozen=True, kw_only=True)
-class SolverOptions:
-    """How eq. (8) treats weak geometry.
-
-    ``min_anchor_spread_m``: sets spreading less than this from a line (metres) are collinear.
-    ``degenerate``: ``"no_fix"`` (default) or ``"min_norm"`` (paper-literal pseudo-inverse).
-    ``area``: the survey rectangle the target is known to lie in, or None. The LLS strategies
-    ignore it; the estimators of :mod:`companion.localization.estimators` clip to it and use it
-    to pick the side of a straight row of anchors.
-    ``decorrelation_m``: Gudmundson's decorrelation distance of the shadowing that ML-CH's
-    covariance assumes (metres); None estimates it from the fit's residuals.
-    ``anchor_span_m``: the metres of travel each anchor's reading averages (``localization.bin_m``
-    with continuous sampling; 0 = point readings at waypoints), which ML-CH's covariance takes.
-    """
-
-    min_anchor_spread_m: float = 2.0
-    degenerate: Degenerate = "no_fix"
-    area: AreaBox | None = None
-    decorrelation_m: float | None = None
-    anchor_span_m: float = 0.0
-
-
-@dataclass(frozen=True)
-class BatchFix:
-    """Estimates of a batch: ``position_enu_m`` (..., 3) is NaN where ``no_fix`` (...) != 0."""
-
-    position_enu_m: FloatArray
-    no_fix: IntArray
-    spread_m: FloatArray
-
-    @property
-    def ok(self) -> npt.NDArray[np.bool_]:
-        """True where the estimate is a fix."""
-        return self.no_fix == NoFix.FIX
 
 
 def horizontal_range_sq_m2(

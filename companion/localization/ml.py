@@ -34,7 +34,7 @@ import numpy.typing as npt
 from companion.localization import ml_kernel
 from companion.localization.anchor_arrays import AnchorArrays, kernel_array
 from companion.localization.area import AreaBox
-from companion.localization.lls import NoFix
+from companion.localization.fix import NoFix
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -65,7 +65,7 @@ import numpy.typing as npt
 from companion.localization import ml_channel_kernel as kernel
 from companion.localization.anchor_arrays import AnchorArrays, kernel_array
 from companion.localization.area import AreaBox
-from companion.localization.lls import NoFix
+from companion.localization.fix import NoFix
 from companion.localization.ml_channel_sandwich import sandwich_rows
 
 FloatArray = npt.NDArray[np.float64]

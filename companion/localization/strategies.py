@@ -37,7 +37,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.spatial import ConvexHull
 
-from companion.localization.lls import BatchFix, SolverOptions
+from companion.localization.fix import BatchFix, SolverOptions
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]

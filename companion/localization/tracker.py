@@ -16,7 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization.lls import BatchFix, NoFix, RunningSums, SolverOptions, locate_set
+from companion.localization.fix import BatchFix, NoFix, SolverOptions
+from companion.localization.lls import RunningSums, locate_set
 from companion.localization.reference import Reference, reference_in_set
 from companion.localization.strategies import History, Selection, Strategy, gather
 

@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization.lls import BatchFix, NoFix, SolverOptions, horizontal_range_sq_m2
+from companion.localization.fix import BatchFix, NoFix, SolverOptions
+from companion.localization.lls import horizontal_range_sq_m2
 
 FloatArray = npt.NDArray[np.float64]
 
