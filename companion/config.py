@@ -15,9 +15,17 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from companion.channel import PathLossModel, free_space_path_loss_db, noise_floor_dbm
+from companion.choices import did_you_mean
 from companion.errors import ConfigError
 from companion.localization import STRATEGIES, SolverOptions
 from companion.localization.area import AreaBox
@@ -183,11 +191,17 @@ class Localization(_Section):
     """With continuous sampling: readings are averaged (in dB) over each ``bin_m`` metres of
     travel into one anchor (docs/sampling.md)."""
 
-    @model_validator(mode="after")
-    def _known_strategy(self) -> Localization:
-        if self.strategy not in STRATEGIES:
-            raise ValueError(f"strategy: unknown {self.strategy!r}; one of {', '.join(STRATEGIES)}")
-        return self
+    @field_validator("strategy", mode="before")
+    @classmethod
+    def _known_strategy(cls, value: Any) -> Any:
+        """A registered strategy's name, in any case (``ml-ch`` is ML-CH)."""
+        if not isinstance(value, str):
+            return value
+        known = {name.upper(): name for name in STRATEGIES}
+        if value.strip().upper() not in known:
+            raise ValueError(f"unknown {value!r}{did_you_mean(value, STRATEGIES)} (one of "
+                             f"{', '.join(STRATEGIES)})")
+        return known[value.strip().upper()]
 
     def solver(self, survey: Survey, anchor_span_m: float = 0.0) -> SolverOptions:
         """The solver options these settings describe, with ``survey``'s rectangle as the area
@@ -308,16 +322,35 @@ _MESSAGES = {
 }
 
 
+def _section_keys(loc: list[str]) -> list[str]:
+    """The keys the mission section at ``loc`` (a path of section names) accepts."""
+    model: type[BaseModel] = Mission
+    for key in loc:
+        field_info = model.model_fields.get(key)
+        inner = field_info.annotation if field_info is not None else None
+        if not (isinstance(inner, type) and issubclass(inner, BaseModel)):
+            return []
+        model = inner
+    return list(model.model_fields)
+
+
 def _config_error(e: ValidationError) -> ConfigError:
     """The first pydantic error as a ConfigError with the dotted field path."""
     err = e.errors()[0]
     loc = [str(x) for x in err["loc"]]
     template = _MESSAGES.get(err["type"])
     if err["type"] == "value_error":
-        # our own validators prefix their message with the offending key
-        key, _, problem = str(err["ctx"]["error"]).partition(": ")
-        return ConfigError(".".join([*loc, key]), problem)
+        # a section's own validators prefix their message with the offending key; a field's
+        # validator is located at the field already
+        message = str(err["ctx"]["error"])
+        key, _, problem = message.partition(": ")
+        if key in _section_keys(loc):
+            return ConfigError(".".join([*loc, key]), problem)
+        return ConfigError(".".join(loc), message)
     problem = template.format(**err.get("ctx", {})) if template else err["msg"].lower()
+    if err["type"] == "extra_forbidden":
+        problem = ("unknown key" + (did_you_mean(loc[-1], _section_keys(loc[:-1]))
+                                    or " (check the spelling; see missions/paper.yaml)"))
     got = err.get("input")
     if err["type"] not in ("missing", "extra_forbidden") and not isinstance(got, dict | list):
         problem += f", got {got!r}"

@@ -7,9 +7,8 @@ import asyncio
 import time
 from pathlib import Path
 
-from companion.choices import names
+from companion.choices import one_name
 from companion.config import load_mission, with_overrides
-from companion.errors import ConfigError
 from companion.localization import REFERENCES, STRATEGIES
 
 NAME = "fly"
@@ -49,10 +48,8 @@ def run(args: argparse.Namespace) -> int:
 
     mission = load_mission(args.mission)
     loc = mission.localization
-    strategy = names(args.strategy or loc.strategy, list(STRATEGIES), "--strategy")
-    reference = names(args.reference or loc.reference, REFERENCES, "--reference")
-    if len(strategy) != 1 or len(reference) != 1:
-        raise ConfigError("--strategy", "name one primary strategy and one reference")
+    strategy = one_name(args.strategy or loc.strategy, list(STRATEGIES), "--strategy")
+    reference = one_name(args.reference or loc.reference, REFERENCES, "--reference")
     if args.radio:
         mission = with_overrides(mission, {"radio.driver": args.radio})
     if args.search:
@@ -69,8 +66,8 @@ def run(args: argparse.Namespace) -> int:
 
     def options(url: str) -> FlightOptions:
         # the stub's vehicle lives --speedup times faster: continuous sampling keeps pace
-        return FlightOptions(url=url, log_path=log_path, strategy=strategy[0],
-                             reference="SRL" if reference[0] == "SRL" else "DRL",
+        return FlightOptions(url=url, log_path=log_path, strategy=strategy,
+                             reference="SRL" if reference == "SRL" else "DRL",
                              control=args.control,
                              time_scale=args.speedup if args.sitl_stub else 1.0)
 

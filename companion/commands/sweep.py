@@ -13,7 +13,8 @@ HELP = "run a parameter sweep (grid of simulate runs) on Dask distributed"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("sweep", help="sweep YAML file, e.g. missions/sweeps/srl_drl_sigma_altitude.yaml")
+    parser.add_argument("sweep", help="sweep YAML file, e.g. "
+                                      "missions/sweeps/srl_drl_sigma_altitude.yaml")
     parser.add_argument("--scheduler", help="a running Dask scheduler, e.g. tcp://host:8786 "
                                             "(default: a LocalCluster on this machine)")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),

@@ -92,7 +92,8 @@ def test_bad_mission_is_one_line_exit_2(tmp_path: Path, mission_text: str, expec
     ("args", "expected"),
     [
         (["--sigma", "-1"], "radio.shadowing_sigma_db: must be >= 0"),
-        (["--strategies", "CUM,NOPE"], "--strategies: unknown NOPE"),
+        (["--strategies", "CUM,NOPE"], "--strategies: unknown 'NOPE' (use 'all' or a list of"),
+        (["--strategies", "CUM,MLCH"], "--strategies: unknown 'MLCH'; did you mean 'ML-CH'?"),
         (["--trials", "0"], "simulation.trials: must be >= 1"),
     ],
 )
@@ -110,3 +111,16 @@ def test_record_iq_needs_a_driver_with_iq(tmp_path: Path) -> None:
     assert "ConfigError: --record-iq: the SimulatedRadio driver has no IQ" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "f.jsonl").exists()
+
+
+@pytest.mark.parametrize(("value", "expected"), [
+    ("mlch", "--strategy: unknown 'mlch'; did you mean 'ML-CH'? (name one of CON,"),
+    ("all", "--strategy: name one of CON, CON-I"),
+    ("CUM,ML", "--strategy: name one of CON, CON-I"),
+])
+def test_fly_strategy_is_one_line_however_it_is_wrong(value: str, expected: str) -> None:
+    r = companion("fly", "missions/paper.yaml", "--strategy", value,
+                  "--connect", "udpin://127.0.0.1:9")
+    assert r.returncode == 2
+    assert expected in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

@@ -26,14 +26,17 @@ def test_paper_mission_loads() -> None:
         ({"origin": ORIGIN, "radio": {"shadowing_sigma_db": -1}},
          "radio.shadowing_sigma_db: must be >= 0"),
         ({"origin": ORIGIN, "radio": {"shadowng_sigma_db": 1}},
-         "radio.shadowng_sigma_db: unknown key"),
+         "radio.shadowng_sigma_db: unknown key; did you mean 'shadowing_sigma_db'?"),
+        ({"origin": ORIGIN, "radio": {"truth": {"Exponent": 4}}},
+         "radio.truth.Exponent: unknown key; did you mean 'exponent'?"),
+        ({"origin": ORIGIN, "zzzz": 1}, "zzzz: unknown key (check the spelling; see "),
         ({"origin": ORIGIN, "survey": {"width_m": 0}}, "survey.width_m: must be > 0"),
         ({"origin": ORIGIN, "radio": {"sample_rate_hz": 30, "dwell_s": 0.05}},
          "radio.dwell_s: 0.05 s does not fit a reading every 0.0333333 s"),
         ({"origin": ORIGIN, "flight": {"altitude_m": "high"}},
          "flight.altitude_m: must be a number"),
         ({"origin": ORIGIN, "localization": {"strategy": "CUMM"}},
-         "localization.strategy: unknown 'CUMM'"),
+         "localization.strategy: unknown 'CUMM'; did you mean 'CUM'? (one of CON,"),
         ({"origin": ORIGIN, "localization": {"reference": "XRL"}},
          "localization.reference: must be one of"),
         ({"origin": {"lat_deg": 95, "lon_deg": 0}}, "origin.lat_deg: must be <= 90"),
@@ -77,3 +80,9 @@ def test_origin_may_be_home_with_an_offset() -> None:
     m = parse_mission({"origin": {"home": True, "offset_east_m": -150, "offset_north_m": -150}})
     assert m.origin.home
     assert m.origin.lat_deg is None
+
+
+@pytest.mark.parametrize("written", ["ml-ch", "Ml-Ch", " ML-CH "])
+def test_a_strategy_name_is_read_in_any_case(written: str) -> None:
+    m = parse_mission({"origin": ORIGIN, "localization": {"strategy": written}})
+    assert m.localization.strategy == "ML-CH"
