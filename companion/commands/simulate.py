@@ -34,7 +34,7 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--search", choices=["lawnmower", "active"],
                      help="also evaluate the active search (overrides search.mode; "
                           "docs/search.md)")
-    sim.add_argument("--primary", help="the active search's estimator, ML or ML-PL0 "
+    sim.add_argument("--primary", help="the active search's estimator, ML, ML-PL0 or ML-CH "
                                        "(default: localization.strategy)")
     sim.add_argument("--sample-rate", type=float, metavar="HZ",
                      help="readings a second along the path (overrides radio.sample_rate_hz; "

@@ -18,7 +18,6 @@ from companion.mission import area_corners_enu_m, parallel_track_enu_m, target_g
 from companion.simulate.active import (
     ActiveResult,
     ActiveSetup,
-    check_sampling,
     check_strategy,
     simulate_active,
 )
@@ -127,8 +126,7 @@ def run_simulate_job(
     ``localization.strategy``); ``readings_per_bin`` as :func:`path_sampling`."""
     specs = experiments(mission, strategies, references, readings_per_bin)
     if mission.search.mode == "active":
-        for spec in specs.values():
-            check_sampling(spec)
+        check_strategy(primary or mission.localization.strategy)
     out_dir.mkdir(parents=True, exist_ok=True)
     total = sum(len(target_chunks(len(s.targets_enu_m))) for s in specs.values())
     done = 0
@@ -163,8 +161,14 @@ def run_simulate_job(
                              {k: r for k, (_, r) in active.items()} if active else {})
 
 
-def active_setup(mission: Mission, strategy: str) -> ActiveSetup:
-    """The active search of ``mission`` with primary estimator ``strategy``."""
+def active_setup(mission: Mission, strategy: str, budget_m: float | None = None) -> ActiveSetup:
+    """The active search of ``mission`` with primary estimator ``strategy``, home at the
+    mission origin (as ``fly --sitl-stub``), the geofence ``flight.max_distance_from_home_m``,
+    theta ``localization.threshold_m`` and a flight-distance budget ``budget_m`` (metres;
+    None: none)."""
     check_strategy(strategy)
     area = AreaBox.from_corners(area_corners_enu_m(mission.survey.area()))
-    return ActiveSetup(mission.search.active(), strategy, area, mission.flight.altitude_m)
+    return ActiveSetup(search=mission.search.active(), strategy=strategy, area=area,
+                       altitude_m=mission.flight.altitude_m,
+                       geofence_m=mission.flight.max_distance_from_home_m,
+                       threshold_m=mission.localization.threshold_m, budget_m=budget_m)

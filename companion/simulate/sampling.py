@@ -15,18 +15,25 @@ so that the trials of a batch share their anchors (the flight's is the mean of t
 with 10 % dropouts about 0.2 m away in a 10 m bin). On request (``readings_per_bin`` = K) only
 K evenly spaced readings of each bin are read (a reading of a correlated world costs a 128-term
 field evaluation per trial); the bins are still those of every reading.
+
+The active search (:mod:`~companion.simulate.active`) flies each trial's own path after its
+re-plan: :func:`leg_readings_enu_m` places the readings of a leg that continues a trial's
+readings so far, and :func:`leg_bins` bins them as the flight's one binner does over the
+whole flight (the travel runs on from the prefix; a bin's position is the mean of its kept
+readings, as in a flight).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from companion.channel import PathLossModel
-from companion.localization.binning import bin_by_travel, travel_m
+from companion.localization.binning import TravelBins, bin_by_travel, travel_m
 from companion.mission import flight_distance_m
 from companion.world import WorldDraw
 
@@ -46,7 +53,8 @@ class PathSampling:
     readings; ``bins_enu_m`` (M, 3) each bin's mean read position (the anchor);
     ``close_m`` (M,) the travel at each bin's last reading of the whole path (every reading,
     whatever ``readings_per_bin``), metres; ``step_m`` the spacing of the readings along the
-    path; ``readings_per_bin`` K, or None for every reading."""
+    path; ``bin_m`` the bins' metres of travel; ``readings_per_bin`` K, or None for every
+    reading."""
 
     readings_enu_m: FloatArray
     starts: IntArray
@@ -54,6 +62,7 @@ class PathSampling:
     bins_enu_m: FloatArray
     close_m: FloatArray
     step_m: float
+    bin_m: float
     readings_per_bin: int | None
 
     def bin_ranges_m(self, ranges_m: FloatArray) -> FloatArray:
@@ -110,7 +119,7 @@ def sample_path(waypoints_enu_m: FloatArray, *, speed_m_s: float, rate_hz: float
     if readings_per_bin is None:
         return PathSampling(readings_enu_m=every, starts=starts, counts=counts,
                             bins_enu_m=bins.positions_enu_m, close_m=close, step_m=step,
-                            readings_per_bin=None)
+                            bin_m=bin_m, readings_per_bin=None)
     if readings_per_bin < 1:
         raise ValueError(f"readings_per_bin must be >= 1, got {readings_per_bin}")
     taken = np.minimum(counts, readings_per_bin)
@@ -122,5 +131,61 @@ def sample_path(waypoints_enu_m: FloatArray, *, speed_m_s: float, rate_hz: float
     new_starts = (np.cumsum(taken) - taken).astype(np.int64)
     means = np.add.reduceat(chosen, new_starts, axis=0) / taken[:, None]
     return PathSampling(readings_enu_m=chosen, starts=new_starts, counts=taken.astype(np.int64),
-                        bins_enu_m=means, close_m=close, step_m=step,
+                        bins_enu_m=means, close_m=close, step_m=step, bin_m=bin_m,
                         readings_per_bin=readings_per_bin)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LegBins:
+    """The bins of each trial's leg, padded to the longest: ``bins_enu_m`` (B, L, 3) the
+    anchors (mean position of a bin's kept readings, ENU metres), ``ranges_m`` (B, L) their
+    geometric-mean ranges, ``close_m`` (B, L) the travel at each bin's last reading (kept or
+    lost), ``turn_enu_m`` (B, L, 3) that reading's position (where the vehicle is when the
+    bin closes) and ``turn_index`` (B, L) its index among the leg's readings; ``count`` (B,)
+    the bins of each leg; padding is NaN (-1 in ``turn_index``)."""
+
+    bins_enu_m: FloatArray
+    ranges_m: FloatArray
+    close_m: FloatArray
+    turn_enu_m: FloatArray
+    turn_index: IntArray
+    count: IntArray
+
+
+def leg_readings_enu_m(prefix_enu_m: FloatArray, leg_enu_m: FloatArray,
+                       step_m: float) -> FloatArray:
+    """The readings (P, 3) of a leg flown on from the last reading of ``prefix_enu_m`` (R, 3)
+    through the waypoints ``leg_enu_m`` (W, 3), every ``step_m`` metres along it (ENU
+    metres; the first lies ``step_m`` past the prefix's last reading)."""
+    path = np.vstack([prefix_enu_m[-1:], leg_enu_m])
+    return path_readings_enu_m(path, step_m)[1:]
+
+
+def leg_bins(prefixes_enu_m: Sequence[FloatArray], legs_enu_m: Sequence[FloatArray],
+             ranges_m: FloatArray, bin_m: float) -> LegBins:
+    """Per trial b, the bins of the readings ``legs_enu_m[b]`` (P_b, 3) with ``ranges_m[b,
+    :P_b]`` (NaN = lost) taken after the readings ``prefixes_enu_m[b]`` (the trial's path so
+    far): :func:`~companion.localization.binning.bin_by_travel` over the whole sequence, the
+    prefix's ranges left out, so the travel and the bin numbers run on from the prefix (a
+    bin the prefix left open is closed by the turn; only the leg's readings fill a bin).
+    A per-trial loop (one ``bin_by_travel`` of the trial's readings, about 1 ms for 10,000)."""
+    out: list[tuple[TravelBins, FloatArray, IntArray]] = []
+    for prefix, leg, ranges in zip(prefixes_enu_m, legs_enu_m, ranges_m, strict=True):
+        positions = np.vstack([prefix, leg])
+        read = np.concatenate([np.full(len(prefix), np.nan), ranges[:len(leg)]])
+        bins = bin_by_travel(positions, read, bin_m)
+        last = np.searchsorted(bins.member, bins.index, side="right") - 1
+        out.append((bins, travel_m(positions)[last], last - len(prefix)))
+    width = max((len(b.ranges_m) for b, _, _ in out), default=0)
+    shape = (len(out), width)
+    anchors, close = np.full((*shape, 3), np.nan), np.full(shape, np.nan)
+    ranges_out, turn = np.full(shape, np.nan), np.full((*shape, 3), np.nan)
+    index = np.full(shape, -1, dtype=np.int64)
+    count = np.zeros(len(out), dtype=np.int64)
+    for b, (bins, closes, lasts) in enumerate(out):
+        m = len(bins.ranges_m)
+        anchors[b, :m], ranges_out[b, :m] = bins.positions_enu_m, bins.ranges_m
+        close[b, :m], index[b, :m], count[b] = closes, lasts, m
+        turn[b, :m] = legs_enu_m[b][lasts]
+    return LegBins(bins_enu_m=anchors, ranges_m=ranges_out, close_m=close, turn_enu_m=turn,
+                   turn_index=index, count=count)

@@ -1,0 +1,168 @@
+"""The active search's primary estimator in the Monte Carlo, per trial, as a flight sees it.
+
+During the survey the batched :class:`~companion.localization.Tracker` estimates; what the
+search's rules read from it is what ``companion fly``'s ``LiveLocalizer`` reports
+(:class:`SurveyWatch`): the predicted error and its covariance (ML-CH: its own sandwich
+covariance, which a batched tracker does not compute, so it is computed here on the tracker's
+own problem with dc estimated from the residuals when the flight's live ML-CH would estimate
+it (the anchors or the robust scale moved 10 % since), and the last estimate otherwise; ML
+and ML-PL0: the CRLB of the anchors at the fix), the misfit (not for ML-CH) and ML-CH's
+outside-the-survey flag (found by its test, or fitted without the area since).
+
+After the re-plan every trial has its own anchors: :class:`TrialRefit` refits the primary on
+each trial's anchors at each new one, warm started from its previous estimate (ML-CH also
+from its previous robust scale, without the area once it has found the emitter outside, as
+its tracker does; the flight's tracker also starts from the WLLS fix, which this leaves out).
+Positions ENU metres, covariances m^2.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from companion.localization import Tracker, TrackerStep
+from companion.localization.area import AreaBox
+from companion.localization.bounds import horizontal_covariance_m2
+from companion.localization.estimators import MaximumLikelihoodChannel
+from companion.localization.lls import SolverOptions
+from companion.localization.ml import misfit, refine_ml
+from companion.localization.ml_channel import ChannelProblem
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+class SurveyWatch:
+    """What the search reads from the primary after each survey anchor, per trial (batch).
+
+    ``channel``: the assumed eq. (1) (exponent, sigma dB) of the CRLB and the misfit."""
+
+    def __init__(self, tracker: Tracker, area: AreaBox, exponent: float, sigma_db: float) -> None:
+        self.tracker, self.area = tracker, area
+        self.exponent, self.sigma_db = exponent, sigma_db
+        batch = tracker.batch_shape
+        self.own = isinstance(tracker.strategy, MaximumLikelihoodChannel)
+        self.covariance_m2 = np.full((*batch, 2, 2), np.nan)
+        """The covariance behind the predicted error (of the last fix while one is held)."""
+        self.released = np.zeros(batch, dtype=bool)
+        rows = math.prod(batch)
+        self._dc = np.full(rows, np.nan)
+        self._dc_anchors = np.zeros(rows)
+        self._dc_scale = np.zeros(rows)
+        self._scale = np.full(rows, np.nan)
+
+    def after(self, anchors_enu_m: FloatArray, ranges_m: FloatArray, step: TrackerStep,
+              pending: BoolArray) -> tuple[FloatArray, BoolArray, FloatArray | None]:
+        """After the tracker's update on ``anchors_enu_m`` (n, 3) and ``ranges_m`` (..., n):
+        the predicted error (...) in metres, the outside flag (...) and the misfit (...; None
+        for ML-CH). Only ``pending`` rows (not re-planned yet) get a new covariance."""
+        fresh = step.fix.ok & pending
+        outside = np.zeros(fresh.shape, dtype=bool)
+        residual = None
+        if self.own:
+            cov, outside = self._channel(anchors_enu_m, fresh)
+        else:
+            cov = horizontal_covariance_m2(anchors_enu_m, np.nan_to_num(step.fix.position_enu_m),
+                                           self.exponent, self.sigma_db)
+            residual = misfit(anchors_enu_m, ranges_m, step.estimate_enu_m, self.exponent,
+                              self.sigma_db)
+        self.covariance_m2 = np.where(fresh[..., None, None], cov, self.covariance_m2)
+        predicted = np.sqrt(np.abs(np.trace(self.covariance_m2, axis1=-2, axis2=-1)))
+        return predicted, outside, residual
+
+    @property
+    def scale_ln(self) -> FloatArray:
+        """ML-CH's robust scale (...) of each row's last fix (ln units; NaN before one)."""
+        return self._scale.reshape(self.tracker.batch_shape)
+
+    def _channel(self, anchors_enu_m: FloatArray, fresh: BoolArray
+                 ) -> tuple[FloatArray, BoolArray]:
+        """ML-CH's sandwich covariance of the ``fresh`` rows (the CRLB where it is singular, as
+        the flight's localizer falls back) and its outside flag."""
+        strategy = self.tracker.strategy
+        assert isinstance(strategy, MaximumLikelihoodChannel)
+        fit, batch, n = strategy.fit, fresh.shape, len(anchors_enu_m)
+        if fit is None:  # before the third anchor: no fit
+            return np.full((*batch, 2, 2), np.nan), np.zeros(batch, dtype=bool)
+        ok = fit.ok
+        self.released |= ok & fit.outside
+        position = fit.position_enu_m
+        outside = ok & (fit.outside | (self.released & ~self.area.contains(
+            np.nan_to_num(position))))
+        flat = fresh.reshape(-1)
+        cov = np.asarray(fit.covariance_m2).reshape(-1, 2, 2).copy()  # found outside: its own
+        todo = flat & ~np.isfinite(cov).all(axis=(1, 2))
+        scale = fit.scale_ln.reshape(-1)
+        rows = np.ascontiguousarray(np.column_stack([
+            position[..., 0].reshape(-1), position[..., 1].reshape(-1),
+            fit.log_offset.reshape(-1), fit.exponent_ratio.reshape(-1), scale]))
+        # the live rule (MaximumLikelihoodChannel._decorrelation_m): estimate dc again once
+        # the anchors or the previous robust scale moved by DC_REFRESH_FRACTION
+        grow = MaximumLikelihoodChannel.DC_REFRESH_FRACTION
+        with np.errstate(invalid="ignore"):
+            steady = (np.isfinite(self._dc) & (n < (1.0 + grow) * self._dc_anchors)
+                      & (np.abs(self._scale - self._dc_scale) <= grow * self._dc_scale))
+        problem = strategy.problem
+        renew = todo & ~steady
+        if renew.any():
+            full, _, used = problem.sandwich(rows, renew, None)
+            cov = np.where(renew[:, None, None], full[:, :2, :2], cov)
+            kept = renew & np.isfinite(used)
+            self._dc = np.where(kept, used, self._dc)
+            self._dc_anchors = np.where(kept, n, self._dc_anchors)
+            self._dc_scale = np.where(kept, scale, self._dc_scale)
+        for row in np.flatnonzero(todo & steady):  # a given dc per row: one call each
+            one = np.zeros(len(flat), dtype=bool)
+            one[row] = True
+            full, _, _ = problem.sandwich(rows, one, float(self._dc[row]))
+            cov[row] = full[row, :2, :2]
+        self._scale = np.where(ok.reshape(-1), scale, self._scale)
+        cov = cov.reshape(*batch, 2, 2)
+        crlb = horizontal_covariance_m2(anchors_enu_m, np.nan_to_num(position),
+                                        self.exponent, self.sigma_db)
+        usable = np.asarray(np.isfinite(cov).all(axis=(-2, -1)))
+        return np.where(usable[..., None, None], cov, crlb), outside
+
+
+class TrialRefit:
+    """The primary refitted on each trial's own anchors (rows of a flat batch)."""
+
+    def __init__(self, strategy: str, solver: SolverOptions, z_t: FloatArray,
+                 released: BoolArray, scale_ln: FloatArray | None = None) -> None:
+        self.strategy, self.solver, self.z_t = strategy, solver, z_t
+        self.released = released.copy()
+        self.scale_ln = (np.full(z_t.shape, np.nan) if scale_ln is None
+                         else np.asarray(scale_ln, dtype=float).copy())
+
+    def __call__(self, rows: BoolArray, anchors_enu_m: FloatArray, ranges_m: FloatArray,
+                 weights: FloatArray, estimate_enu_m: FloatArray) -> FloatArray:
+        """The new estimates (R, 3) of ``rows`` (batch mask) from their anchors (R, S, 3),
+        ranges (R, S) and 0/1 weights (R, S) (the anchors flown), warm started from
+        ``estimate_enu_m`` (R, 3); a row without a fix keeps its estimate."""
+        z = self.z_t[rows]
+        if self.strategy != "ML-CH":
+            ml = refine_ml(anchors_enu_m, ranges_m, (estimate_enu_m,), z,
+                           area=self.solver.area, unknown_pl0=self.strategy == "ML-PL0",
+                           weights=weights)
+            return np.where(ml.ok[..., None], ml.position_enu_m, estimate_enu_m)
+        spans = np.full(ranges_m.shape, self.solver.anchor_span_m)
+        out = estimate_enu_m.copy()
+        free = self.released[rows]
+        for unbounded in (False, True):
+            part = free == unbounded
+            if not part.any():
+                continue
+            problem = ChannelProblem.of(anchors_enu_m[part], ranges_m[part], z[part],
+                                        weights[part], spans[part])
+            fit = problem.solve((estimate_enu_m[part],),
+                                area=None if unbounded else self.solver.area,
+                                scale_starts_ln=self.scale_ln[rows][part], covariance=False,
+                                decorrelation_m=self.solver.decorrelation_m)
+            out[part] = np.where(fit.ok[:, None], fit.position_enu_m, estimate_enu_m[part])
+            index = np.flatnonzero(rows)[part]
+            self.scale_ln[index] = np.where(fit.ok, fit.scale_ln, self.scale_ln[index])
+            self.released[index] |= fit.ok & fit.outside
+        return out
