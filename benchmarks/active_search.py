@@ -2,6 +2,7 @@
 on targets and noise they were not tuned on: the tables of docs/search.md.
 
     python benchmarks/active_search.py [--grid 6] [--trials 60] [--workers 2] [--smoke]
+    python benchmarks/active_search.py --realistic [--grid 5] [--trials 12] [--smoke]
 
 Base mission missions/field.yaml (sigma 4 dB, h 30 m, primary ML). Each row flies the same
 targets on the same lawnmower noise, so rows differ only by their search settings. The held-out
@@ -12,6 +13,7 @@ the tuning grid and the flight lines) with another seed.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -28,6 +30,9 @@ SETTINGS: tuple[tuple[float, int, float, float], ...] = (
 """(trigger_error_m, leg_points, uncertainty_sigmas, fallback_factor); the last is the default."""
 HELD_OUT_GRID = 10
 HELD_OUT_SEED = 1001
+REALISTIC = "missions/realistic.yaml"
+REALISTIC_TRIGGERS_M = (25.0, 40.0, 60.0)
+"""search.trigger_error_m of the realistic comparison: the mission's, and looser ones."""
 
 
 def row(mission: Mission, workers: int, label: str) -> str:
@@ -45,16 +50,62 @@ def row(mission: Mission, workers: int, label: str) -> str:
             f"{r.replanned.mean():.0%} | {r.fell_back.mean():.0%} |")
 
 
+def realistic(trials: int, grid: int, workers: int, smoke: bool) -> None:
+    """The active search against the lawnmower on missions/realistic.yaml (module docstring)."""
+    base = with_overrides(load_mission(REALISTIC), {
+        "simulation.trials": trials, "simulation.grid": grid, "simulation.targets": "grid",
+        "search.mode": "active", **({"localization.bin_m": 30} if smoke else {})})
+    full = experiments(base, ("ML-CH",), ("DRL",))["grid"]
+    interior = ~on_boundary(full, base)
+    spec = dataclasses.replace(full, targets_enu_m=full.targets_enu_m[interior][:1 if smoke
+                                                                               else None])
+    theta = base.localization.threshold_m
+    budget = float(spec.distance_m[-1])
+    print(f"{REALISTIC}: ML-CH primary, {trials} trials x {len(spec.targets_enu_m)} interior "
+          f"targets of a {grid} x {grid} grid, seed {base.simulation.seed}, "
+          f"{len(spec.anchors_enu_m)} bins of {base.localization.bin_m:g} m, budget "
+          f"{budget:,.0f} m (the whole lawnmower); metres, averaged over targets")
+    print(f"| trigger (m) | flown | final RMSE | median error | lawnmower cut at the same "
+          f"distance | distance to theta {theta:g} m | reached theta | flight | replanned | "
+          f"outside | fell back |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    lawn_row = ""
+    for trigger in REALISTIC_TRIGGERS_M[:1] if smoke else REALISTIC_TRIGGERS_M:
+        mission = with_overrides(base, {"search.trigger_error_m": trigger})
+        t0 = time.perf_counter()
+        r = simulate_active(spec, active_setup(mission, "ML-CH", budget), workers)
+        print(f"| {trigger:g} | active search | {np.nanmean(r.final_rmse_m):.1f} | "
+              f"{np.nanmean(r.final_median_m):.1f} | "
+              f"{np.nanmean(r.lawnmower_at_distance_rmse_m):.1f} | "
+              f"{np.nanmean(r.theta_distance_m):,.0f} | {r.theta_reached.mean():.0%} | "
+              f"{r.distance_m.mean():,.0f} | {r.replanned.mean():.0%} | {r.outside.mean():.0%} "
+              f"| {r.fell_back.mean():.0%} | ({time.perf_counter() - t0:.0f} s)", flush=True)
+        lawn_row = (f"| - | lawnmower | {np.nanmean(r.lawnmower_rmse_m):.1f} | "
+                    f"{np.nanmean(r.lawnmower_median_m):.1f} | - | "
+                    f"{np.nanmean(r.lawnmower_theta_distance_m):,.0f} | "
+                    f"{r.lawnmower_theta_reached.mean():.0%} | {r.lawnmower_distance_m:,.0f} | "
+                    f"- | - | - |")
+    print(lawn_row)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--grid", type=int, default=6)
-    ap.add_argument("--trials", type=int, default=60)
+    ap.add_argument("--grid", type=int, help="default 6 (5 with --realistic)")
+    ap.add_argument("--trials", type=int, help="default 60 (12 with --realistic)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--smoke", action="store_true",
                     help="seconds: 3 trials on a 3 x 3 grid (checks the script runs)")
+    ap.add_argument("--realistic", action="store_true",
+                    help="the active search against the lawnmower on missions/realistic.yaml "
+                         "(ML-CH, continuous sampling); default 12 trials on a 5 x 5 grid")
     args = ap.parse_args()
-    trials, grid, held_out_grid = (3, 3, 3) if args.smoke else (args.trials, args.grid,
-                                                                  HELD_OUT_GRID)
+    if args.realistic:
+        trials = 2 if args.smoke else (args.trials or 12)
+        grid = 3 if args.smoke else (args.grid or 5)
+        realistic(trials, grid, 1 if args.smoke else args.workers, args.smoke)
+        return
+    trials, grid, held_out_grid = (3, 3, 3) if args.smoke else (args.trials or 60,
+                                                                  args.grid or 6, HELD_OUT_GRID)
     base = with_overrides(load_mission(BASE), {
         "simulation.trials": trials, "simulation.grid": grid, "simulation.targets": "grid",
         "search.mode": "active"})

@@ -23,7 +23,8 @@ boundary targets apart (the estimators use the area constraint, the bound does n
    about 95 %.
 3. Waypoint readings against continuous sampling on the same flight and the same worlds (the
    waypoint readings are the shadowing field at the waypoints): ML, ML-PL0, ML-CH.
-4. The active search: the Monte Carlo does not sample continuously there, and says so.
+The active search against the lawnmower on this mission: benchmarks/active_search.py
+--realistic (docs/search.md).
 """
 
 from __future__ import annotations
@@ -38,12 +39,10 @@ import numpy.typing as npt
 from goals import on_boundary
 
 from companion.config import Mission, load_mission, with_overrides
-from companion.errors import ConfigError
 from companion.localization import History, Tracker, make_strategy
 from companion.localization.ml_channel import fit_channel
 from companion.localization.strategies import PAPER_STRATEGIES
 from companion.simulate import SimulationSpec, draw_ranges_m, experiments, simulate
-from companion.simulate.active import check_sampling
 from companion.simulate.monte_carlo import crlb_column_m, run_chunks, target_chunks
 
 FloatArray = npt.NDArray[np.float64]
@@ -258,11 +257,6 @@ def main() -> None:
     print("\n3. waypoint readings against continuous sampling, the same flight and worlds")
     compare_sampling(mission, final, result.crlb_m[:, -1], len(spec.anchors_enu_m), args.workers,
                      boundary)
-    print("\n4. active search")
-    try:
-        check_sampling(spec)
-    except ConfigError as e:
-        print(f"not evaluated: {e}")
     print(f"\n({time.perf_counter() - started:.0f} s on {args.workers} workers)")
 
 

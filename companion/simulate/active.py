@@ -119,8 +119,8 @@ class ActiveResult:
     trial's flight distance, the RMS CRLB of the anchors each trial flew at the truth, the
     mean flight distance (metres), the fractions of trials that re-planned, re-planned
     outside the survey and fell back; the mean distance to theta over the trials that ended
-    below it and that fraction, for the search and the lawnmower. ``lawnmower_distance_m`` is
-    the whole survey's flight distance."""
+    below it and that fraction, and the median final error (metres), for the search and the
+    lawnmower. ``lawnmower_distance_m`` is the whole survey's flight distance."""
 
     final_rmse_m: FloatArray
     lawnmower_rmse_m: FloatArray
@@ -135,6 +135,8 @@ class ActiveResult:
     theta_reached: FloatArray
     lawnmower_theta_distance_m: FloatArray
     lawnmower_theta_reached: FloatArray
+    final_median_m: FloatArray
+    lawnmower_median_m: FloatArray
 
 
 def check_strategy(strategy: str) -> None:
@@ -150,7 +152,7 @@ def simulate_active(spec: SimulationSpec, setup: ActiveSetup, workers: int = 1,
     """Run the active search on every target x trial of ``spec``."""
     check_strategy(setup.strategy)
     n_targets = len(spec.targets_enu_m)
-    fields = [np.zeros(n_targets) for _ in range(12)]
+    fields = [np.zeros(n_targets) for _ in range(14)]
     chunks = target_chunks(n_targets)
 
     def merge(i: int, part: tuple[FloatArray, ...]) -> None:
@@ -160,10 +162,10 @@ def simulate_active(spec: SimulationSpec, setup: ActiveSetup, workers: int = 1,
     run_chunks(_ActiveChunk(setup), [(spec, targets) for targets in chunks], workers, merge,
                on_chunk)
     (rmse, lawn, bound, distance, replanned, fell_back, at_distance, outside, theta, reached,
-     lawn_theta, lawn_reached) = fields
+     lawn_theta, lawn_reached, median, lawn_median) = fields
     return ActiveResult(rmse, lawn, bound, distance, replanned, fell_back,
                         float(spec.distance_m[-1]), at_distance, outside, theta, reached,
-                        lawn_theta, lawn_reached)
+                        lawn_theta, lawn_reached, median, lawn_median)
 
 
 class _ActiveChunk:
@@ -190,7 +192,9 @@ class _ActiveChunk:
                 r.distance_m.mean(axis=1), (r.trigger >= 0).mean(axis=1),
                 r.fell_back.mean(axis=1), _rms(sq(r.lawnmower_at_distance_enu_m)),
                 r.outside.mean(axis=1), *theta(r.theta_distance_m),
-                *theta(r.lawnmower_theta_distance_m))
+                *theta(r.lawnmower_theta_distance_m),
+                np.nanmedian(np.sqrt(sq(r.final_enu_m)), axis=1),
+                np.nanmedian(np.sqrt(sq(r.lawnmower_enu_m)), axis=1))
 
 
 def run_trials(spec: SimulationSpec, setup: ActiveSetup, targets: list[int]) -> ActiveTrials:

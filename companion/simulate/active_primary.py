@@ -12,7 +12,8 @@ outside-the-survey flag (found by its test, or fitted without the area since).
 After the re-plan every trial has its own anchors: :class:`TrialRefit` refits the primary on
 each trial's anchors at each new one, warm started from its previous estimate (ML-CH also
 from its previous robust scale, without the area once it has found the emitter outside, as
-its tracker does; the flight's tracker also starts from the WLLS fix, which this leaves out).
+its tracker does; the flight's trackers also start from the WLLS fix, for which the anchor of
+the strongest reading stands in here).
 Positions ENU metres, covariances m^2.
 """
 
@@ -144,7 +145,13 @@ class TrialRefit:
         ``estimate_enu_m`` (R, 3); a row without a fix keeps its estimate."""
         z = self.z_t[rows]
         if self.strategy != "ML-CH":
-            ml = refine_ml(anchors_enu_m, ranges_m, (estimate_enu_m,), z,
+            # the flight's ML also starts from the WLLS fix of every anchor; here the anchor
+            # of the strongest reading stands in for it (near the emitter, as ML-CH's own)
+            flown = (weights > 0) & np.isfinite(ranges_m)
+            nearest = np.argmin(np.where(flown, ranges_m, np.inf), axis=-1)
+            strongest = np.take_along_axis(anchors_enu_m, nearest[:, None, None], axis=1)[:, 0]
+            strongest = np.column_stack([strongest[:, :2], z])
+            ml = refine_ml(anchors_enu_m, ranges_m, (estimate_enu_m, strongest), z,
                            area=self.solver.area, unknown_pl0=self.strategy == "ML-PL0",
                            weights=weights)
             return np.where(ml.ok[..., None], ml.position_enu_m, estimate_enu_m)

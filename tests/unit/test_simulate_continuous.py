@@ -3,6 +3,7 @@ that differs from the assumed model (simulate/channel_bound.py)."""
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import subprocess
 import sys
@@ -13,10 +14,9 @@ import pytest
 
 from companion.cli import main
 from companion.config import Mission, load_mission, with_overrides
-from companion.errors import ConfigError
 from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, prefix_crlb_m
-from companion.simulate import draw_ranges_m, experiments, run_simulate_job, simulate
+from companion.simulate import draw_ranges_m, experiments, simulate
 from companion.simulate.channel_bound import anchor_correlation
 from companion.simulate.monte_carlo import crlb_column_m, world_draw
 from companion.simulate.output import summarize
@@ -152,22 +152,23 @@ def test_a_bin_is_as_independent_as_its_readings() -> None:
     assert r[0, 1] == pytest.approx((1 - np.exp(-x)) ** 2 / x**2, abs=0.005)
 
 
-def test_active_search_refuses_continuous_sampling(tmp_path: Path) -> None:
-    """search.mode active with continuous sampling: one line naming the field and the fix,
-    nothing written; through the CLI, exit code 2."""
-    with pytest.raises(ConfigError, match=r"^search.mode: .*--search lawnmower"):
-        run_simulate_job(realistic(**{"simulation.trials": 2, "search.mode": "active"}),
-                         tmp_path / "o", ("ML",))
-    assert not (tmp_path / "o").exists()
+def test_active_search_samples_continuously(tmp_path: Path) -> None:
+    """search.mode active with continuous sampling (missions/realistic.yaml, ML-CH) runs
+    through the CLI: the active table and active_search.csv, its flight distances those of the
+    bins' travel (positive, none beyond a fallback's detour and the whole survey's length)."""
+    out = tmp_path / "c"
     r = subprocess.run([sys.executable, "-m", "companion.cli", "simulate",
-                        "missions/realistic.yaml", "--trials", "2", "--grid", "2", "--search",
-                        "active", "--out", str(tmp_path / "c")], cwd=REPO, capture_output=True,
-                       text=True,
-                       timeout=120)
-    assert r.returncode == 2
-    assert len(r.stderr.strip().splitlines()) == 1
-    assert r.stderr.startswith("ConfigError: search.mode: the active-search simulation")
-    assert not (tmp_path / "c").exists()
+                        "missions/realistic.yaml", "--trials", "2", "--targets", "fixed",
+                        "--strategies", "ML-CH", "--references", "DRL", "--search", "active",
+                        "--no-figures", "--out", str(out)], cwd=REPO, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "active search: primary ML-CH" in r.stdout
+    with (out / "active_search.csv").open() as f:
+        (row,) = list(csv.DictReader(f))
+    assert float(row["lawnmower_distance_m"]) == pytest.approx(3600.0, abs=1.0)
+    assert float(row["flight_distance_m"]) > 0.0
+    assert np.isfinite(float(row["final_rmse_m"]))
 
 
 def test_readings_per_bin_below_one_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
