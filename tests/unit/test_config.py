@@ -5,8 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from pydantic import BaseModel
 
-from companion.config import load_mission, parse_mission, with_overrides
+from companion.config import Mission, load_mission, parse_mission, with_overrides
 from companion.errors import ConfigError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -86,3 +87,16 @@ def test_origin_may_be_home_with_an_offset() -> None:
 def test_a_strategy_name_is_read_in_any_case(written: str) -> None:
     m = parse_mission({"origin": ORIGIN, "localization": {"strategy": written}})
     assert m.localization.strategy == "ML-CH"
+
+
+def test_every_mission_key_is_in_the_readme_key_table() -> None:
+    """README's table of mission keys names every key a mission file accepts."""
+    rows = {line.split("|")[1].strip(" `"): line for line in
+            (REPO / "README.md").read_text().splitlines() if line.startswith("| `")}
+    for section, info in Mission.model_fields.items():
+        model = info.annotation
+        if not (isinstance(model, type) and issubclass(model, BaseModel)):
+            continue
+        assert section in rows, f"README has no row for {section}"
+        for key in model.model_fields:
+            assert f"`{key}`" in rows[section], f"README's {section} row leaves out {key}"
