@@ -21,7 +21,6 @@ message).
 from __future__ import annotations
 
 import contextlib
-import csv
 import gc
 import io
 import logging
@@ -33,6 +32,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from companion.analysis.csv_table import read_csv_table
 from companion.analysis.readings_csv import read_readings_csv, track_mission
 from companion.config import Mission
 from companion.errors import ConfigError, FieldLogError
@@ -43,40 +43,31 @@ log = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 
-_ALIASES = {"time": ("time", "time_s", "t_s"), "lat": ("lat", "lat_deg"),
-            "lon": ("lon", "lon_deg"), "alt": ("alt", "alt_m"), "rssi_dbm": ("rssi_dbm",)}
-
-
-def _read_columns(path: Path, wanted: tuple[str, ...]) -> dict[str, FloatArray]:
-    """Numeric columns of a CSV by canonical name (aliases in ``_ALIASES``); rows with a
-    non-numeric cell are skipped and logged."""
-    try:
-        with path.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except OSError as e:
-        raise FieldLogError(f"{path}: cannot read ({e.strerror})") from None
-    if not rows:
-        raise FieldLogError(f"{path}: no rows")
-    names = {k.strip().lower(): k for k in rows[0] if k is not None}
+def _read_columns(path: Path, wanted: tuple[str, ...]) -> tuple[dict[str, FloatArray], str]:
+    """Numeric columns of a CSV by our name (:mod:`~companion.analysis.csv_table`), and what
+    was read; rows with a cell that is not a number are skipped and logged."""
+    table = read_csv_table(path)
     columns: dict[str, str] = {}
     for want in wanted:
-        found = next((names[a] for a in _ALIASES[want] if a in names), None)
+        found = table.column(want)
         if found is None:
-            raise FieldLogError(f"{path}: no column {want!r} (columns: {', '.join(names)})")
+            raise FieldLogError(f"{path}: no column {want!r} (columns: "
+                                f"{', '.join(table.header)})")
         columns[want] = found
+    index = {h: i for i, h in enumerate(table.header)}
     values: dict[str, list[float]] = {w: [] for w in wanted}
     skipped = 0
-    for row in rows:
+    for row in table.rows:
         try:
-            parsed = {w: float(row[c]) for w, c in columns.items()}
-        except (TypeError, ValueError):
+            parsed = {w: table.number(row[index[c]]) for w, c in columns.items()}
+        except (IndexError, ValueError):
             skipped += 1
             continue
         for w, v in parsed.items():
             values[w].append(v)
     if skipped:
         log.warning("%s: %d rows with a non-numeric cell skipped", path, skipped)
-    return {w: np.asarray(v, dtype=float) for w, v in values.items()}
+    return {w: np.asarray(v, dtype=float) for w, v in values.items()}, table.describe(columns)
 
 
 def _header(mission: Mission, origin: GeoOrigin, source: str,
@@ -94,7 +85,7 @@ def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatA
                  lat_deg: FloatArray, lon_deg: FloatArray, alt_m: FloatArray,
                  rssi_dbm: FloatArray, source: str, *, quality: FloatArray | None = None,
                  min_quality: float | None = None, rssi_unit: str = "dBm",
-                 channel: str = "mission") -> FieldLog:
+                 channel: str = "mission", read_as: str = "") -> FieldLog:
     """A FieldLog of readings at WGS84 positions (altitude AMSL, metres), RSSI in dBm (or
     uncalibrated dB, ``rssi_unit``), one measurement per usable reading.
 
@@ -102,7 +93,7 @@ def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatA
     (NaN RSSI) are left out and counted in the header's ``import`` record; ``channel`` is
     ``mission`` (ranges from the mission's eq. 1) or ``fit`` (ranges left NaN: the analysis
     fits the channel). The header's ``sampling: continuous`` makes the analysis bin the
-    readings by travel.
+    readings by travel; ``read_as`` says which CSV columns and delimiter were read.
     """
     # as the live loop: east, north on the origin's level; up is the height above the origin
     enu = wgs84_to_enu(lat_deg, lon_deg, np.full_like(alt_m, origin.alt_m), origin).reshape(-1, 3)
@@ -130,7 +121,7 @@ def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatA
         for i in np.flatnonzero(keep)]
     imported = {"rows": len(rssi_dbm), "lost": int(np.sum(lost & ~below)),
                 "below_quality": int(np.sum(below)), "min_quality": min_quality,
-                "rssi_unit": rssi_unit, "channel": channel}
+                "rssi_unit": rssi_unit, "channel": channel, "read_as": read_as}
     return FieldLog(path, _header(mission, origin, source, imported), measurements, [], [], 0,
                     ())
 
@@ -155,7 +146,8 @@ def import_readings_csv(path: Path, mission: Mission | None, origin: GeoOrigin |
     channel = "fit" if derived or table.rssi_unit == "dB" else "mission"
     return readings_log(path, mission, origin, table.time_s, table.lat_deg, table.lon_deg,
                         table.alt_m, table.rssi, "csv", quality=table.quality,
-                        min_quality=gate, rssi_unit=table.rssi_unit, channel=channel)
+                        min_quality=gate, rssi_unit=table.rssi_unit, channel=channel,
+                        read_as=table.read_as)
 
 
 Track = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
@@ -252,7 +244,7 @@ def join_rssi(path: Path, track: Track, rssi_csv: Path, mission: Mission,
     t, lat, lon, alt = track
     order = np.argsort(t, kind="stable")
     t, lat, lon, alt = t[order], lat[order], lon[order], alt[order]
-    c = _read_columns(rssi_csv, ("time", "rssi_dbm"))
+    c, read_as = _read_columns(rssi_csv, ("time", "rssi_dbm"))
     inside = (c["time"] >= t[0]) & (c["time"] <= t[-1])
     if not inside.any():
         raise FieldLogError(f"{rssi_csv}: no RSSI time within {path}'s positions "
@@ -263,7 +255,7 @@ def join_rssi(path: Path, track: Track, rssi_csv: Path, mission: Mission,
     rt = c["time"][inside]
     return readings_log(path, mission, origin, rt, np.interp(rt, t, lat),
                         np.interp(rt, t, lon), np.interp(rt, t, alt), c["rssi_dbm"][inside],
-                        path.suffix.lower().lstrip("."))
+                        path.suffix.lower().lstrip("."), read_as=f"{rssi_csv.name}: {read_as}")
 
 
 def import_log(path: Path, mission: Mission | None, origin: GeoOrigin | None,

@@ -1,12 +1,13 @@
 """A CSV of readings (one row per reading) read into columns, and the mission its track implies
 when no mission file is given.
 
-Columns (names case-insensitive; aliases in ``ALIASES``): ``time`` (seconds), ``lat``, ``lon``
-(WGS84 degrees), ``alt`` (metres, any datum: AMSL or above takeoff), one of ``rssi_dbm``
-(calibrated, dBm) or ``rssi_db`` (uncalibrated dB: an unknown receiver offset), and optionally
-``quality`` (the receiver's detection quality, higher is better). An empty RSSI cell is a lost
-reading; a row with an empty time or position is skipped (counted in the log); any other cell
-that is not a number is an error naming its line and column.
+Columns (names case-insensitive; aliases and delimiters in
+:mod:`~companion.analysis.csv_table`): ``time`` (seconds), ``lat``, ``lon`` (WGS84 degrees),
+``alt`` (metres, any datum: AMSL or above takeoff), one of ``rssi_dbm`` (calibrated, dBm) or
+``rssi_db`` (uncalibrated dB: an unknown receiver offset), and optionally ``quality`` (the
+receiver's detection quality, higher is better). An empty RSSI cell is a lost reading; a row
+with an empty time or position is skipped (counted in the log); any other cell that is not a
+number is an error naming its line and column.
 
 Without a mission (:func:`track_mission`) the ENU frame has its origin at the south-west corner
 of the track's bounding rectangle (east, north of every reading >= 0), the survey area is that
@@ -17,7 +18,6 @@ area flown, so the estimators are not held inside it (``localization.area_constr
 
 from __future__ import annotations
 
-import csv
 import logging
 import math
 from dataclasses import dataclass
@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from companion.analysis.csv_table import read_csv_table
 from companion.config import Mission, parse_mission
 from companion.errors import FieldLogError
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
@@ -34,9 +35,6 @@ log = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 
-ALIASES = {"time": ("time", "time_s", "t_s", "timestamp_s"), "lat": ("lat", "lat_deg"),
-           "lon": ("lon", "lon_deg", "lng"), "alt": ("alt", "alt_m"),
-           "rssi_dbm": ("rssi_dbm",), "rssi_db": ("rssi_db",), "quality": ("quality",)}
 COLUMNS_HINT = "time, lat, lon, alt, rssi_dbm or rssi_db[, quality]"
 TAKEOFF_S = 1.0
 """Rows within this many seconds of the first give the takeoff altitude (their median)."""
@@ -56,45 +54,33 @@ class ReadingsTable:
     rssi_unit: str
     quality: FloatArray | None
     columns: tuple[str, ...]
-
-
-def _find(names: dict[str, str], want: str) -> str | None:
-    return next((names[a] for a in ALIASES[want] if a in names), None)
+    read_as: str = ""
+    """What was read, as :meth:`CsvTable.describe` says it."""
 
 
 def read_readings_csv(path: Path) -> ReadingsTable:
     """Read and check the columns (see the module docstring); FieldLogError naming the line
     and column of the first bad value."""
-    try:
-        with path.open(newline="", encoding="utf-8") as f:
-            reader = csv.reader(f)
-            header = next(reader, None)
-            rows = list(reader)
-    except OSError as e:
-        raise FieldLogError(f"{path}: cannot read ({e.strerror})") from None
-    except UnicodeDecodeError:
-        raise FieldLogError(f"{path}: not a text CSV (save it as UTF-8 text)") from None
-    if not header or not rows:
-        raise FieldLogError(f"{path}: no rows (expected a header line {COLUMNS_HINT} and one "
-                            f"row per reading)")
-    names = {h.strip().lower(): h for h in header}
+    csv_table = read_csv_table(path)
+    header, rows = csv_table.header, csv_table.rows
     index = {h: i for i, h in enumerate(header)}
     found: dict[str, str] = {}
     for want in ("time", "lat", "lon", "alt"):
-        col = _find(names, want)
+        col = csv_table.column(want)
         if col is None:
             raise FieldLogError(f"{path}: no column {want!r} (columns: {', '.join(header)}); "
                                 f"name the columns {COLUMNS_HINT}")
         found[want] = col
-    dbm, db = _find(names, "rssi_dbm"), _find(names, "rssi_db")
+    dbm, db = csv_table.column("rssi_dbm"), csv_table.column("rssi_db")
     if dbm is None and db is None:
         raise FieldLogError(f"{path}: no column 'rssi_dbm' or 'rssi_db' (columns: "
                             f"{', '.join(header)}); name the RSSI column rssi_dbm (calibrated "
                             f"dBm) or rssi_db (uncalibrated dB)")
     if dbm is not None and db is not None:
-        raise FieldLogError(f"{path}: both 'rssi_dbm' and 'rssi_db' columns; keep one")
+        raise FieldLogError(f"{path}: both {dbm!r} (dBm) and {db!r} (uncalibrated dB) "
+                            f"columns; keep one")
     found["rssi"] = dbm or db or ""
-    quality_col = _find(names, "quality")
+    quality_col = csv_table.column("quality")
     if quality_col is not None:
         found["quality"] = quality_col
     values = {k: np.full(len(rows), np.nan) for k in found}
@@ -105,7 +91,7 @@ def read_readings_csv(path: Path) -> ReadingsTable:
             if not cell:
                 continue
             try:
-                values[key][line - 2] = float(cell)
+                values[key][line - 2] = csv_table.number(cell)
             except ValueError:
                 raise FieldLogError(f"{path}: line {line}: {col} {cell!r} is not a number "
                                     f"(leave the cell empty for a lost reading)") from None
@@ -125,8 +111,11 @@ def read_readings_csv(path: Path) -> ReadingsTable:
         raise FieldLogError(f"{path}: line {line}: {found['time']} goes back from "
                             f"{v['time'][back[0]]:g} to {v['time'][back[0] + 1]:g} s "
                             f"(sort the rows by time)")
+    used = {("rssi_dbm" if dbm is not None else "rssi_db") if k == "rssi" else k: c
+            for k, c in found.items()}
     return ReadingsTable(v["time"], v["lat"], v["lon"], v["alt"], v["rssi"],
-                         "dBm" if dbm is not None else "dB", v.get("quality"), tuple(header))
+                         "dBm" if dbm is not None else "dB", v.get("quality"), tuple(header),
+                         csv_table.describe(used))
 
 
 def _check_range(path: Path, rows: list[list[str]], placed: npt.NDArray[np.bool_],

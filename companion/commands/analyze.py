@@ -106,6 +106,9 @@ def run(args: argparse.Namespace) -> int:
         print(format_summary(result.rows))
         for a in result.analyses:
             name = a.replay.log.path.name
+            read_as = a.replay.log.header.get("import", {}).get("read_as")
+            if read_as:
+                print(f"{name}: read {read_as}")
             channel = channel_text(a.replay)
             if channel is not None:
                 print(f"{name}: {channel}")
