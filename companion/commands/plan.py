@@ -19,6 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                        "required when the origin is the vehicle's home)")
     parser.add_argument("--firmware", choices=["px4", "ardupilot"], default="px4",
                         help="firmwareType recorded in the .plan (default px4)")
+    parser.add_argument("--end", choices=["rtl", "land", "none"], default="rtl",
+                        help="after the last waypoint: return to launch (default), land "
+                             "there, or nothing (the autopilot's own mission-end behaviour)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
         waypoints=np.array([[w.lat_deg, w.lon_deg, w.alt_rel_m] for w in waypoints]),
         home=(home.lat_deg, home.lon_deg, home.alt_amsl_m), area=area,
         speed_m_s=mission.flight.speed_m_s,
-        acceptance_radius_m=mission.flight.acceptance_radius_m, firmware=args.firmware)
+        acceptance_radius_m=mission.flight.acceptance_radius_m, firmware=args.firmware,
+        end=args.end, geofence_radius_m=mission.flight.max_distance_from_home_m)
     paths = write_plan_files(plan, args.out)
     length_m = float(flight_distance_m(enu)[-1])
     home_enu = wgs84_to_enu(home.lat_deg, home.lon_deg, origin.alt_m, origin)[:2]

@@ -2,10 +2,13 @@
 
 - QGroundControl ``.plan`` (JSON, file version 1, mission version 2): a NAV_TAKEOFF, a
   DO_CHANGE_SPEED, then one NAV_WAYPOINT per survey waypoint, altitudes relative to home
-  (MAV_FRAME_GLOBAL_RELATIVE_ALT); ``plannedHomePosition`` is home (AMSL).
+  (MAV_FRAME_GLOBAL_RELATIVE_ALT), and the end: NAV_RETURN_TO_LAUNCH, NAV_LAND at the last
+  waypoint, or nothing (``end``); ``plannedHomePosition`` is home (AMSL); ``geoFence`` an
+  inclusion circle of ``flight.max_distance_from_home_m`` about home.
 - ``QGC WPL 110`` ``.waypoints`` (Mission Planner): tab-separated rows ``seq current frame command
   p1 p2 p3 p4 lat lon alt autocontinue``; row 0 is home (MAV_FRAME_GLOBAL, altitude AMSL), then
-  the takeoff and the waypoints as in the ``.plan``.
+  the takeoff, the waypoints and the end as in the ``.plan`` (no geofence: the format has
+  none).
 - GeoJSON of the survey area (a Polygon), the route, home and the waypoints (Points,
   ``index``).
 
@@ -17,12 +20,14 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
 
 MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_FRAME_GLOBAL = 0
@@ -31,13 +36,16 @@ MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 QGC_FIRMWARE = {"px4": 12, "ardupilot": 3, "generic": 0}
 """QGroundControl's firmwareType values (MAV_AUTOPILOT)."""
 QGC_MULTIROTOR = 2
+MissionEnd = Literal["rtl", "land", "none"]
 
 
 @dataclass(frozen=True, kw_only=True)
 class PlannedMission:
     """A survey ready to export. ``waypoints`` (N, 3): lat_deg, lon_deg, alt_rel_m (above
     home); ``home``: lat_deg, lon_deg, alt_amsl_m; ``area`` (4, 2): the survey rectangle's
-    corners as lat_deg, lon_deg; speed m/s, acceptance radius metres."""
+    corners as lat_deg, lon_deg; speed m/s, acceptance radius metres; ``end`` what follows
+    the last waypoint; ``geofence_radius_m`` the inclusion circle about home (metres; None:
+    no fence)."""
 
     name: str
     waypoints: npt.NDArray[np.float64]
@@ -46,6 +54,8 @@ class PlannedMission:
     speed_m_s: float
     acceptance_radius_m: float
     firmware: str = "px4"
+    end: MissionEnd = "rtl"
+    geofence_radius_m: float | None = None
 
 
 def _rows(plan: PlannedMission) -> list[tuple[int, int, list[float | None], bool]]:
@@ -61,7 +71,23 @@ def _rows(plan: PlannedMission) -> list[tuple[int, int, list[float | None], bool
         items.append((MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT,
                       [0.0, plan.acceptance_radius_m, 0.0, None, float(lat), float(lon),
                        float(alt)], True))
+    last = plan.waypoints[-1]
+    if plan.end == "rtl":
+        items.append((MAV_FRAME_MISSION, MAV_CMD_NAV_RETURN_TO_LAUNCH,
+                      [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], False))
+    elif plan.end == "land":
+        # p1 abort altitude (none), p2 precision land off, p4 yaw (none), the last waypoint
+        items.append((MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_LAND,
+                      [0.0, 0.0, 0.0, None, float(last[0]), float(last[1]), 0.0], True))
     return items
+
+
+def _geofence(plan: PlannedMission) -> dict[str, Any]:
+    """QGroundControl's ``geoFence`` (version 2): one inclusion circle about home."""
+    circles = [] if plan.geofence_radius_m is None else [
+        {"circle": {"center": [plan.home[0], plan.home[1]], "radius": plan.geofence_radius_m},
+         "inclusion": True, "version": 1}]
+    return {"circles": circles, "polygons": [], "version": 2}
 
 
 def qgc_plan(plan: PlannedMission) -> dict[str, Any]:
@@ -74,7 +100,7 @@ def qgc_plan(plan: PlannedMission) -> dict[str, Any]:
                       "type": "SimpleItem"})
     return {
         "fileType": "Plan", "groundStation": "QGroundControl", "version": 1,
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "geoFence": _geofence(plan),
         "rallyPoints": {"points": [], "version": 2},
         "mission": {"cruiseSpeed": plan.speed_m_s, "hoverSpeed": plan.speed_m_s,
                     "firmwareType": QGC_FIRMWARE.get(plan.firmware, 0),

@@ -116,5 +116,9 @@ async def test_mavsdk_imports_the_plan_and_the_waypoints(plan_dir: Path) -> None
     for items in (qgc.mission_items, wpl.mission_items):
         np.testing.assert_allclose(_positions(items), expected, atol=2e-7)  # 1e-7 deg ints
     assert [i.command for i in qgc.mission_items[:2]] == [22, 178]
+    assert qgc.mission_items[-1].command == wpl.mission_items[-1].command == 20  # RTL
+    (fence,) = qgc.geofence_items  # the .plan's geoFence: MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+    assert (fence.command, fence.param1, fence.x, fence.y) == (5003, 1000.0, 357275000,
+                                                               -786960000)
     home = wpl.mission_items[0]
     assert (home.seq, home.frame, home.command) == (0, 0, 16)

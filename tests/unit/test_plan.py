@@ -55,7 +55,7 @@ def test_waypoints_file_reads_back_with_pymavlink(planned: tuple[Path, str]) -> 
     text = (out_dir / "paper.waypoints").read_text()
     assert text.startswith("QGC WPL 110\n")
     loader = mavwp.MAVWPLoader()
-    assert loader.load(str(out_dir / "paper.waypoints")) == 124
+    assert loader.load(str(out_dir / "paper.waypoints")) == 125
     home = loader.wp(0)
     assert (home.seq, home.current, home.frame, home.command) == (0, 1, 0, 16)
     assert (home.x, home.y, home.z) == pytest.approx((35.7275, -78.696, 0.0))
@@ -65,6 +65,7 @@ def test_waypoints_file_reads_back_with_pymavlink(planned: tuple[Path, str]) -> 
     got = np.array([[w.x, w.y, w.z] for w in wps])
     np.testing.assert_allclose(got, expected_waypoints(), atol=1e-8)
     assert all(w.frame == 3 and w.param2 == 2 for w in wps)  # relative alt, acceptance radius
+    assert loader.wp(124).command == 20  # then NAV_RETURN_TO_LAUNCH
 
 
 def test_plan_file_is_qgc_json(planned: tuple[Path, str]) -> None:
@@ -73,9 +74,28 @@ def test_plan_file_is_qgc_json(planned: tuple[Path, str]) -> None:
     assert (doc["fileType"], doc["version"], doc["mission"]["version"]) == ("Plan", 1, 2)
     assert doc["mission"]["plannedHomePosition"] == [35.7275, -78.696, 0.0]
     items = doc["mission"]["items"]
-    assert [i["doJumpId"] for i in items] == list(range(1, 124))
+    assert [i["doJumpId"] for i in items] == list(range(1, 125))
     wps = np.array([i["params"][4:7] for i in items if i["command"] == 16])
     np.testing.assert_allclose(wps, expected_waypoints(), atol=1e-8)
+    assert items[-1]["command"] == 20  # the survey ends with NAV_RETURN_TO_LAUNCH
+    (fence,) = doc["geoFence"]["circles"]
+    assert fence == {"circle": {"center": [35.7275, -78.696], "radius": 1000.0},
+                     "inclusion": True, "version": 1}  # flight.max_distance_from_home_m
+
+
+@pytest.mark.parametrize(("end", "last"), [("land", 21), ("none", 16)])
+def test_the_end_item_is_chosen(tmp_path: Path, capsys: pytest.CaptureFixture[str], end: str,
+                                last: int) -> None:
+    code, _, err = plan(capsys, PAPER, "--out", tmp_path, "--end", end)
+    assert (code, err) == (0, "")
+    items = json.loads((tmp_path / "paper.plan").read_text())["mission"]["items"]
+    assert items[-1]["command"] == last
+    if end == "land":  # at the last waypoint, on the ground
+        np.testing.assert_allclose(items[-1]["params"][4:7],
+                                   [*expected_waypoints()[-1, :2], 0.0], atol=1e-8)
+    loader = mavwp.MAVWPLoader()
+    loader.load(str(tmp_path / "paper.waypoints"))
+    assert loader.wp(loader.count() - 1).command == last
 
 
 def test_geojson_has_area_and_waypoints(planned: tuple[Path, str]) -> None:
