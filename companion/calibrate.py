@@ -8,7 +8,11 @@ Analysis*, 3rd ed., sections 1.4 and 2.6).
 
 Readings of an uncalibrated receiver are in dBFS: there PL0 and the dBFS -> dBm offset C are
 confounded (only A - C is seen), so a reference PL0 (free space at d0, or a measured one) is
-needed, and then C = Ptx - PL0_ref - A_dBFS.
+needed, and then C = Ptx - PL0_ref - A_dBFS. Read at several receiver gains (a ``gain_db``
+column, as ``companion radio measure --append`` writes it), each gain g has its own offset:
+the readings share the slope and each gain its own intercept A_g (one least-squares fit, an
+indicator column per gain), C_g = Ptx - PL0_ref - A_g, written as the drivers'
+``calibration_db`` mapping gain_db -> offset_db (``radio.iq_power.Calibration``).
 """
 
 from __future__ import annotations
@@ -33,8 +37,10 @@ Interval = tuple[float, float]
 @dataclass(frozen=True, kw_only=True)
 class PathLossFit:
     """The fitted eq. (1): PL0 (dB at ``d0_m``), exponent, shadowing sigma (dB), and the
-    dBFS -> dBm offset (dB) when the readings were dBFS and a reference PL0 was given. Each
-    ``*_ci`` is the interval at ``confidence``; ``pl0_ci`` is None when PL0 was the reference."""
+    dBFS -> dBm offset (dB) when the readings were dBFS and a reference PL0 was given, one per
+    receiver gain (``calibration_db``: gain_db -> offset_db; the key None for readings of
+    unknown gain). Each ``*_ci`` is the interval at ``confidence``; ``pl0_ci`` is None when
+    PL0 was the reference."""
 
     tx_power_dbm: float
     d0_m: float
@@ -44,8 +50,8 @@ class PathLossFit:
     exponent_ci: Interval
     sigma_db: float
     sigma_ci: Interval
-    calibration_db: float | None
-    calibration_ci: Interval | None
+    calibration_db: dict[float | None, float] | None
+    calibration_ci: dict[float | None, Interval] | None
     readings: int
     confidence: float
 
@@ -58,7 +64,8 @@ class PathLossFit:
             "shadowing_sigma_db": round(self.sigma_db, 2),
         }
         if self.calibration_db is not None:
-            radio["options"] = {"calibration_db": round(self.calibration_db, 2)}
+            offsets = {g: round(o, 2) for g, o in self.calibration_db.items()}
+            radio["options"] = {"calibration_db": offsets.get(None, offsets)}
         return {"radio": radio}
 
     def report(self) -> str:
@@ -73,36 +80,56 @@ class PathLossFit:
                  line("PL0", self.pl0_db, self.pl0_ci, "dB"),
                  line("exponent", self.exponent, self.exponent_ci, ""),
                  line("sigma", self.sigma_db, self.sigma_ci, "dB")]
-        if self.calibration_db is not None:
-            lines.append(line("dBFS->dBm offset", self.calibration_db, self.calibration_ci, "dB"))
+        if self.calibration_db is not None and self.calibration_ci is not None:
+            for gain, offset in self.calibration_db.items():
+                name = "dBFS->dBm offset" if gain is None else f"offset @ {gain:g} dB"
+                lines.append(line(name, offset, self.calibration_ci[gain], "dB"))
         return "\n".join(lines)
 
 
 def fit_path_loss(distance_m: npt.ArrayLike, rssi: npt.ArrayLike, *, tx_power_dbm: float,
                   d0_m: float = 1.0, reference_pl0_db: float | None = None,
-                  confidence: float = 0.95) -> PathLossFit:
+                  confidence: float = 0.95,
+                  gain_db: npt.ArrayLike | None = None) -> PathLossFit:
     """Least-squares fit of eq. (1) to readings ``rssi`` at ``distance_m`` (metres).
 
     ``rssi`` is in dBm, or in dBFS when ``reference_pl0_db`` is given (then the dBFS -> dBm
-    offset is fitted instead of PL0). Non-finite readings are dropped; at least 3 readings
-    at 2 or more distances are needed.
+    offset is fitted instead of PL0, one per receiver gain of ``gain_db`` when given).
+    Non-finite readings are dropped; at least 3 readings at 2 or more distances are needed,
+    and one more per further gain.
     """
     d = np.asarray(distance_m, dtype=float)
     y = np.asarray(rssi, dtype=float)
+    gains = (np.full(d.shape, np.nan) if gain_db is None or reference_pl0_db is None
+             else np.asarray(gain_db, dtype=float))
     keep = np.isfinite(d) & np.isfinite(y) & (d > 0)
-    d, y = d[keep], y[keep]
+    d, y, gains = d[keep], y[keep], gains[keep]
     n = d.size
     x = np.log10(d / d0_m)
-    if n < 3 or np.ptp(x) == 0:
-        raise ConfigError("calibrate", f"need >= 3 finite readings at >= 2 distances, got {n}")
-    design = np.column_stack([np.ones(n), x])
-    (intercept, slope), *_ = np.linalg.lstsq(design, y, rcond=None)  # y = A + b x
-    residuals = y - design @ np.array([intercept, slope])
-    dof = n - 2
-    s2 = float(residuals @ residuals) / dof  # s^2 = SSR / (n - 2)
+    known = np.isfinite(gains)
+    if known.any() and not known.all():
+        raise ConfigError("gain_db", "some readings have a gain and some not; give every "
+                                     "reading its gain, or none")
+    levels: list[float | None] = [None]
+    if known.all() and n:
+        levels = [*sorted({float(g) for g in gains})]
+    if n < len(levels) + 2 or np.ptp(x) == 0:
+        raise ConfigError("calibrate", f"need >= {len(levels) + 2} finite readings at >= 2 "
+                                       f"distances, got {n}")
+    indicators = [np.ones(n) if g is None else (gains == g).astype(float) for g in levels]
+    design = np.column_stack([*indicators, x])  # y = A_g + b x
+    if np.linalg.matrix_rank(design) < design.shape[1]:
+        raise ConfigError("calibrate", "the readings do not tell the gains' offsets and the "
+                                       "slope apart: read every gain at >= 2 distances, or "
+                                       "two gains at one distance and one at another")
+    beta, *_ = np.linalg.lstsq(design, y, rcond=None)
+    residuals = y - design @ beta
+    dof = n - design.shape[1]
+    s2 = float(residuals @ residuals) / dof  # s^2 = SSR / (n - p)
     cov = s2 * np.linalg.inv(design.T @ design)  # Var(beta) = s^2 (X'X)^-1
     t = float(stats.t.ppf(0.5 + confidence / 2, dof))
-    half_a, half_b = t * math.sqrt(cov[0, 0]), t * math.sqrt(cov[1, 1])
+    slope, half_b = float(beta[-1]), t * math.sqrt(cov[-1, -1])
+    intercept, half_a = float(beta[0]), t * math.sqrt(cov[0, 0])
     exponent = -slope / 10.0  # slope = -10 alpha
     exponent_ci = ((-slope - half_b) / 10.0, (-slope + half_b) / 10.0)
     chi_hi = float(stats.chi2.ppf(0.5 + confidence / 2, dof))
@@ -115,26 +142,34 @@ def fit_path_loss(distance_m: npt.ArrayLike, rssi: npt.ArrayLike, *, tx_power_db
                            exponent=float(exponent), exponent_ci=exponent_ci,
                            sigma_db=math.sqrt(s2), sigma_ci=sigma_ci, calibration_db=None,
                            calibration_ci=None, readings=n, confidence=confidence)
-    offset = tx_power_dbm - reference_pl0_db - intercept  # C = Ptx - PL0_ref - A_dBFS
+    offsets: dict[float | None, float] = {}
+    intervals: dict[float | None, Interval] = {}
+    for k, gain in enumerate(levels):
+        offset = tx_power_dbm - reference_pl0_db - float(beta[k])  # C_g = Ptx - PL0_ref - A_g
+        half = t * math.sqrt(cov[k, k])
+        offsets[gain], intervals[gain] = offset, (offset - half, offset + half)
     return PathLossFit(tx_power_dbm=tx_power_dbm, d0_m=d0_m, pl0_db=reference_pl0_db,
                        pl0_ci=None, exponent=float(exponent), exponent_ci=exponent_ci,
-                       sigma_db=math.sqrt(s2), sigma_ci=sigma_ci, calibration_db=float(offset),
-                       calibration_ci=(float(offset - half_a), float(offset + half_a)),
-                       readings=n, confidence=confidence)
+                       sigma_db=math.sqrt(s2), sigma_ci=sigma_ci, calibration_db=offsets,
+                       calibration_ci=intervals, readings=n, confidence=confidence)
 
 
 @dataclass(frozen=True, kw_only=True)
 class Readings:
-    """Readings at known distances: metres, and dBm (or dBFS when ``in_dbfs``)."""
+    """Readings at known distances: metres, and dBm (or dBFS when ``in_dbfs``), with the
+    receiver gain of each (dB; None when the file has none)."""
 
     distance_m: npt.NDArray[np.float64]
     rssi: npt.NDArray[np.float64]
     in_dbfs: bool
     source: str
+    gain_db: npt.NDArray[np.float64] | None = None
 
 
-def read_csv(path: str | Path) -> Readings:
-    """A CSV with a header: ``distance_m`` and ``rssi_dbm`` (or ``power_dbfs``) columns."""
+def read_csv(path: str | Path, prefer_dbfs: bool = False) -> Readings:
+    """A CSV with a header: ``distance_m`` and ``rssi_dbm`` or ``power_dbfs`` columns (with
+    both, ``power_dbfs`` when ``prefer_dbfs``: a calibration's raw readings), and optionally
+    ``gain_db``: the bench file ``companion radio measure --append`` writes."""
     p = Path(path)
     try:
         with p.open(newline="", encoding="utf-8") as f:
@@ -142,15 +177,19 @@ def read_csv(path: str | Path) -> Readings:
     except OSError as e:
         raise ConfigError(str(p), f"cannot read ({e.strerror})") from None
     columns = set(rows[0]) if rows else set()
-    value = next((c for c in ("rssi_dbm", "power_dbfs") if c in columns), None)
+    order = ("power_dbfs", "rssi_dbm") if prefer_dbfs else ("rssi_dbm", "power_dbfs")
+    value = next((c for c in order if c in columns and any(r[c] for r in rows)), None)
     if "distance_m" not in columns or value is None:
         raise ConfigError(str(p), "needs columns distance_m and rssi_dbm (or power_dbfs)")
     try:
         distance = np.array([float(r["distance_m"]) for r in rows])
         rssi = np.array([float(r[value] or "nan") for r in rows])
+        gain = (np.array([float(r["gain_db"] or "nan") for r in rows])
+                if "gain_db" in columns else None)
     except ValueError as e:
         raise ConfigError(str(p), f"not a number: {e}") from None
-    return Readings(distance_m=distance, rssi=rssi, in_dbfs=value == "power_dbfs", source=str(p))
+    return Readings(distance_m=distance, rssi=rssi, in_dbfs=value == "power_dbfs", source=str(p),
+                    gain_db=gain)
 
 
 def read_flight(path: str | Path,

@@ -17,8 +17,9 @@ HELP = "fit the path-loss model to readings at known distances (CSV or field log
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("data", help="CSV (distance_m, rssi_dbm or power_dbfs) or a field log "
                                      "(.jsonl) of a flight with a known target")
-    parser.add_argument("--tx-power", type=float, default=20.0, dest="tx_power_dbm",
-                        help="transmitter EIRP, dBm (default 20)")
+    parser.add_argument("--tx-power", type=float, required=True, dest="tx_power_dbm",
+                        help="transmitter EIRP, dBm (required: the fit's PL0 or offset is "
+                             "only as right as this)")
     parser.add_argument("--d0", type=float, default=1.0, dest="d0_m",
                         help="reference distance d0, metres (default 1)")
     parser.add_argument("--reference-pl0", type=float, dest="reference_pl0_db",
@@ -51,12 +52,13 @@ def run(args: argparse.Namespace) -> int:
     if args.frequency_hz is not None:
         reference = free_space_path_loss_db(args.d0_m, args.frequency_hz)
     readings = (read_flight(args.data, _target(args.target)) if Path(args.data).suffix ==
-                ".jsonl" else read_csv(args.data))
+                ".jsonl" else read_csv(args.data, prefer_dbfs=reference is not None))
     if readings.in_dbfs and reference is None:
         raise ConfigError("--reference-pl0", "readings in dBFS need a reference PL0 "
                                              "(--reference-pl0 or --free-space-at)")
     fit = fit_path_loss(readings.distance_m, readings.rssi, tx_power_dbm=args.tx_power_dbm,
-                        d0_m=args.d0_m, reference_pl0_db=reference, confidence=args.confidence)
+                        d0_m=args.d0_m, reference_pl0_db=reference, confidence=args.confidence,
+                        gain_db=readings.gain_db if readings.in_dbfs else None)
     print(f"{readings.source}:")
     print(fit.report())
     if not math.isfinite(fit.exponent) or not 0 < fit.exponent <= 10:

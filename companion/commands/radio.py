@@ -1,11 +1,16 @@
-"""``companion radio measure``: one measurement from a radio driver, as JSON, for bench checks."""
+"""``companion radio measure``: one measurement from a radio driver, as JSON, for bench checks;
+with ``--distance-m D --append BENCH.csv`` also a row of the bench calibration file that
+``companion calibrate`` fits (docs/radios.md, "Calibrating at the bench")."""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import csv
 import json
 import math
+import time
+from pathlib import Path
 from typing import Any
 
 import yaml
@@ -14,6 +19,9 @@ from companion.errors import ConfigError
 
 NAME = "radio"
 HELP = "bench tools for a radio driver (radio measure DRIVER: one reading as JSON)"
+BENCH_COLUMNS = ("time_utc", "distance_m", "driver", "gain_db", "power_dbfs", "rssi_dbm",
+                 "samples", "clipped")
+"""The bench calibration file's columns (one row per reading)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,6 +34,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                            "the same driver) and channel model")
     measure.add_argument("--samples", type=int, default=1, help="samples per reading")
     measure.add_argument("--dwell", type=float, default=0.0, help="dwell, seconds")
+    measure.add_argument("--distance-m", type=float,
+                         help="the transmitter's distance (metres) for --append")
+    measure.add_argument("--append", type=Path, metavar="BENCH.csv",
+                         help="append the reading to this bench calibration file (created "
+                              "with its header; needs --distance-m)")
 
 
 def parse_options(pairs: list[str]) -> dict[str, Any]:
@@ -86,10 +99,47 @@ async def measure(driver: str, options: dict[str, Any], mission_path: str | None
     return {k: _finite(v) if isinstance(v, float) else v for k, v in result.items()}
 
 
+def append_bench_row(path: Path, distance_m: float, result: dict[str, Any]) -> int:
+    """Append ``result`` (a :func:`measure` dict) as a row of the bench file ``path``; the
+    number of rows it then has. A file with other columns is refused."""
+    row = {"time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+           "distance_m": distance_m, **{k: result.get(k) for k in BENCH_COLUMNS[2:]}}
+    exists = path.is_file() and path.stat().st_size > 0
+    if exists:
+        with path.open(newline="", encoding="utf-8") as f:
+            header = next(csv.reader(f), [])
+            rows = sum(1 for _ in f)
+        if tuple(header) != BENCH_COLUMNS:
+            raise ConfigError("--append", f"{path} has other columns ({', '.join(header)}); "
+                                          f"give a new file")
+    else:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rows = 0
+    with path.open("a", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=BENCH_COLUMNS)
+        if not exists:
+            writer.writeheader()
+        writer.writerow({k: "" if v is None else v for k, v in row.items()})
+    return rows + 1
+
+
 def run(args: argparse.Namespace) -> int:
     if args.samples < 1:
         raise ConfigError("--samples", "must be >= 1")
+    if (args.append is None) != (args.distance_m is None):
+        raise ConfigError("--append" if args.append is None else "--distance-m",
+                          "a bench row needs both --distance-m D and --append BENCH.csv")
+    if args.distance_m is not None and not args.distance_m > 0:
+        raise ConfigError("--distance-m", f"must be > 0 metres, got {args.distance_m:g}")
     result = asyncio.run(measure(args.driver, parse_options(args.option), args.mission,
                                  args.samples, args.dwell))
     print(json.dumps(result))
+    if args.append is None:
+        return 0
+    if result.get("clipped"):
+        print(f"not appended to {args.append}: the reading clipped (a lower bound of the "
+              f"power); lower the gain (-o gain_db=...) or move the transmitter away")
+        return 1
+    rows = append_bench_row(args.append, args.distance_m, result)
+    print(f"appended to {args.append} ({rows} readings)")
     return 0

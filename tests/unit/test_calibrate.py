@@ -51,7 +51,8 @@ def test_intervals_cover_the_truth_at_their_level() -> None:
 def test_dbfs_readings_with_a_reference_give_the_offset() -> None:
     distance, rssi = synthetic()
     fit = fit_path_loss(distance, rssi + 70.0, tx_power_dbm=20.0, reference_pl0_db=40.0)
-    assert fit.calibration_db == pytest.approx(-70.0, abs=1.0)
+    assert fit.calibration_db is not None
+    assert fit.calibration_db[None] == pytest.approx(-70.0, abs=1.0)
     assert fit.pl0_db == 40.0
     assert fit.radio_section()["radio"]["options"]["calibration_db"] == pytest.approx(-70, abs=1)
 
@@ -89,6 +90,36 @@ def test_cli_fits_a_field_log_with_a_known_target(tmp_path: Path) -> None:
     log = tmp_path / "flight.jsonl"
     log.write_text("".join(json.dumps(line) + "\n" for line in lines))
     out = tmp_path / "radio.yaml"
-    assert main(["calibrate", str(log), "--out", str(out)]) == 0
+    assert main(["calibrate", str(log), "--tx-power", "20", "--out", str(out)]) == 0
     assert yaml.safe_load(out.read_text())["radio"]["path_loss"]["exponent"] == pytest.approx(
         2.7, abs=0.2)
+
+
+def test_each_gain_gets_its_own_offset() -> None:
+    """Readings at two gains share the exponent; each gain's dBFS->dBm offset is fitted."""
+    distance, rssi = synthetic()
+    gain = np.where(np.arange(len(distance)) % 2 == 0, 10.0, 30.0)
+    offset = np.where(gain == 10.0, -60.0, -80.0)  # more gain: more dBFS for the same dBm
+    fit = fit_path_loss(distance, rssi - offset, tx_power_dbm=20.0, reference_pl0_db=40.0,
+                        gain_db=gain)
+    assert fit.calibration_db is not None
+    assert fit.calibration_ci is not None
+    for g, true in ((10.0, -60.0), (30.0, -80.0)):  # each inside its 95 % interval
+        assert fit.calibration_ci[g][0] < true < fit.calibration_ci[g][1]
+    # the offsets' difference is what the gains changed, known far better than either offset
+    # (extrapolated to d0 = 1 m)
+    assert fit.calibration_db[30.0] - fit.calibration_db[10.0] == pytest.approx(-20.0, abs=0.8)
+    assert fit.exponent == pytest.approx(2.7, abs=0.1)
+    options = fit.radio_section()["radio"]["options"]["calibration_db"]
+    assert set(options) == {10.0, 30.0}
+
+
+def test_missing_tx_power_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                      ) -> None:
+    data = tmp_path / "bench.csv"
+    data.write_text("distance_m,rssi_dbm\n1,-40\n2,-46\n4,-52\n")
+    with pytest.raises(SystemExit) as stop:
+        main(["calibrate", str(data)])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].endswith("the following arguments are required: --tx-power")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from sigmf.sigmffile import SigMFFile
 
 from companion.channel import PathLossModel
@@ -16,6 +17,7 @@ from companion.commands.radios import driver_status
 from companion.errors import ConfigError, ReceiverError
 from companion.radio import driver_names, make_driver
 from companion.radio.driver import RadioContext
+from companion.radio.recorder import EXTENSION
 from companion.radio.soapy import status as soapy_status
 
 CONTEXT = RadioContext(channel=PathLossModel(tx_power_dbm=0, pl0_db=40), target_enu_m=(0, 0, 0),
@@ -104,3 +106,67 @@ def test_soapy_without_bindings_reports_the_reason_in_radios() -> None:
                          check=True).stdout
     assert out.startswith("(False,")
     assert "python3-soapysdr" in out
+
+
+def write_bench_capture(path: Path, power_dbfs: float, gain_db: float) -> None:
+    """A recorded tone of ``power_dbfs`` taken at receiver gain ``gain_db``."""
+    t = np.arange(16 * 1024) / FS_HZ
+    (10 ** (power_dbfs / 20) * np.exp(2j * np.pi * 25e3 * t)).astype(np.complex64).tofile(
+        path.with_suffix(".sigmf-data"))
+    meta = SigMFFile(data_file=str(path.with_suffix(".sigmf-data")),
+                     global_info={"core:datatype": "cf32_le", "core:sample_rate": FS_HZ,
+                                  "core:extensions": [EXTENSION]})
+    meta.add_capture(0, metadata={"core:frequency": 868e6, "companion:gain_db": gain_db})
+    meta.tofile(str(path.with_suffix(".sigmf-meta")))
+
+
+def test_a_bench_session_builds_the_per_gain_calibration(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """radio measure --distance-m --append, reading by reading at two gains, then calibrate
+    with the transmitter's power and free space at d0 gives each gain's dBFS->dBm offset."""
+    channel = PathLossModel(tx_power_dbm=10.0, pl0_db=31.2, exponent=2.0)  # 868 MHz, d0 1 m
+    offsets = {20.0: 0.0, 40.0: -20.0}  # dBm - dBFS: 20 dB more gain reads 20 dB more dBFS
+    bench = tmp_path / "bench.csv"
+    for distance in (2.0, 4.0, 8.0, 16.0):
+        for gain, offset in offsets.items():
+            capture = tmp_path / f"d{distance:g}g{gain:g}"
+            dbm = float(channel.mean_rssi_dbm(distance))
+            write_bench_capture(capture, dbm - offset, gain)
+            assert main(["radio", "measure", "sigmf", "-o", f"path={capture}",
+                         "-o", "bandwidth_hz=100e3", "--distance-m", str(distance),
+                         "--append", str(bench)]) == 0
+    printed = capsys.readouterr().out
+    assert "appended to" in printed
+    assert "(8 readings)" in printed
+    out = tmp_path / "radio.yaml"
+    assert main(["calibrate", str(bench), "--tx-power", "10", "--free-space-at", "868e6",
+                 "--out", str(out)]) == 0
+    section = yaml.safe_load(out.read_text())["radio"]
+    got = section["options"]["calibration_db"]
+    assert set(got) == set(offsets)
+    for gain, offset in offsets.items():
+        assert got[gain] == pytest.approx(offset, abs=0.3)
+    assert section["path_loss"]["exponent"] == pytest.approx(2.0, abs=0.05)
+
+
+def test_a_bench_row_needs_distance_and_file(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["radio", "measure", "simulated", "--append", str(tmp_path / "b.csv")]) == 2
+    assert capsys.readouterr().err.strip() == (
+        "ConfigError: --distance-m: a bench row needs both --distance-m D and --append "
+        "BENCH.csv")
+    other = tmp_path / "other.csv"
+    other.write_text("distance_m,rssi_dbm\n1,-40\n")
+    assert main(["radio", "measure", "simulated", "--distance-m", "3",
+                 "--append", str(other)]) == 2
+    assert "has other columns" in capsys.readouterr().err
+
+
+def test_a_clipped_bench_reading_is_not_appended(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    write_bench_capture(tmp_path / "hot", 6.0, 40.0)  # above full scale: clipped
+    bench = tmp_path / "bench.csv"
+    assert main(["radio", "measure", "sigmf", "-o", f"path={tmp_path / 'hot'}",
+                 "-o", "bandwidth_hz=100e3", "--distance-m", "1", "--append", str(bench)]) == 1
+    assert "not appended" in capsys.readouterr().out
+    assert not bench.exists()
