@@ -9,6 +9,9 @@ from pathlib import Path
 
 from companion.choices import one_name
 from companion.config import load_mission, with_overrides
+from companion.errors import ConfigError
+from companion.flight.connection_url import check_connection_url
+from companion.flight.stub_process import DEFAULT_SPEEDUP, MAX_SPEEDUP, MIN_SPEEDUP
 from companion.localization import REFERENCES, STRATEGIES
 
 NAME = "fly"
@@ -24,8 +27,9 @@ def add_arguments(fly: argparse.ArgumentParser) -> None:
                      help="MAVSDK connection URL (default suits PX4 SITL)")
     fly.add_argument("--sitl-stub", action="store_true",
                      help="start sitl_stub at the mission origin and fly it")
-    fly.add_argument("--speedup", type=float, default=20.0,
-                     help="simulated time factor of --sitl-stub (1 to 100)")
+    fly.add_argument("--speedup", type=float,
+                     help=f"simulated time factor of --sitl-stub ({MIN_SPEEDUP:g} to "
+                          f"{MAX_SPEEDUP:g}, default {DEFAULT_SPEEDUP:g})")
     fly.add_argument("--strategy", help="primary strategy (default: the mission's)")
     fly.add_argument("--reference", help="SRL or DRL (default: the mission's)")
     fly.add_argument("--radio", help="radio driver (default: the mission's)")
@@ -41,11 +45,29 @@ def add_arguments(fly: argparse.ArgumentParser) -> None:
                           "mission's search.mode; docs/search.md)")
 
 
+def _speedup(args: argparse.Namespace) -> float:
+    """The stub's simulated time factor; one line, before anything starts, when it is out of
+    range or given without --sitl-stub (a real vehicle's time is its own)."""
+    if args.speedup is None:
+        return DEFAULT_SPEEDUP
+    if not args.sitl_stub:
+        raise ConfigError("--speedup", "only with --sitl-stub (a real vehicle or SITL keeps "
+                                       "its own time: set PX4_SIM_SPEED_FACTOR or SITL's "
+                                       "--speedup there)")
+    if not MIN_SPEEDUP <= args.speedup <= MAX_SPEEDUP:
+        raise ConfigError("--speedup", f"must be {MIN_SPEEDUP:g} to {MAX_SPEEDUP:g}, got "
+                                       f"{args.speedup:g}")
+    return float(args.speedup)
+
+
 def run(args: argparse.Namespace) -> int:
     from companion.flight.runner import FlightOptions, fly
     from companion.flight.stub_process import StubProcess
     from companion.flight.summary import format_flight_summary
 
+    speedup = _speedup(args)
+    if not args.sitl_stub:
+        check_connection_url(args.connect)
     mission = load_mission(args.mission)
     loc = mission.localization
     strategy = one_name(args.strategy or loc.strategy, list(STRATEGIES), "--strategy")
@@ -69,14 +91,14 @@ def run(args: argparse.Namespace) -> int:
         return FlightOptions(url=url, log_path=log_path, strategy=strategy,
                              reference="SRL" if reference == "SRL" else "DRL",
                              control=args.control,
-                             time_scale=args.speedup if args.sitl_stub else 1.0)
+                             time_scale=speedup if args.sitl_stub else 1.0)
 
     async def main() -> int:
         if args.sitl_stub:
             o = mission.origin
             home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
                     else (o.lat_deg, o.lon_deg, o.alt_m))
-            with StubProcess(*home, speedup=args.speedup) as stub:
+            with StubProcess(*home, speedup=speedup) as stub:
                 summary = await fly(mission, options(stub.url), print, radio)
         else:
             summary = await fly(mission, options(args.connect), print, radio)

@@ -13,6 +13,9 @@ import sys
 from types import TracebackType
 
 STOP_TIMEOUT_S = 5.0
+MIN_SPEEDUP, MAX_SPEEDUP = 1.0, 100.0
+"""The range of ``sitl-stub --speedup`` (its clock refuses others)."""
+DEFAULT_SPEEDUP = 20.0
 
 
 def free_udp_port() -> int:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from companion.flight.connection_url import check_connection_url
 from companion.localization import STRATEGIES
 from companion.localization.strategies import PAPER_STRATEGIES
 
@@ -124,3 +125,27 @@ def test_fly_strategy_is_one_line_however_it_is_wrong(value: str, expected: str)
     assert r.returncode == 2
     assert expected in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(("args", "expected"), [
+    (["--sitl-stub", "--speedup", "0"], "ConfigError: --speedup: must be 1 to 100, got 0"),
+    (["--sitl-stub", "--speedup", "500"], "ConfigError: --speedup: must be 1 to 100, got 500"),
+    (["--speedup", "5"], "ConfigError: --speedup: only with --sitl-stub"),
+    (["--connect", "foo://bar"], "ConfigError: --connect: 'foo://bar' is not a connection URL; "
+                                 "use one of: udpin://HOST:PORT"),
+    (["--connect", "udpin://0.0.0.0:99999"], "is not a connection URL"),
+    (["--connect", "serial:///dev/ttyUSB0"], "serial:///dev/ttyUSB0:57600"),
+])
+def test_fly_refuses_bad_flags_at_once_in_one_line(args: list[str], expected: str) -> None:
+    """Before any connection is tried (each returns well inside the 30 s connect wait)."""
+    r = companion("fly", "missions/paper.yaml", *args)
+    assert r.returncode == 2
+    assert expected in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("url", ["udpin://0.0.0.0:14540", "udpout://10.0.0.2:14550",
+                                 "tcpout://127.0.0.1:5760", "tcpin://0.0.0.0:5760",
+                                 "serial:///dev/ttyACM0:57600", "serialflow:///dev/ttyS1:921600"])
+def test_the_usual_connection_urls_are_accepted(url: str) -> None:
+    assert check_connection_url(url) == url
