@@ -1,0 +1,159 @@
+"""MAVLink 2 signing (companion.link.signing) against pymavlink's own signer and checker as the
+oracle, and the key files on a real file system."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.errors import ConfigError
+from companion.link.signing import (
+    KEY_BYTES,
+    NEW_STREAM_WINDOW_S,
+    TICKS_PER_S,
+    SigningClock,
+    Verifier,
+    generate_key,
+    read_key_file,
+    sign_frame,
+    signature_of,
+    timestamp_now,
+    write_key_file,
+)
+
+KEY = bytes(range(32))
+
+
+def heartbeat(mav: mavlink.MAVLink) -> bytes:
+    return mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav)
+
+
+def command(mav: mavlink.MAVLink, arm: float = 1.0) -> bytes:
+    return mav.command_long_encode(1, 1, 400, 0, arm, 0, 0, 0, 0, 0, 0).pack(mav)
+
+
+def pymavlink_signer(key: bytes, link_id: int = 3, timestamp: int = 10**12) -> mavlink.MAVLink:
+    mav = mavlink.MAVLink(None, srcSystem=245, srcComponent=190)
+    mav.signing.secret_key = key
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = link_id
+    mav.signing.timestamp = timestamp
+    return mav
+
+
+def pymavlink_checker(key: bytes) -> mavlink.MAVLink:
+    mav = mavlink.MAVLink(None)
+    mav.signing.secret_key = key
+    mav.robust_parsing = True
+    return mav
+
+
+def test_our_signature_is_pymavlinks() -> None:
+    """The same frame, link id and timestamp signed by pymavlink and by sign_frame from the
+    unsigned form: byte for byte the same."""
+    signed_by_pymavlink = command(pymavlink_signer(KEY, link_id=3, timestamp=123_456_789))
+    unsigned = command(mavlink.MAVLink(None, srcSystem=245, srcComponent=190))
+    assert sign_frame(unsigned, KEY, 3, 123_456_789) == signed_by_pymavlink
+
+
+def test_pymavlink_accepts_our_signed_frames_and_rejects_another_key() -> None:
+    unsigned = heartbeat(mavlink.MAVLink(None, srcSystem=7, srcComponent=1))
+    ts = timestamp_now()
+    frame = sign_frame(unsigned, KEY, 0, ts)
+    assert frame is not None
+    msgs = pymavlink_checker(KEY).parse_buffer(frame)
+    assert [type(m) for m in msgs] == [mavlink.MAVLink_heartbeat_message]
+    assert msgs[0]._signed
+    other = pymavlink_checker(bytes(32 * [9])).parse_buffer(frame)
+    assert all(isinstance(m, mavlink.MAVLink_bad_data) for m in other)
+
+
+def test_a_mavlink1_frame_is_signed_as_mavlink2() -> None:
+    v1 = mavlink.MAVLink(None, srcSystem=3, srcComponent=4)
+    frame = v1.heartbeat_encode(6, 8, 0, 0, 4).pack(v1, force_mavlink1=True)
+    signed = sign_frame(frame, KEY, 1, timestamp_now())
+    assert signed is not None
+    (msg,) = pymavlink_checker(KEY).parse_buffer(signed)
+    assert isinstance(msg, mavlink.MAVLink_heartbeat_message)
+    assert (msg.get_srcSystem(), msg.get_srcComponent(), msg.type) == (3, 4, 6)
+
+
+def test_verifier_accepts_pymavlinks_frames_and_names_each_rejection() -> None:
+    clock = SigningClock()
+    signer = pymavlink_signer(KEY, timestamp=clock.last)
+    verifier = Verifier(KEY, clock)
+    first, second = command(signer), command(signer)
+    assert verifier.check(first) == "ok"
+    assert verifier.check(second) == "ok"
+    assert verifier.check(first) == "replay"  # captured and sent again
+    assert verifier.check(second) == "replay"
+    assert verifier.check(command(mavlink.MAVLink(None, 245, 190))) == "unsigned"
+    assert verifier.check(command(pymavlink_signer(bytes(32)))) == "bad_signature"
+    tampered = bytearray(command(signer))
+    tampered[14] ^= 0x01  # one payload bit: the CRC would catch it, the signature must too
+    assert verifier.check(bytes(tampered)) == "bad_signature"
+
+
+def test_a_forged_frame_does_not_move_the_stream() -> None:
+    """A frame with the right stream and a far-future timestamp but a wrong signature must not
+    lock the stream out (pymavlink's own checker moves the timestamp before checking)."""
+    clock = SigningClock()
+    verifier = Verifier(KEY, clock)
+    future = command(pymavlink_signer(b"\x01" * 32, timestamp=clock.last + 10**9))
+    assert verifier.check(future) == "bad_signature"
+    assert verifier.check(command(pymavlink_signer(KEY, timestamp=clock.last + 1))) == "ok"
+
+
+def test_a_new_stream_may_start_up_to_a_minute_behind() -> None:
+    clock = SigningClock()
+    verifier = Verifier(KEY, clock)
+    window = int(NEW_STREAM_WINDOW_S * TICKS_PER_S)
+    stale = command(pymavlink_signer(KEY, link_id=1, timestamp=clock.last - window - 100))
+    recent = command(pymavlink_signer(KEY, link_id=2, timestamp=clock.last - window + 100))
+    assert verifier.check(stale) == "old_stream"
+    assert verifier.check(recent) == "ok"
+    assert signature_of(recent).stream == (2, 245, 190)
+
+
+def test_clock_increases_strictly_and_follows_what_it_sees() -> None:
+    clock = SigningClock()
+    stamps = [clock.next() for _ in range(1000)]
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    clock.seen(stamps[-1] + 10**8)
+    assert clock.next() == stamps[-1] + 10**8 + 1
+
+
+def test_timestamp_units_and_epoch() -> None:
+    assert timestamp_now(1_420_070_400.0) == 0
+    assert timestamp_now(1_420_070_401.5) == 150_000
+
+
+def test_key_file_round_trip_mode_and_no_overwrite(tmp_path: Path) -> None:
+    key = generate_key()
+    assert len(key) == KEY_BYTES
+    assert generate_key() != key
+    path = write_key_file(tmp_path / "k.key", key)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert read_key_file(path) == key
+    with pytest.raises(ConfigError, match="never overwritten"):
+        write_key_file(path, generate_key())
+    assert read_key_file(path) == key
+
+
+def test_key_file_refusals_name_the_field_and_the_fix(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"^link.signing_key_file: cannot read .*keygen"):
+        read_key_file(tmp_path / "missing.key", "link.signing_key_file")
+    short = tmp_path / "short.key"
+    short.write_bytes(b"x" * 16)
+    os.chmod(short, 0o600)
+    with pytest.raises(ConfigError, match="holds 16 bytes"):
+        read_key_file(short)
+    shared = tmp_path / "shared.key"
+    shared.write_bytes(generate_key())
+    os.chmod(shared, 0o644)
+    with pytest.raises(ConfigError, match="chmod 600"):
+        read_key_file(shared)
