@@ -230,6 +230,25 @@ class Search(_Section):
         return ActiveSearch(**self.model_dump(exclude={"mode"}))
 
 
+class Link(_Section):
+    """The vehicle link's MAVLink 2 signing (docs/security.md). ``signing_key_file``: a 32-byte
+    key made by ``companion keygen`` (mode 0600; a relative path is from the working directory;
+    null = an unsigned link); ``fly`` then runs the signing relay. ``require_signed``: drop
+    unsigned frames from the vehicle. ``link_id``: the link id stamped on signed frames."""
+
+    signing_key_file: str | None = None
+    require_signed: bool = False
+    link_id: Annotated[int, Field(ge=0, le=255)] = 0
+
+    @model_validator(mode="after")
+    def _key_named(self) -> Link:
+        if self.signing_key_file is not None and not self.signing_key_file.strip():
+            raise ValueError("signing_key_file: must name a file (or be null for no signing)")
+        if self.require_signed and self.signing_key_file is None:
+            raise ValueError("require_signed: needs link.signing_key_file (a key to check with)")
+        return self
+
+
 class Mission(_Section):
     """A whole mission file."""
 
@@ -241,6 +260,7 @@ class Mission(_Section):
     localization: Localization = Localization()
     simulation: Simulation = Simulation()
     search: Search = Search()
+    link: Link = Link()
 
     def solver(self) -> SolverOptions:
         """The solver options of the whole mission: ``localization`` over ``survey``, with, for
@@ -305,6 +325,8 @@ _MESSAGES = {
     "dict_type": "must be a mapping",
     "tuple_type": "must be a list",
     "string_type": "must be a string",
+    "bool_parsing": "must be true or false",
+    "bool_type": "must be true or false",
 }
 
 

@@ -61,3 +61,7 @@ simulation:
 #   min_half_leg_m: null     # floor of a half-leg; null = flight altitude above the target
 #   max_half_leg_m: 150      # ceiling of a half-leg
 #   fallback_factor: 1       # back to the lawnmower if the estimate moves this x the leg away
+# link:                      # MAVLink 2 signing of the vehicle link (docs/security.md)
+#   signing_key_file: null   # a key from `companion keygen KEYFILE`; fly then signs via a relay
+#   require_signed: false    # drop unsigned frames from the vehicle
+#   link_id: 0               # link id stamped on the frames the companion signs (0-255)

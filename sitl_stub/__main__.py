@@ -22,6 +22,7 @@ from .identity import PROFILES
 from .kinematics import GeoPoint, LocalFrame
 from .link import Endpoint, LinkFaults
 from .sensors import BatteryConfig, GpsConfig
+from .signing import read_key
 from .state import VehicleConfig
 from .stub import SitlStub, StubConfig
 
@@ -76,6 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--quiet-streams",
         action="store_true",
         help="send only HEARTBEAT until a client sets message intervals (as ArduPilot does)",
+    )
+    signing = p.add_argument_group("MAVLink 2 signing (docs/security.md)")
+    signing.add_argument(
+        "--signing-key", metavar="KEYFILE", help="sign with this 32-byte key, check what comes in"
+    )
+    signing.add_argument(
+        "--require-signed",
+        action="store_true",
+        help="drop unsigned frames while a key is active (but RADIO_STATUS, as ArduPilot)",
     )
     faults = p.add_argument_group("link faults (each direction)")
     faults.add_argument("--loss-pct", type=float, default=0.0)
@@ -133,6 +143,7 @@ def configs_from_args(args: argparse.Namespace) -> list[StubConfig]:
         low_pct=args.battery_low_pct,
     )
     profile = PROFILES[args.autopilot]
+    key = read_key(args.signing_key) if args.signing_key else None
     configs = []
     for i in range(args.count):
         home = args.home
@@ -151,7 +162,14 @@ def configs_from_args(args: argparse.Namespace) -> list[StubConfig]:
         )
         connect = str(Endpoint(mode=endpoint.mode, host=endpoint.host, port=endpoint.port + i))
         configs.append(
-            StubConfig(vehicle=vehicle, connect=connect, speedup=args.speedup, faults=faults)
+            StubConfig(
+                vehicle=vehicle,
+                connect=connect,
+                speedup=args.speedup,
+                faults=faults,
+                signing_key=key,
+                require_signed=args.require_signed,
+            )
         )
     return configs
 
@@ -167,11 +185,12 @@ async def serve(configs: Sequence[StubConfig]) -> None:
         for stub in stubs:
             await stub.start()
             logger.info(
-                "%s vehicle sysid %d on %s at %gx",
+                "%s vehicle sysid %d on %s at %gx, signing %s",
                 stub.config.vehicle.profile.name,
                 stub.config.vehicle.system_id,
                 stub.config.connect,
                 stub.config.speedup,
+                "on" if stub.config.signing_key else "off",
             )
         await stop.wait()
         logger.info("shutting down")

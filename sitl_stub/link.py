@@ -1,7 +1,9 @@
-"""The MAVLink 2 link over UDP, with fault injection (loss, latency, jitter, outage, duplicates).
+"""The MAVLink 2 link over UDP, with fault injection (loss, latency, jitter, outage, duplicates)
+and MAVLink 2 signing (sitl_stub.signing).
 
 pymavlink is used only to encode and decode; this module owns the socket so that faults can be
-applied per datagram in both directions.
+applied per datagram in both directions. In ``udpin`` mode the link replies to the last sender
+of a frame it accepted, so a sender whose frames signing drops cannot take the link over.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from .signing import LinkSigning
 
 logger = logging.getLogger(__name__)
 
@@ -115,6 +119,9 @@ class MavlinkLink:
         Initial faults; replace at run time by assigning ``link.faults``.
     seed:
         Seed of the fault random generator (the faults are reproducible).
+    signing_key, require_signed:
+        The MAVLink 2 signing key (32 bytes; None: unsigned until a SETUP_SIGNING) and whether
+        unsigned frames are dropped while a key is active (sitl_stub.signing).
     """
 
     def __init__(
@@ -127,6 +134,8 @@ class MavlinkLink:
         t_sim_s: Callable[[], float],
         faults: LinkFaults | None = None,
         seed: int = 0,
+        signing_key: bytes | None = None,
+        require_signed: bool = False,
     ) -> None:
         self.endpoint = endpoint
         self.faults = faults or LinkFaults()
@@ -135,6 +144,9 @@ class MavlinkLink:
         self.mav.robust_parsing = True
         self._parser = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._parser.robust_parsing = True
+        self.signing = LinkSigning(mav=self.mav, key=signing_key, require_signed=require_signed,
+                                   status_text=self._status_text)
+        self._system_id = system_id
         self._on_message = on_message
         self._t_sim_s = t_sim_s
         self._rng = random.Random(seed)
@@ -164,8 +176,13 @@ class MavlinkLink:
             self._transport = None
 
     def send(self, msg: mavlink.MAVLink_message) -> None:
-        """Encode and send one message (through the transmit-side faults)."""
+        """Encode (signed while signing is active) and send one message (through the
+        transmit-side faults)."""
+        self.signing.before_send()
         self.mav.send(msg)
+
+    def _status_text(self, severity: int, text: str) -> None:
+        self.send(self.mav.statustext_encode(severity, text.encode(), 0, 0))
 
     # pymavlink calls write() from MAVLink.send() with the packed bytes.
     def write(self, buf: bytes) -> None:
@@ -202,18 +219,29 @@ class MavlinkLink:
             self._loop.call_later(delay_ms / 1000.0, fn, data)
 
     def _on_datagram(self, data: bytes, addr: tuple[str, int]) -> None:
-        if self.endpoint.mode == "udpin":
-            self._remote = addr
         self.stats.rx_received += 1
         if self._dropped():
             self.stats.rx_dropped += 1
             return
-        self._after_delay(self._decode, data)
+        self._after_delay(lambda d: self._decode(d, addr), data)
 
-    def _decode(self, data: bytes) -> None:
+    def _decode(self, data: bytes, addr: tuple[str, int]) -> None:
         msgs = self._parser.parse_buffer(data) or []
         for msg in msgs:
             if isinstance(msg, mavlink.MAVLink_bad_data):
                 logger.debug("bad data on %s", self.endpoint)
                 continue
+            if not self.signing.accept(msg):
+                continue
+            if self.endpoint.mode == "udpin":
+                self._remote = addr
+            if isinstance(msg, mavlink.MAVLink_setup_signing_message):
+                self._setup_signing(msg)
+                continue
             self._on_message(msg)
+
+    def _setup_signing(self, msg: mavlink.MAVLink_setup_signing_message) -> None:
+        """SETUP_SIGNING: install its key at once (ArduPilot does not check the target)."""
+        if msg.target_system not in (0, self._system_id):
+            return
+        self.signing.install(bytes(msg.secret_key), msg.initial_timestamp)

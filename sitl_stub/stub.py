@@ -31,12 +31,16 @@ PHYSICS_DT_S = 0.05  # simulated seconds per physics step
 @dataclass(frozen=True, kw_only=True)
 class StubConfig:
     """A vehicle, where it talks (``udpout:HOST:PORT`` or ``udpin:HOST:PORT``), how fast
-    simulated time runs (1 to 100 times the wall clock) and the link faults."""
+    simulated time runs (1 to 100 times the wall clock), the link faults, and MAVLink 2 signing:
+    the 32-byte key (None: unsigned until a SETUP_SIGNING) and whether unsigned frames are
+    dropped while a key is active (sitl_stub.signing)."""
 
     vehicle: VehicleConfig
     connect: str = "udpout:127.0.0.1:14540"
     speedup: float = 1.0
     faults: LinkFaults = field(default_factory=LinkFaults)
+    signing_key: bytes | None = None
+    require_signed: bool = False
 
 
 class SitlStub:
@@ -54,6 +58,8 @@ class SitlStub:
             t_sim_s=self.clock.t_sim_s,
             faults=config.faults,
             seed=vcfg.seed,
+            signing_key=config.signing_key,
+            require_signed=config.require_signed,
         )
         self.vehicle = Vehicle(
             vcfg,

@@ -8,8 +8,9 @@ import time
 from pathlib import Path
 
 from companion.choices import names
-from companion.config import load_mission, with_overrides
+from companion.config import Link, Mission, load_mission, with_overrides
 from companion.errors import ConfigError
+from companion.link.signing import read_key_file
 from companion.localization import REFERENCES, STRATEGIES
 
 NAME = "fly"
@@ -36,16 +37,38 @@ def add_arguments(fly: argparse.ArgumentParser) -> None:
     fly.add_argument("--control", choices=["mission", "guided", "observe"], default="mission",
                      help="mission: upload and start the survey; guided: goto each waypoint; "
                           "observe: never command, measure as the pilot flies")
+    fly.add_argument("--signing-key", metavar="KEYFILE",
+                     help="sign the vehicle link with this key (companion keygen) through the "
+                          "signing relay (default: the mission's link.signing_key_file; "
+                          "docs/security.md)")
+    fly.add_argument("--require-signed", action="store_true",
+                     help="with a key: drop unsigned frames from the vehicle (logged as "
+                          "link_rejected)")
     fly.add_argument("--search", choices=["lawnmower", "active"],
                      help="lawnmower: fly the whole survey; active: re-plan to a pattern "
                           "around the estimate once it is good enough (default: the "
                           "mission's search.mode; docs/search.md)")
 
 
+def signing_options(args: argparse.Namespace, mission: Mission) -> Link:
+    """The link section with the command line's --signing-key and --require-signed over the
+    mission's; the key file is read here, so a bad one is refused before anything starts."""
+    key_file = args.signing_key or mission.link.signing_key_file
+    if args.require_signed and key_file is None:
+        raise ConfigError("--require-signed", "needs a key: --signing-key KEYFILE or the "
+                                              "mission's link.signing_key_file")
+    if key_file is not None:
+        read_key_file(key_file, "--signing-key" if args.signing_key else "link.signing_key_file")
+    return mission.link.model_copy(update={
+        "signing_key_file": key_file,
+        "require_signed": args.require_signed or mission.link.require_signed})
+
+
 def run(args: argparse.Namespace) -> int:
-    from companion.flight.runner import FlightOptions, fly
+    from companion.flight.runner import FlightOptions, FlightSummary, fly
     from companion.flight.stub_process import StubProcess
     from companion.flight.summary import format_flight_summary
+    from companion.link.process import SigningRelay
 
     mission = load_mission(args.mission)
     loc = mission.localization
@@ -67,22 +90,36 @@ def run(args: argparse.Namespace) -> int:
 
         radio = IqRecorder(radio_for(mission), args.record_iq, log_path.stem)
 
-    def options(url: str) -> FlightOptions:
+    link = signing_options(args, mission)
+
+    def options(url: str, relay: SigningRelay | None) -> FlightOptions:
         # the stub's vehicle lives --speedup times faster: continuous sampling keeps pace
         return FlightOptions(url=url, log_path=log_path, strategy=strategy[0],
                              reference="SRL" if reference[0] == "SRL" else "DRL",
                              control=args.control,
-                             time_scale=args.speedup if args.sitl_stub else 1.0)
+                             time_scale=args.speedup if args.sitl_stub else 1.0,
+                             link_events=relay.report if relay else None)
+
+    async def fly_via(url: str) -> FlightSummary:
+        if link.signing_key_file is None:
+            return await fly(mission, options(url, None), print, radio)
+        async with SigningRelay(url, link.signing_key_file, require_signed=link.require_signed,
+                                link_id=link.link_id) as relay:
+            return await fly(mission, options(relay.url, relay), print, radio)
 
     async def main() -> int:
         if args.sitl_stub:
             o = mission.origin
             home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
                     else (o.lat_deg, o.lon_deg, o.alt_m))
-            with StubProcess(*home, speedup=args.speedup) as stub:
-                summary = await fly(mission, options(stub.url), print, radio)
+            # a signed link's stub holds the key and, as a vehicle on a radio link, refuses
+            # unsigned frames
+            signing = (() if link.signing_key_file is None
+                       else ("--signing-key", link.signing_key_file, "--require-signed"))
+            with StubProcess(*home, speedup=args.speedup, extra_args=signing) as stub:
+                summary = await fly_via(stub.url)
         else:
-            summary = await fly(mission, options(args.connect), print, radio)
+            summary = await fly_via(args.connect)
         print(format_flight_summary(summary))
         return 0
 

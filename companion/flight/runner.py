@@ -25,7 +25,7 @@ import asyncio
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -97,6 +97,9 @@ class FlightOptions:
     control: Control = "mission"
     mission_timeout_s: float = 1800.0
     time_scale: float = 1.0
+    link_events: Callable[[Callable[..., None]], Coroutine[Any, Any, None]] | None = None
+    """A task that logs the link's own events through the callback until cancelled (the
+    signing relay's ``link_rejected``, companion.link.process); None on a direct link."""
 
 
 @dataclass
@@ -362,6 +365,8 @@ class _Flight:
                 readers += [tg.create_task(task) for task in self.control.tasks()]
                 if self.sampler is not None:
                     readers.append(tg.create_task(self.sampler.run()))
+                if self.options.link_events is not None:
+                    readers.append(tg.create_task(self.options.link_events(self.event)))
                 await self.measure()
                 for task in readers:
                     task.cancel()

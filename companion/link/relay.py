@@ -1,0 +1,253 @@
+"""The signing relay: MAVSDK cannot sign MAVLink 2, so it talks to this relay on loopback and
+the relay talks to the vehicle, signing every frame it forwards there and checking every frame
+that comes back (docs/security.md, "The relay").
+
+::
+
+    MAVSDK (udpin://127.0.0.1:M) <-- loopback UDP --> relay <-- vehicle URL --> autopilot
+                                 unsigned          signs / checks         signed
+
+Towards the vehicle each frame from MAVSDK is re-framed as signed MAVLink 2 (its system,
+component and sequence kept, the CRC recomputed, link id and a strictly increasing wall-clock
+timestamp appended). Only MAVSDK's own port on 127.0.0.1 may send through the relay: anything
+it accepts there goes out signed. From the vehicle a signed frame must verify with the key and
+be newer on its stream (companion.link.signing.Verifier) or it is dropped; an unsigned one is
+dropped when ``require_signed`` (but RADIO_STATUS and RADIO, which telemetry radios inject
+unsigned, as ArduPilot accepts them), else forwarded. Accepted frames go to MAVSDK byte for
+byte. Every drop is counted; the first of each (reason, source, message) is reported at once
+and the rest in sums every REPORT_INTERVAL_S, as ``link_rejected`` records.
+
+It runs as its own process (``python -m companion.link.relay``, started by
+companion.link.process), blocking in ``select`` on two file descriptors: the companion's
+estimators, event loop and GIL cannot delay it, and it holds no state the flight needs but the
+key. It writes one JSON object a line on stdout: ``ready`` once its sockets are open,
+``link_rejected`` as above, ``stopped`` with its counters at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import select
+import signal
+import socket
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.errors import CompanionError
+from companion.link.signing import SigningClock, Verifier, read_key_file, sign_frame
+from companion.link.transport import LinkUrl, Peer, Transport, open_transport
+
+REPORT_INTERVAL_S = 1.0
+SELECT_TIMEOUT_S = 0.25
+ACCEPT_UNSIGNED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS, mavlink.MAVLINK_MSG_ID_RADIO})
+
+
+@dataclass
+class RelayStats:
+    """Frames through the relay (mutable, owned by it)."""
+
+    to_vehicle: int = 0
+    from_vehicle: int = 0
+    unsignable: int = 0
+    """Frames from MAVSDK of a message the dialect does not know (not forwarded)."""
+    foreign: int = 0
+    """Datagrams on the loopback side from anyone but MAVSDK (not forwarded)."""
+    bad_frames: int = 0
+    rejected: dict[str, int] = field(default_factory=dict)
+
+
+class RejectionReport:
+    """Turns drops into ``link_rejected`` records: the first of each (reason, source, message)
+    at once, the rest summed per key every ``interval_s`` (seconds of ``clock``)."""
+
+    def __init__(self, emit: Callable[[dict[str, Any]], None],
+                 interval_s: float = REPORT_INTERVAL_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self._emit, self._interval_s, self._clock = emit, interval_s, clock
+        self._seen: set[tuple[str, int, int, str]] = set()
+        self._pending: dict[tuple[str, int, int, str], int] = {}
+        self._flushed_s = clock()
+        self.total = 0
+
+    def add(self, reason: str, src_system: int, src_component: int, message: str) -> None:
+        """One dropped frame."""
+        self.total += 1
+        key = (reason, src_system, src_component, message)
+        if key not in self._seen:
+            self._seen.add(key)
+            self._send(key, 1)
+        else:
+            self._pending[key] = self._pending.get(key, 0) + 1
+        self.flush_due()
+
+    def flush_due(self, force: bool = False) -> None:
+        """Emit the sums if ``interval_s`` has passed since the last (or ``force``)."""
+        if self._pending and (force or self._clock() - self._flushed_s >= self._interval_s):
+            for key, count in self._pending.items():
+                self._send(key, count)
+            self._pending.clear()
+            self._flushed_s = self._clock()
+
+    def _send(self, key: tuple[str, int, int, str], count: int) -> None:
+        reason, system, component, message = key
+        self._emit({"kind": "link_rejected", "reason": reason, "src_system": system,
+                    "src_component": component, "message": message, "count": count,
+                    "total": self.total})
+
+
+class Relay:
+    """Forwards between MAVSDK on loopback (``gcs_port``) and ``vehicle``; see the module.
+
+    ``key`` is the 32-byte secret, ``link_id`` (0-255) the one stamped on signed frames."""
+
+    def __init__(self, *, vehicle: Transport, gcs_port: int, key: bytes, link_id: int,
+                 require_signed: bool, emit: Callable[[dict[str, Any]], None]) -> None:
+        self.vehicle = vehicle
+        self.gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.gcs.bind(("127.0.0.1", 0))
+        self._gcs_peer = ("127.0.0.1", gcs_port)
+        self._key, self._link_id, self._require_signed = key, link_id, require_signed
+        self.clock = SigningClock()
+        self.verifier = Verifier(key, self.clock)
+        self.stats = RelayStats()
+        self.report = RejectionReport(emit)
+        self._from_gcs = mavlink.MAVLink(None)
+        self._from_vehicle = mavlink.MAVLink(None)
+        for parser in (self._from_gcs, self._from_vehicle):
+            parser.robust_parsing = True
+
+    def run(self, running: Callable[[], bool]) -> None:
+        """Relay until ``running()`` is False (checked at least every SELECT_TIMEOUT_S) or the
+        vehicle's end closes."""
+        gcs, vehicle = self.gcs.fileno(), self.vehicle.fileno()
+        while running():
+            try:
+                readable, _, _ = select.select([gcs, vehicle], [], [], SELECT_TIMEOUT_S)
+            except InterruptedError:
+                continue
+            for fd in readable:
+                if fd == gcs:
+                    data, peer = self.gcs.recvfrom(65_535)
+                    self.from_gcs(data, peer)
+                else:
+                    data, peer = self.vehicle.receive()
+                    if not data:
+                        return
+                    self.from_vehicle(data, peer)
+            self.report.flush_due()
+        self.report.flush_due(force=True)
+
+    def from_gcs(self, data: bytes, peer: tuple[str, int]) -> None:
+        """MAVSDK's datagram: each frame signed and sent to the vehicle (one write)."""
+        if peer != self._gcs_peer:
+            self.stats.foreign += 1
+            return
+        out = bytearray()
+        for msg in self._from_gcs.parse_buffer(data) or []:
+            if isinstance(msg, mavlink.MAVLink_bad_data):
+                self.stats.bad_frames += 1
+                continue
+            signed = sign_frame(bytes(msg.get_msgbuf()), self._key, self._link_id,
+                                self.clock.next())
+            if signed is None:
+                self.stats.unsignable += 1
+                continue
+            out += signed
+            self.stats.to_vehicle += 1
+        if out:
+            self.vehicle.send(bytes(out))
+
+    def from_vehicle(self, data: bytes, peer: Peer) -> None:
+        """The vehicle's bytes: accepted frames to MAVSDK (one datagram), drops reported."""
+        out = bytearray()
+        for msg in self._from_vehicle.parse_buffer(data) or []:
+            if isinstance(msg, mavlink.MAVLink_bad_data):
+                self.stats.bad_frames += 1
+                continue
+            frame = bytes(msg.get_msgbuf())
+            verdict = self.verifier.check(frame)
+            if verdict == "unsigned" and (not self._require_signed
+                                          or msg.get_msgId() in ACCEPT_UNSIGNED):
+                verdict = "ok"
+            if verdict != "ok":
+                rejected = self.stats.rejected
+                rejected[verdict] = rejected.get(verdict, 0) + 1
+                self.report.add(verdict, msg.get_srcSystem(), msg.get_srcComponent(),
+                                msg.get_type())
+                continue
+            out += frame
+            self.stats.from_vehicle += 1
+        if out:
+            self.vehicle.accepted(peer)
+            with contextlib.suppress(OSError):  # MAVSDK not listening yet
+                self.gcs.sendto(bytes(out), self._gcs_peer)
+
+    def close(self) -> None:
+        """Close both ends."""
+        self.gcs.close()
+        self.vehicle.close()
+
+
+def _emitter() -> Callable[[dict[str, Any]], None]:
+    """Writes one JSON line on stdout without ever blocking the relay: stdout is made
+    non-blocking and a line the pipe has no room for is dropped (lines are shorter than
+    PIPE_BUF, so each write is whole or nothing)."""
+    fd = sys.stdout.fileno()
+    os.set_blocking(fd, False)
+
+    def emit(record: dict[str, Any]) -> None:
+        with contextlib.suppress(BlockingIOError):
+            os.write(fd, (json.dumps(record, separators=(",", ":")) + "\n").encode())
+
+    return emit
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The relay process's arguments (given by companion.link.process)."""
+    p = argparse.ArgumentParser(prog="python -m companion.link.relay",
+                                description="MAVLink 2 signing relay between MAVSDK and a vehicle")
+    p.add_argument("--vehicle", required=True, help="vehicle URL, e.g. udpin://0.0.0.0:14550")
+    p.add_argument("--gcs-port", type=int, required=True,
+                   help="the UDP port on 127.0.0.1 where MAVSDK listens")
+    p.add_argument("--key-file", required=True, help="32-byte signing key file (mode 0600)")
+    p.add_argument("--link-id", type=int, default=0, help="link id of signed frames (0-255)")
+    p.add_argument("--require-signed", action="store_true",
+                   help="drop unsigned frames from the vehicle")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the relay until SIGINT or SIGTERM; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    emit = _emitter()
+    try:
+        key = read_key_file(args.key_file)
+        vehicle = open_transport(LinkUrl.parse(args.vehicle))
+    except CompanionError as e:
+        emit({"kind": "error", "error": f"{type(e).__name__}: {e}"})
+        return 2
+    relay = Relay(vehicle=vehicle, gcs_port=args.gcs_port, key=key, link_id=args.link_id,
+                  require_signed=args.require_signed, emit=emit)
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    emit({"kind": "ready", "gcs_side_port": relay.gcs.getsockname()[1],
+          "vehicle_side_port": getattr(vehicle, "local_port", None)})
+    try:
+        relay.run(lambda: not stop)
+    finally:
+        emit({"kind": "stopped", **asdict(relay.stats)})
+        relay.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
