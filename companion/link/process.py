@@ -23,7 +23,6 @@ from types import TracebackType
 from typing import Any
 
 from companion.errors import ConfigError, VehicleError
-from companion.flight.stub_process import free_udp_port
 
 START_TIMEOUT_S = 20.0
 STOP_TIMEOUT_S = 5.0
@@ -36,13 +35,12 @@ class SigningRelay:
                  link_id: int = 0) -> None:
         self.vehicle_url = vehicle_url
         self.require_signed, self.link_id = require_signed, link_id
-        self.gcs_port = free_udp_port()
-        self.url = f"udpin://127.0.0.1:{self.gcs_port}"
-        """Where MAVSDK connects."""
+        self.url = ""
+        """Where MAVSDK connects (``udpout://127.0.0.1:PORT``), once started."""
         self.ready: dict[str, Any] = {}
         self.stopped: dict[str, Any] | None = None
         self._args = [sys.executable, "-m", "companion.link.relay", "--vehicle", vehicle_url,
-                      "--gcs-port", str(self.gcs_port), "--key-file", str(key_file),
+                      "--key-file", str(key_file),
                       "--link-id", str(link_id)] + (["--require-signed"] if require_signed
                                                     else [])
         self._proc: asyncio.subprocess.Process | None = None
@@ -56,6 +54,7 @@ class SigningRelay:
             reason = (first or {}).get("error", "it exited before it was ready")
             raise ConfigError("--signing-key", f"the signing relay did not start: {reason}")
         self.ready = first
+        self.url = f"udpout://127.0.0.1:{first['gcs_side_port']}"
         return self
 
     async def _line(self, timeout_s: float | None = None) -> dict[str, Any] | None:

@@ -4,13 +4,15 @@ that comes back (docs/security.md, "The relay").
 
 ::
 
-    MAVSDK (udpin://127.0.0.1:M) <-- loopback UDP --> relay <-- vehicle URL --> autopilot
-                                 unsigned          signs / checks         signed
+    MAVSDK (udpout://127.0.0.1:G) <-- loopback UDP --> relay <-- vehicle URL --> autopilot
+                                   unsigned          signs / checks         signed
 
 Towards the vehicle each frame from MAVSDK is re-framed as signed MAVLink 2 (its system,
 component and sequence kept, the CRC recomputed, link id and a strictly increasing wall-clock
-timestamp appended). Only MAVSDK's own port on 127.0.0.1 may send through the relay: anything
-it accepts there goes out signed. From the vehicle a signed frame must verify with the key and
+timestamp appended). MAVSDK sends first (its heartbeat), so a vehicle that answers only whoever
+spoke to it (``udpin``) is reached too. The first sender on the loopback port G is taken to be
+MAVSDK and is the only one the relay forwards for from then on: whatever it accepts there goes
+out signed. From the vehicle a signed frame must verify with the key and
 be newer on its stream (companion.link.signing.Verifier) or it is dropped; an unsigned one is
 dropped when ``require_signed`` (but RADIO_STATUS and RADIO, which telemetry radios inject
 unsigned, as ArduPilot accepts them), else forwarded. Accepted frames go to MAVSDK byte for
@@ -104,16 +106,18 @@ class RejectionReport:
 
 
 class Relay:
-    """Forwards between MAVSDK on loopback (``gcs_port``) and ``vehicle``; see the module.
+    """Forwards between MAVSDK on loopback (``gcs_port`` on 127.0.0.1, 0 for any free one;
+    ``self.gcs_port`` is the one bound) and ``vehicle``; see the module.
 
     ``key`` is the 32-byte secret, ``link_id`` (0-255) the one stamped on signed frames."""
 
-    def __init__(self, *, vehicle: Transport, gcs_port: int, key: bytes, link_id: int,
-                 require_signed: bool, emit: Callable[[dict[str, Any]], None]) -> None:
+    def __init__(self, *, vehicle: Transport, key: bytes, link_id: int, require_signed: bool,
+                 emit: Callable[[dict[str, Any]], None], gcs_port: int = 0) -> None:
         self.vehicle = vehicle
         self.gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.gcs.bind(("127.0.0.1", 0))
-        self._gcs_peer = ("127.0.0.1", gcs_port)
+        self.gcs.bind(("127.0.0.1", gcs_port))
+        self.gcs_port = int(self.gcs.getsockname()[1])
+        self._gcs_peer: tuple[str, int] | None = None
         self._key, self._link_id, self._require_signed = key, link_id, require_signed
         self.clock = SigningClock()
         self.verifier = Verifier(key, self.clock)
@@ -147,6 +151,8 @@ class Relay:
 
     def from_gcs(self, data: bytes, peer: tuple[str, int]) -> None:
         """MAVSDK's datagram: each frame signed and sent to the vehicle (one write)."""
+        if self._gcs_peer is None and peer[0] == "127.0.0.1":
+            self._gcs_peer = peer
         if peer != self._gcs_peer:
             self.stats.foreign += 1
             return
@@ -187,7 +193,9 @@ class Relay:
             self.stats.from_vehicle += 1
         if out:
             self.vehicle.accepted(peer)
-            with contextlib.suppress(OSError):  # MAVSDK not listening yet
+            if self._gcs_peer is None:
+                return  # MAVSDK has not spoken yet
+            with contextlib.suppress(OSError):  # MAVSDK gone
                 self.gcs.sendto(bytes(out), self._gcs_peer)
 
     def close(self) -> None:
@@ -215,8 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m companion.link.relay",
                                 description="MAVLink 2 signing relay between MAVSDK and a vehicle")
     p.add_argument("--vehicle", required=True, help="vehicle URL, e.g. udpin://0.0.0.0:14550")
-    p.add_argument("--gcs-port", type=int, required=True,
-                   help="the UDP port on 127.0.0.1 where MAVSDK listens")
+    p.add_argument("--gcs-port", type=int, default=0,
+                   help="the UDP port on 127.0.0.1 MAVSDK sends to (default: any free one)")
     p.add_argument("--key-file", required=True, help="32-byte signing key file (mode 0600)")
     p.add_argument("--link-id", type=int, default=0, help="link id of signed frames (0-255)")
     p.add_argument("--require-signed", action="store_true",
@@ -239,7 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
-    emit({"kind": "ready", "gcs_side_port": relay.gcs.getsockname()[1],
+    emit({"kind": "ready", "gcs_side_port": relay.gcs_port,
           "vehicle_side_port": getattr(vehicle, "local_port", None)})
     try:
         relay.run(lambda: not stop)

@@ -1,0 +1,268 @@
+"""MAVLink 2 signing end to end: the real MAVSDK library flying sitl_stub over loopback UDP
+through the signing relay, with unsigned, replayed, wrongly signed and spoofed frames from
+other senders on the same link (docs/security.md)."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import AsyncIterator, Awaitable, Callable
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from sitl_helpers import HOME, REPO_ROOT, free_udp_port, stub_process
+
+from companion.config import load_mission, with_overrides
+from companion.fieldlog import read_field_log
+from companion.flight.runner import FlightOptions, fly
+from companion.link.process import SigningRelay
+from companion.link.setup import install_key
+from companion.link.signing import generate_key, timestamp_now, write_key_file
+from sitl_stub import PX4, SitlStub, StubConfig, VehicleConfig
+
+pytestmark = pytest.mark.sitl
+
+ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+REQUEST_MESSAGE = mavlink.MAV_CMD_REQUEST_MESSAGE
+
+
+@pytest.fixture
+def key() -> bytes:
+    return generate_key()
+
+
+@pytest.fixture
+def key_file(tmp_path: Path, key: bytes) -> Path:
+    return write_key_file(tmp_path / "uav.key", key)
+
+
+class Sender:
+    """A ground station on its own UDP socket (pymavlink, signed with ``key`` or unsigned)
+    that sends to a fixed address and keeps every frame it sent (what a sniffer would see)."""
+
+    def __init__(self, to: tuple[str, int], key: bytes | None = None) -> None:
+        self.to = to
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.mav.robust_parsing = True
+        if key is not None:
+            self.mav.signing.secret_key = key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.timestamp = timestamp_now()
+        self.sent: list[bytes] = []
+
+    def send(self, msg: mavlink.MAVLink_message) -> bytes:
+        frame = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        self.sock.sendto(frame, self.to)
+        self.sent.append(frame)
+        return frame
+
+    def command(self, command: int, *params: float) -> bytes:
+        p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+        return self.send(self.mav.command_long_encode(1, 1, command, 0, *p))
+
+    def replies(self, timeout_s: float) -> list[mavlink.MAVLink_message]:
+        """Every message that comes back within ``timeout_s``."""
+        got: list[mavlink.MAVLink_message] = []
+        deadline = time.monotonic() + timeout_s
+        while (remaining := deadline - time.monotonic()) > 0:
+            self.sock.settimeout(remaining)
+            try:
+                data, _ = self.sock.recvfrom(65535)
+            except TimeoutError:
+                break
+            got += self.mav.parse_buffer(data) or []
+        return got
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def acks(messages: list[mavlink.MAVLink_message], command: int) -> list[int]:
+    return [m.result for m in messages
+            if isinstance(m, mavlink.MAVLink_command_ack_message) and m.command == command]
+
+
+def stub_port(stub: SitlStub) -> int:
+    """The UDP port an in-process stub (udpout) receives on."""
+    transport = stub.link._transport
+    assert transport is not None
+    return int(transport.get_extra_info("sockname")[1])
+
+
+async def in_thread(fn: Callable[..., object], *args: object) -> object:
+    return await asyncio.to_thread(fn, *args)
+
+
+@pytest.fixture
+async def start_stub() -> AsyncIterator[Callable[..., Awaitable[SitlStub]]]:
+    """In-process stubs with signing: ``await start_stub(port, signing_key=K, ...)``."""
+    stubs: list[SitlStub] = []
+
+    async def start(port: int, *, signing_key: bytes | None = None,
+                    require_signed: bool = False) -> SitlStub:
+        stub = SitlStub(StubConfig(vehicle=VehicleConfig(profile=PX4, home=HOME),
+                                   connect=f"udpout:127.0.0.1:{port}", speedup=50.0,
+                                   signing_key=signing_key, require_signed=require_signed))
+        await stub.start()
+        stubs.append(stub)
+        return stub
+
+    try:
+        yield start
+    finally:
+        for stub in stubs:
+            await stub.stop()
+
+
+async def test_signed_commands_are_acted_on_and_others_refused(start_stub, port: int,
+                                                               key: bytes) -> None:
+    stub = await start_stub(port, signing_key=key, require_signed=True)
+    to = ("127.0.0.1", stub_port(stub))
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the stub's udpout target
+    listener.bind(("127.0.0.1", port))
+    signed, unsigned, wrong = Sender(to, key), Sender(to), Sender(to, generate_key())
+    try:
+        signed.command(REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        replay = signed.sent[-1]
+        unsigned.command(REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        wrong.command(REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        unsigned.sock.sendto(replay, to)  # a sniffed signed command, sent again
+        await asyncio.sleep(0.5)
+        assert stub.link.signing.stats.rejected == {"unsigned": 1, "bad_signature": 1,
+                                                    "replay": 1}
+        assert stub.link.signing.stats.accepted_signed == 1
+        # the stub answers where it sends (udpout): one ACK, for the one signed command
+        got = []
+        listener.settimeout(0.2)
+        parser = mavlink.MAVLink(None)
+        while True:
+            try:
+                got += parser.parse_buffer(listener.recvfrom(65535)[0]) or []
+            except TimeoutError:
+                break
+        assert acks(got, REQUEST_MESSAGE) == [mavlink.MAV_RESULT_ACCEPTED]
+        texts = [m.text for m in got if isinstance(m, mavlink.MAVLink_statustext_message)]
+        assert any(t.startswith("signing: unsigned COMMAND_LONG 255/190") for t in texts)
+        assert any(t.startswith("signing: replay COMMAND_LONG 255/190") for t in texts)
+        assert all(m._signed for m in mavlink_signed(got, key))
+    finally:
+        for s in (signed, unsigned, wrong):
+            s.close()
+        listener.close()
+
+
+def mavlink_signed(messages: list[mavlink.MAVLink_message],
+                   key: bytes) -> list[mavlink.MAVLink_message]:
+    """The messages again, parsed by a pymavlink checker holding ``key``."""
+    checker = mavlink.MAVLink(None)
+    checker.signing.secret_key = key
+    return [m2 for m in messages for m2 in checker.parse_buffer(bytes(m.get_msgbuf())) or []]
+
+
+async def test_signing_setup_installs_the_key(start_stub, port: int, key: bytes) -> None:
+    """SETUP_SIGNING over the (trusted) link: afterwards the stub signs with the key and
+    refuses unsigned commands."""
+    stub = await start_stub(port, require_signed=True)
+    assert not stub.link.signing.active
+    installed = await in_thread(install_key, f"udpin://127.0.0.1:{port}", key)
+    assert installed.system_id == 1
+    assert stub.link.signing.key == key
+    rogue = Sender(("127.0.0.1", stub_port(stub)))
+    try:
+        rogue.command(ARM, 1)
+        await asyncio.sleep(0.3)
+        assert stub.link.signing.stats.rejected == {"unsigned": 1}
+    finally:
+        rogue.close()
+
+
+def test_signing_setup_refuses_without_usb_confirmation(key_file: Path) -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "companion.cli", "signing", "setup", "--connect",
+         "udpin://127.0.0.1:14550", str(key_file)],
+        capture_output=True, text=True, cwd=REPO_ROOT, env={**os.environ,
+                                                            "PYTHONPATH": str(REPO_ROOT)})
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "ConfigError: --i-am-on-usb: SETUP_SIGNING sends the key in the clear; run it only "
+        "over a USB cable and say so with --i-am-on-usb"]
+
+
+def test_fly_sitl_stub_signed(tmp_path: Path, key_file: Path) -> None:
+    """`companion fly --sitl-stub --signing-key K`: the stub holds the key and refuses unsigned
+    frames, so the flight works only if everything MAVSDK sends is signed by the relay."""
+    log_path = tmp_path / "f.jsonl"
+    result = subprocess.run(
+        [sys.executable, "-m", "companion.cli", "fly", "missions/paper.yaml", "--sitl-stub",
+         "--speedup", "50", "--signing-key", str(key_file), "--log", str(log_path)],
+        capture_output=True, text=True, cwd=REPO_ROOT, timeout=300,
+        env={**os.environ, "PYTHONPATH": str(REPO_ROOT)})
+    assert result.returncode == 0, result.stderr
+    log = read_field_log(log_path)
+    assert len(log.measurements) == 121
+    names = [e.name for e in log.events]
+    assert "link_signed" in names
+    assert "link_rejected" not in names
+    assert "signing: " not in result.stderr  # the stub refused nothing
+
+
+async def test_unsigned_client_refused_while_the_signed_flight_goes_on(
+        tmp_path: Path, key_file: Path) -> None:
+    """A second, unsigned ground station on the vehicle's port tries to arm, disarm and upload
+    a mission mid-flight, and spoofers send unsigned and wrongly signed 'vehicle' frames to the
+    relay: the vehicle refuses the first, the relay drops the others (link_rejected in the
+    field log), and the signed survey flies to its end."""
+    vehicle_port = free_udp_port()
+    stub_log = tmp_path / "stub.log"
+    mission = with_overrides(load_mission(REPO_ROOT / "missions" / "paper.yaml"),
+                             {"simulation.seed": 7})
+    o = mission.origin
+    log_path = tmp_path / "f.jsonl"
+    with stub_process(stub_log, "--connect", f"udpin:127.0.0.1:{vehicle_port}", "--home",
+                      f"{o.lat_deg},{o.lon_deg},{o.alt_m}", "--speedup", "50",
+                      "--signing-key", str(key_file), "--require-signed",
+                      "--log-level", "WARNING"):
+        async with SigningRelay(f"udpout://127.0.0.1:{vehicle_port}", key_file,
+                                require_signed=True) as relay:
+            options = FlightOptions(url=relay.url, log_path=log_path, strategy="CUM",
+                                    reference="DRL", mission_timeout_s=240.0,
+                                    link_events=relay.report)
+            flight = asyncio.create_task(fly(mission, options, lambda _: None))
+            rogue = Sender(("127.0.0.1", vehicle_port))
+            spoofer = Sender(("127.0.0.1", relay.ready["vehicle_side_port"]))
+            forger = Sender(("127.0.0.1", relay.ready["vehicle_side_port"]), generate_key())
+            for impostor in (spoofer, forger):  # pretend to be the vehicle
+                impostor.mav.srcSystem, impostor.mav.srcComponent = 1, 1
+            try:
+                while not log_path.exists() or b'"armed"' not in log_path.read_bytes():
+                    assert not flight.done(), flight.result()
+                    await asyncio.sleep(0.2)
+                rogue.command(ARM, 0, 21196)  # force disarm in the air
+                rogue.send(rogue.mav.mission_count_encode(1, 1, 1, 0))
+                rogue.command(ARM, 1)
+                for impostor in (spoofer, forger):
+                    impostor.send(impostor.mav.statustext_encode(
+                        mavlink.MAV_SEVERITY_EMERGENCY, b"spoofed: battery failsafe", 0, 0))
+                replies = await asyncio.to_thread(rogue.replies, 1.0)
+                summary = await flight
+            finally:
+                for sender in (rogue, spoofer, forger):
+                    sender.close()
+    assert summary.measurements == 121
+    assert replies == []  # the vehicle answers only whoever it accepted frames from
+    stub_text = stub_log.read_text()
+    assert "rejected unsigned COMMAND_LONG from 255/190" in stub_text
+    assert "rejected unsigned MISSION_COUNT from 255/190" in stub_text
+    log = read_field_log(log_path)
+    rejected = [e.detail for e in log.events if e.name == "link_rejected"]
+    assert rejected == [{"reason": reason, "src_system": 1, "src_component": 1,
+                         "message": "STATUSTEXT", "count": 1, "total": total}
+                        for total, reason in enumerate(("unsigned", "bad_signature"), start=1)]
