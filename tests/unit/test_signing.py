@@ -3,6 +3,7 @@ oracle, and the key files on a real file system."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import stat
 from pathlib import Path
@@ -10,6 +11,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.cli import main
+from companion.config import parse_mission
 from companion.errors import ConfigError
 from companion.link.signing import (
     KEY_BYTES,
@@ -24,6 +27,7 @@ from companion.link.signing import (
     timestamp_now,
     write_key_file,
 )
+from companion.link.transport import LinkUrl, open_transport
 
 KEY = bytes(range(32))
 
@@ -122,7 +126,7 @@ def test_a_new_stream_may_start_up_to_a_minute_behind() -> None:
 def test_clock_increases_strictly_and_follows_what_it_sees() -> None:
     clock = SigningClock()
     stamps = [clock.next() for _ in range(1000)]
-    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(stamps))
     clock.seen(stamps[-1] + 10**8)
     assert clock.next() == stamps[-1] + 10**8 + 1
 
@@ -157,3 +161,58 @@ def test_key_file_refusals_name_the_field_and_the_fix(tmp_path: Path) -> None:
     os.chmod(shared, 0o644)
     with pytest.raises(ConfigError, match="chmod 600"):
         read_key_file(shared)
+
+
+def test_keygen_command_writes_a_private_key_once(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "uav.key"
+    assert main(["keygen", str(path)]) == 0
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert len(read_key_file(path)) == KEY_BYTES
+    before = path.read_bytes()
+    assert main(["keygen", str(path)]) == 2
+    assert "never overwritten" in capsys.readouterr().err
+    assert path.read_bytes() == before
+
+
+@pytest.mark.parametrize(("link", "message"), [
+    ({"require_signed": True}, "link.require_signed: needs link.signing_key_file"),
+    ({"signing_key_file": " "}, "link.signing_key_file: must name a file"),
+    ({"link_id": 256}, "link.link_id: must be <= 255, got 256"),
+    ({"require_signed": "maybe"}, "link.require_signed: must be true or false"),
+    ({"signing_key": "k"}, "link.signing_key: unknown key"),
+])
+def test_link_section_refusals_are_one_line(link: dict, message: str) -> None:
+    with pytest.raises(ConfigError) as err:
+        parse_mission({"origin": {"lat_deg": 35.0, "lon_deg": -78.0}, "link": link})
+    assert str(err.value).startswith(message)
+    assert "\n" not in str(err.value)
+
+
+def test_link_section_defaults_to_an_unsigned_link() -> None:
+    mission = parse_mission({"origin": {"lat_deg": 35.0, "lon_deg": -78.0}})
+    assert mission.link.signing_key_file is None
+    assert not mission.link.require_signed
+
+
+def test_serial_url_opens_a_pty_raw_and_carries_frames() -> None:
+    """serial:///dev/pts/N:57600 through a real pseudo-terminal: bytes written on one side
+    arrive unchanged on the other (raw mode: no newline or control-character translation)."""
+    controller, device = os.openpty()
+    transport = open_transport(LinkUrl.parse(f"serial://{os.ttyname(device)}:57600"))
+    try:
+        frame = heartbeat(mavlink.MAVLink(None, 1, 1)) + b"\n\r\x03\x11"
+        transport.send(frame)
+        assert os.read(controller, 1024) == frame
+        os.write(controller, frame)
+        assert transport.receive()[0] == frame
+    finally:
+        transport.close()
+        os.close(controller)
+        os.close(device)
+
+
+@pytest.mark.parametrize("url", ["udp:127.0.0.1:14550", "tcpin://0.0.0.0:5760",
+                                 "serial:///dev/ttyUSB0:12345", "udpin://0.0.0.0:port"])
+def test_relay_urls_are_refused_with_the_forms_it_takes(url: str) -> None:
+    with pytest.raises(ConfigError, match=r"^--connect: "):
+        LinkUrl.parse(url)
