@@ -28,7 +28,7 @@ import asyncio
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -108,6 +108,9 @@ class FlightOptions:
     control: Control = "mission"
     mission_timeout_s: float = 1800.0
     time_scale: float = 1.0
+    link_events: Callable[[Callable[..., None]], Coroutine[Any, Any, None]] | None = None
+    """A task that logs the link's own events through the callback until cancelled (the
+    signing relay's ``link_rejected``, companion.link.process); None on a direct link."""
 
 
 @dataclass(frozen=True)
@@ -312,6 +315,8 @@ class _Flight:
                 readers += [tg.create_task(task) for task in self.control.tasks()]
                 if self.sampler is not None:
                     readers.append(tg.create_task(self.sampler.run()))
+                if self.options.link_events is not None:
+                    readers.append(tg.create_task(self.options.link_events(self.event)))
                 await self.measure()
                 for task in readers:
                     task.cancel()
