@@ -7,21 +7,28 @@ saving; :func:`write_figures` saves them. Axes are ENU metres about the log's or
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 from matplotlib import colormaps
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
+from matplotlib.ticker import FormatStrFormatter
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
-from companion.analysis.replay import Replay
+from companion.analysis.replay import EstimatorTrack, Replay
 from companion.analysis.summary import error_curve
 from companion.analysis.uncertainty import crlb_covariance_m2, ellipse_axes
 from companion.calibrate import PathLossFit, fit_path_loss
 from companion.errors import ConfigError
+from companion.geo import enu_to_wgs84
 from companion.localization import REFERENCES, STRATEGIES
 from companion.localization.metrics import FloatArray
+from companion.localization.strategies import PAPER_STRATEGIES
+from companion.mission import area_corners_enu_m
 
 STRATEGY_COLOURS = colormaps["tab20"]
 """One colour per registered strategy (up to 20)."""
@@ -29,30 +36,69 @@ ELLIPSE_SIGMAS = 2.0
 """Uncertainty ellipses are drawn at two standard deviations of the CRLB covariance."""
 
 
-def error_figure(replay: Replay) -> Figure:
-    """Error (true, else predicted; metres) against flight distance (metres), one panel per
-    reference, one line (and colour) per strategy, with theta."""
+def headline_tracks(replay: Replay) -> set[str]:
+    """The tracks the first error figure shows (by name): the primary, the paper's best (of
+    its eight, the lowest final error, true else predicted, of either reference) and every
+    estimator beyond the paper; the rest go to the second figure."""
+    def final(track: EstimatorTrack) -> float:
+        curve, _ = error_curve(replay, track)
+        last = curve[np.isfinite(curve)]
+        return float(last[-1]) if len(last) else math.inf
+
+    paper = [t for t in replay.tracks if t.strategy in PAPER_STRATEGIES]
+    shown = {replay.primary.name}
+    shown |= {t.name for t in replay.tracks if t.strategy not in PAPER_STRATEGIES}
+    if paper:
+        shown.add(min(paper, key=final).name)
+    return shown
+
+
+def _error_axes(replay: Replay, tracks: list[EstimatorTrack], title: str) -> Figure:
+    """Error against flight distance (metres), one panel per reference, a line per track:
+    the true error (solid) where the truth is known, else the predicted one (dashed, labelled
+    as a prediction: for most strategies the CRLB, a floor)."""
     fig = Figure(figsize=(11, 4.5), layout="constrained")
     axes = fig.subplots(1, len(REFERENCES), sharey=True)
     theta = replay.mission.localization.threshold_m
-    source = "truth"
+    source = "truth" if replay.truth_enu_m is not None else "predicted"
     for ax, reference in zip(axes, REFERENCES, strict=True):
-        for track in replay.tracks:
+        for track in tracks:
             if track.reference != reference:
                 continue
             curve, source = error_curve(replay, track)
-            ax.plot(replay.flight_distance_m, curve, label=track.strategy, linewidth=1.2,
+            kind = "true" if source == "truth" else "predicted"
+            primary = " (primary)" if track.primary else ""
+            ax.plot(replay.flight_distance_m, curve, label=f"{track.strategy}{primary}, {kind}",
+                    linewidth=2.0 if track.primary else 1.2,
+                    linestyle="-" if source == "truth" else "--",
                     color=STRATEGY_COLOURS(list(STRATEGIES).index(track.strategy) % 20))
-        ax.axhline(theta, color="black", linestyle="--", linewidth=0.8, label="theta")
+        ax.axhline(theta, color="black", linestyle=":", linewidth=0.8, label="theta")
         ax.set_yscale("log")
         ax.set_title(f"{reference}")
         ax.set_xlabel("flight distance (m)")
         ax.grid(True, which="both", alpha=0.3)
-    label = "error (m)" if source == "truth" else "predicted error, CRLB (m)"
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, ncols=2)
+    label = ("true error (m)" if source == "truth"
+             else "predicted error (m; the CRLB is a floor, not an error bar)")
     axes[0].set_ylabel(label)
-    axes[-1].legend(fontsize=8, ncols=2)
-    fig.suptitle(f"{replay.log.path.name}: {label} vs flight distance")
+    fig.suptitle(f"{replay.log.path.name}: {title}")
     return fig
+
+
+def error_figure(replay: Replay) -> Figure:
+    """The primary, the paper's best and the estimators beyond the paper: error (true, else
+    predicted; metres) against flight distance (metres), with theta."""
+    shown = headline_tracks(replay)
+    return _error_axes(replay, [t for t in replay.tracks if t.name in shown],
+                       "the primary, the paper's best and the estimators")
+
+
+def other_errors_figure(replay: Replay) -> Figure:
+    """Every other strategy of the paper, as :func:`error_figure`."""
+    shown = headline_tracks(replay)
+    return _error_axes(replay, [t for t in replay.tracks if t.name not in shown],
+                       "the paper's other strategies")
 
 
 def _scale_length_m(span_m: float) -> float:
@@ -63,13 +109,19 @@ def _scale_length_m(span_m: float) -> float:
 
 
 def map_figure(replay: Replay) -> Figure:
-    """The flight on ENU axes: trajectory, measurements coloured by RSSI (dBm), the primary
-    estimate over time, every final estimate with its CRLB ellipse, the truth where known, the
-    channel fit's position of a continuous log, and a scale bar. The view spans the anchors,
-    the truth and the channel fit (estimates far outside are cut off)."""
-    fig = Figure(figsize=(8, 7.5), layout="constrained")
+    """The flight on ENU axes (metres, with latitude and longitude on the opposite axes): the
+    survey area, trajectory, measurements coloured by RSSI (dBm), the primary estimate over
+    time and its final position labelled, every final estimate labelled with its CRLB
+    ellipse, the truth where known, the channel fit's position of a continuous log, and a
+    scale bar. The view frames the survey, the anchors, the primary's result, the truth and
+    the channel fit; estimates and ellipses beyond it are cut off and said so."""
+    fig = Figure(figsize=(8.5, 8), layout="constrained")
     ax = fig.add_subplot()
     a = replay.anchors_enu_m
+    corners = area_corners_enu_m(replay.mission.survey.area())
+    ring = np.vstack([corners, corners[:1]])
+    ax.plot(ring[:, 0], ring[:, 1], color="tab:green", linewidth=1.0, linestyle="--",
+            label="survey area", zorder=1)
     ax.plot(a[:, 0], a[:, 1], color="0.6", linewidth=0.8, label="trajectory", zorder=1)
     points = ax.scatter(a[:, 0], a[:, 1], c=replay.rssi_dbm, cmap="viridis", s=22,
                         label="measurements", zorder=2)
@@ -82,6 +134,7 @@ def map_figure(replay: Replay) -> Figure:
     finals = np.array([t.estimate_enu_m[-1] for t in replay.tracks])
     ax.scatter(finals[:, 0], finals[:, 1], marker="x", color="black", s=30,
                label="final estimates", zorder=4)
+    ellipses = []
     for t in replay.tracks:
         final = t.estimate_enu_m[-1]
         if not np.isfinite(final).all() or not t.anchor_indices:
@@ -91,9 +144,13 @@ def map_figure(replay: Replay) -> Figure:
         if cov is None:
             continue
         width, height, angle = ellipse_axes(cov, ELLIPSE_SIGMAS)
+        ellipses.append((t.name, final, max(width, height)))
         ax.add_patch(Ellipse((final[0], final[1]), width, height, angle=angle, fill=False,
                              edgecolor="black", linewidth=0.6, alpha=0.6, gid=t.name))
-    shown = [a[:, :2]]
+    shown = [a[:, :2], corners]
+    result = track[-1]
+    if np.isfinite(result).all():
+        shown.append(result[None, :2])
     if replay.truth_enu_m is not None:
         ax.scatter([replay.truth_enu_m[0]], [replay.truth_enu_m[1]], marker="*", s=180,
                    color="gold", edgecolor="black", label="truth", zorder=5)
@@ -106,11 +163,27 @@ def map_figure(replay: Replay) -> Figure:
     # the view: the anchors, the truth and the channel fit, not a far-off estimate's ellipse
     lo, hi = np.min(np.vstack(shown), axis=0), np.max(np.vstack(shown), axis=0)
     margin = 0.15 * float(max(np.max(hi - lo), 1.0))
-    ax.set_xlim(lo[0] - margin, hi[0] + margin)
-    ax.set_ylim(lo[1] - margin, hi[1] + margin)
+    lo, hi = lo - margin, hi + margin
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    _label_finals(ax, replay, lo, hi)
+    view = float(np.max(hi - lo))
+    wide = [name for name, _, size in ellipses if size > view]
+    outside = [t.name for t in replay.tracks if np.isfinite(t.estimate_enu_m[-1]).all()
+               and not _within(t.estimate_enu_m[-1], lo, hi)]
+    notes = []
+    if wide:
+        notes.append(f"ellipses wider than the view (cut): {', '.join(wide)}")
+    if outside:
+        notes.append(f"final estimates outside the view: {', '.join(outside)}")
+    if notes:
+        ax.text(0.01, 0.01, "\n".join(notes), transform=ax.transAxes, fontsize=7,
+                va="bottom", ha="left", gid="clipped",
+                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
+    _geodetic_axes(ax, replay)
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)
     span = float(max(np.ptp(a[:, 0]), np.ptp(a[:, 1]), 1.0))
@@ -120,6 +193,60 @@ def map_figure(replay: Replay) -> Figure:
     ax.set_title(f"{replay.log.path.name}: map (ENU about the origin, "
                  f"ellipses {ELLIPSE_SIGMAS:g} sigma CRLB)")
     return fig
+
+
+def _within(point: FloatArray, lo: FloatArray, hi: FloatArray) -> bool:
+    return bool(lo[0] <= point[0] <= hi[0] and lo[1] <= point[1] <= hi[1])
+
+
+def _label_finals(ax: Axes, replay: Replay, lo: FloatArray, hi: FloatArray) -> None:
+    """Name every final estimate inside the view, the primary's as the result, each label
+    once (estimates within 2 % of the view of one already labelled share its label)."""
+    placed: list[tuple[FloatArray, list[str]]] = []
+    near = 0.02 * float(np.max(hi - lo))
+    for t in sorted(replay.tracks, key=lambda t: not t.primary):
+        final = t.estimate_enu_m[-1]
+        if not np.isfinite(final).all() or not _within(final, lo, hi):
+            continue
+        name = f"{t.name} (result)" if t.primary else t.name
+        for at, names in placed:
+            if float(np.hypot(*(at[:2] - final[:2]))) < near:
+                names.append(name)
+                break
+        else:
+            placed.append((final, [name]))
+    for at, names in placed:
+        ax.annotate(", ".join(names), (at[0], at[1]), xytext=(4, 4),
+                    textcoords="offset points", fontsize=6.5, gid="final label")
+
+
+def _geodetic_axes(ax: Axes, replay: Replay) -> None:
+    """Latitude and longitude (degrees WGS84) on the top and right axes, beside the metres
+    (the local tangent plane's scale at the origin: within centimetres over a survey)."""
+    origin = replay.origin
+    lat0, lon0 = origin.lat_deg, origin.lon_deg
+    east_deg = float(enu_to_wgs84([1.0, 0.0, 0.0], origin)[1] - lon0)
+    north_deg = float(enu_to_wgs84([0.0, 1.0, 0.0], origin)[0] - lat0)
+
+    def to_lon(east: npt.ArrayLike) -> FloatArray:
+        return lon0 + np.asarray(east, dtype=float) * east_deg
+
+    def to_east(lon: npt.ArrayLike) -> FloatArray:
+        return (np.asarray(lon, dtype=float) - lon0) / east_deg
+
+    def to_lat(north: npt.ArrayLike) -> FloatArray:
+        return lat0 + np.asarray(north, dtype=float) * north_deg
+
+    def to_north(lat: npt.ArrayLike) -> FloatArray:
+        return (np.asarray(lat, dtype=float) - lat0) / north_deg
+
+    top = ax.secondary_xaxis("top", functions=(to_lon, to_east))
+    right = ax.secondary_yaxis("right", functions=(to_lat, to_north))
+    top.set_xlabel("longitude (deg)")
+    right.set_ylabel("latitude (deg)")
+    for axis in (top.xaxis, right.yaxis):
+        axis.set_major_formatter(FormatStrFormatter("%.5f"))
+        axis.set_tick_params(labelsize=7)
 
 
 def _unit(replay: Replay) -> str:
@@ -230,7 +357,8 @@ def comparison_figure(replays: list[Replay]) -> Figure:
     return fig
 
 
-FIGURES = {"error_vs_distance": error_figure, "map": map_figure, "rssi_vs_distance": rssi_figure}
+FIGURES = {"error_vs_distance": error_figure, "error_vs_distance_others": other_errors_figure,
+           "map": map_figure, "rssi_vs_distance": rssi_figure}
 """Every figure of a flight, by file stem."""
 CHANNEL_FIGURES = {"channel_residuals": residual_figure}
 """The figures of a continuous log's channel fit, by file stem."""

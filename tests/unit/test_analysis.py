@@ -20,6 +20,7 @@ from companion.analysis.figures import (
     FIGURES,
     error_figure,
     map_figure,
+    other_errors_figure,
     path_loss_fit,
     rssi_figure,
     write_figures,
@@ -31,6 +32,7 @@ from companion.fieldlog import FieldLogWriter, Measurement, read_field_log
 from companion.geo import GeoOrigin, enu_to_wgs84
 from companion.localization import REFERENCES, STRATEGIES, History, Tracker, make_strategy
 from companion.localization.bounds import horizontal_crlb_m
+from companion.localization.strategies import PAPER_STRATEGIES
 from companion.mission import flight_distance_m, parallel_track_enu_m
 
 REPO = Path(__file__).resolve().parents[2]
@@ -265,10 +267,46 @@ def test_several_logs_side_by_side(tmp_path: Path) -> None:
         assert len(list(csv.DictReader(f))) == 2 * len(STRATEGIES) * len(REFERENCES)
 
 
-def test_error_figure_has_one_colour_per_strategy_in_both_panels(flight_log: Path) -> None:
-    fig = error_figure(replay_log(read_field_log(flight_log)))
-    colours = [{line.get_label(): line.get_color() for line in ax.lines} for ax in fig.axes
-               if ax.lines]
-    assert len(colours) == len(REFERENCES)
-    assert colours[0] == colours[1]
-    assert len({c for k, c in colours[0].items() if k != "theta"}) == len(STRATEGIES)
+def test_error_figures_split_the_headline_from_the_rest(flight_log: Path) -> None:
+    """The first figure: the primary, the paper's best and every estimator; the second the
+    paper's other strategies; together each strategy once per panel, in one colour, and
+    every line says whether it is a true or a predicted error."""
+    replay = replay_log(read_field_log(flight_log))
+    figures = [error_figure(replay), other_errors_figure(replay)]
+    panels = [[{line.get_label(): line.get_color() for line in ax.lines if
+                line.get_label() != "theta"} for ax in fig.axes if ax.lines] for fig in figures]
+    assert all(len(p) == len(REFERENCES) for p in panels)
+    for k in range(len(REFERENCES)):
+        labels = {**panels[0][k], **panels[1][k]}
+        assert len(labels) == len(panels[0][k]) + len(panels[1][k])  # no strategy twice
+        assert {label.split(",")[0].split(" ")[0] for label in labels} == set(STRATEGIES)
+        assert all(label.endswith((", true", ", predicted")) for label in labels)
+    first = {label.split(",")[0].split(" ")[0] for label in panels[0][0]}
+    assert first >= set(STRATEGIES) - set(PAPER_STRATEGIES)  # every estimator
+    assert replay.primary.strategy in {label.split(",")[0].split(" ")[0]
+                                       for panel in panels[0] for label in panel}
+    assert len(first & set(PAPER_STRATEGIES)) >= 1  # the paper's best
+    assert any("(primary)" in label for panel in panels[0] for label in panel)
+
+
+def test_the_map_frames_the_survey_and_labels_the_result(flight_log: Path) -> None:
+    replay = replay_log(read_field_log(flight_log))
+    fig = map_figure(replay)
+    ax = fig.axes[0]
+    area = _artist(ax, "survey area").get_xydata()
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    assert x0 <= area[:, 0].min()
+    assert area[:, 0].max() <= x1
+    assert y0 <= area[:, 1].min()
+    assert area[:, 1].max() <= y1
+    labels = [t.get_text() for t in ax.texts if t.get_gid() == "final label"]
+    assert any(f"{replay.primary.name} (result)" in text for text in labels)
+    far = [t.name for t in replay.tracks if np.isfinite(t.estimate_enu_m[-1]).all()
+           and not (x0 <= t.estimate_enu_m[-1, 0] <= x1 and y0 <= t.estimate_enu_m[-1, 1] <= y1)]
+    notes = [t.get_text() for t in ax.texts if t.get_gid() == "clipped"]
+    assert bool(far) == bool(notes)
+    assert all(name in notes[0] for name in far)
+    geodetic = ax.child_axes  # the secondary axes beside the metres
+    assert {a.get_xlabel() or a.get_ylabel() for a in geodetic} == {"longitude (deg)",
+                                                                    "latitude (deg)"}

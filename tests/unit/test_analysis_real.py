@@ -64,7 +64,7 @@ def test_a_30hz_csv_without_mission_through_the_cli(flight: SyntheticFlight,
     assert abs(n - flight.exponent) <= EXPONENT_TOLERANCE
     report = (out / "report.html").read_text()
     assert "decorrelation distance" in report
-    assert report.count("data:image/png;base64,") == 4  # the three figures and the residuals
+    assert report.count("data:image/png;base64,") == 5  # the four figures and the residuals
     assert (out / "flight" / "channel_residuals.png").is_file()
     with (out / "flight" / "anchors.csv").open() as f:
         anchors = list(csv.DictReader(f))
