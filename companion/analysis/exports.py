@@ -1,5 +1,11 @@
-"""Exports of a replayed flight: GeoJSON and KML (trajectory, measurements with RSSI, final
-estimates, the primary estimate over time, truth) and CSV of measurements and estimates.
+"""Exports of a replayed flight: GeoJSON and KML (the result first, trajectory, measurements
+with RSSI, final estimates, the primary estimate over time, truth) and CSV of measurements and
+estimates.
+
+The ``result`` feature (:mod:`companion.result`) is a point at the primary's estimate carrying
+the result's fields as properties (``radius_95_m``, ``radius_source``, ``state``, ``mgrs``, ...;
+a null geometry before the first fix), and its 95 % circle a polygon: in GeoJSON a second
+feature of kind ``result_circle``, in KML the same placemark's MultiGeometry.
 
 Coordinates are WGS84: GeoJSON positions are ``[lon_deg, lat_deg, alt_m]`` (RFC 7946 order),
 KML ``lon,lat,alt``; altitudes are metres on the origin's datum (``alt_m`` of the header origin
@@ -22,6 +28,7 @@ from companion.analysis.replay import Replay
 from companion.fieldlog import Measurement
 from companion.geo import enu_to_wgs84
 from companion.localization.metrics import FloatArray
+from companion.result import Result, result_text
 
 KML_NS = "http://www.opengis.net/kml/2.2"
 
@@ -40,9 +47,46 @@ def _feature(geometry: dict[str, Any], **properties: Any) -> dict[str, Any]:
     return {"type": "Feature", "geometry": geometry, "properties": properties}
 
 
-def geojson(replay: Replay) -> dict[str, Any]:
-    """A GeoJSON FeatureCollection of the flight (``properties.kind`` names each feature)."""
-    features = [_feature({"type": "LineString",
+CIRCLE_POINTS = 72
+"""Vertices of the 95 % circle's polygon."""
+
+
+def _circle_enu_m(replay: Replay, result: Result) -> FloatArray | None:
+    """The result's 95 % circle about the primary's final estimate, closed counter-clockwise
+    (ENU metres, (CIRCLE_POINTS + 1, 3)); None without an estimate or a radius."""
+    centre = replay.primary.estimate_enu_m[-1]
+    if result.radius_95_m is None or not np.isfinite(centre).all():
+        return None
+    t = np.linspace(0.0, 2.0 * np.pi, CIRCLE_POINTS + 1)
+    ring = np.column_stack([centre[0] + result.radius_95_m * np.cos(t),
+                            centre[1] + result.radius_95_m * np.sin(t),
+                            np.full(len(t), centre[2])])
+    ring[-1] = ring[0]
+    return ring
+
+
+def result_features(replay: Replay, result: Result) -> list[dict[str, Any]]:
+    """The ``result`` feature (a point, null before the first fix) and, with a radius, its
+    ``result_circle`` polygon."""
+    centre = replay.primary.estimate_enu_m[-1]
+    point = ({"type": "Point", "coordinates": _lonlatalt(replay, centre)[0]}
+             if np.isfinite(centre).all() else None)
+    out = [{"type": "Feature", "geometry": point,
+            "properties": {"kind": "result", **result.record()}}]
+    ring = _circle_enu_m(replay, result)
+    if ring is not None:
+        out.append(_feature({"type": "Polygon", "coordinates": [_lonlatalt(replay, ring)]},
+                            kind="result_circle", estimator=result.estimator,
+                            radius_95_m=result.radius_95_m,
+                            radius_source=result.radius_source))
+    return out
+
+
+def geojson(replay: Replay, result: Result) -> dict[str, Any]:
+    """A GeoJSON FeatureCollection of the flight, the result first (``properties.kind``
+    names each feature)."""
+    features = [*result_features(replay, result),
+                _feature({"type": "LineString",
                           "coordinates": _lonlatalt(replay, replay.anchors_enu_m)},
                          kind="trajectory")]
     coords = _lonlatalt(replay, replay.anchors_enu_m)
@@ -99,12 +143,44 @@ def _placemark(parent: ET.Element, name: str, geometry: str, rows: list[list[flo
     ET.SubElement(geom, f"{{{KML_NS}}}coordinates").text = _coords_text(rows)
 
 
-def kml(replay: Replay) -> ET.ElementTree:
-    """A KML document with folders: trajectory, measurements, estimates, truth."""
+def _result_placemark(doc: ET.Element, replay: Replay, result: Result) -> None:
+    """The result: a point and its 95 % circle in one placemark named ``result``, the result's
+    text as its description (no geometry before the first fix)."""
+    mark = ET.SubElement(doc, f"{{{KML_NS}}}Placemark", id="result")
+    ET.SubElement(mark, f"{{{KML_NS}}}name").text = "result"
+    ET.SubElement(mark, f"{{{KML_NS}}}description").text = result_text(result)
+    data = ET.SubElement(mark, f"{{{KML_NS}}}ExtendedData")
+    for key, value in result.record().items():
+        if key != "text":
+            item = ET.SubElement(data, f"{{{KML_NS}}}Data", name=key)
+            ET.SubElement(item, f"{{{KML_NS}}}value").text = "" if value is None else str(value)
+    centre = replay.primary.estimate_enu_m[-1]
+    if not np.isfinite(centre).all():
+        return
+    multi = ET.SubElement(mark, f"{{{KML_NS}}}MultiGeometry")
+    point = ET.SubElement(multi, f"{{{KML_NS}}}Point")
+    ET.SubElement(point, f"{{{KML_NS}}}altitudeMode").text = "absolute"
+    ET.SubElement(point, f"{{{KML_NS}}}coordinates").text = _coords_text(
+        _lonlatalt(replay, centre))
+    ring = _circle_enu_m(replay, result)
+    if ring is None:
+        return
+    polygon = ET.SubElement(multi, f"{{{KML_NS}}}Polygon")
+    ET.SubElement(polygon, f"{{{KML_NS}}}altitudeMode").text = "absolute"
+    boundary = ET.SubElement(ET.SubElement(polygon, f"{{{KML_NS}}}outerBoundaryIs"),
+                             f"{{{KML_NS}}}LinearRing")
+    ET.SubElement(boundary, f"{{{KML_NS}}}coordinates").text = _coords_text(
+        _lonlatalt(replay, ring))
+
+
+def kml(replay: Replay, result: Result) -> ET.ElementTree:
+    """A KML document: the result placemark, then folders: trajectory, measurements,
+    estimates, truth."""
     ET.register_namespace("", KML_NS)
     root = ET.Element(f"{{{KML_NS}}}kml")
     doc = ET.SubElement(root, f"{{{KML_NS}}}Document")
     ET.SubElement(doc, f"{{{KML_NS}}}name").text = replay.log.path.name
+    _result_placemark(doc, replay, result)
     folders = {name: ET.SubElement(doc, f"{{{KML_NS}}}Folder")
                for name in ("trajectory", "measurements", "estimates", "truth")}
     for name, folder in folders.items():
@@ -180,15 +256,16 @@ def _cell(value: float) -> str | float:
     return float(value) if math.isfinite(value) else ""
 
 
-def write_exports(replay: Replay, out_dir: Path) -> dict[str, Path]:
-    """Write ``flight.geojson``, ``flight.kml``, ``measurements.csv`` and ``estimates.csv``,
-    and for a binned log ``anchors.csv``."""
+def write_exports(replay: Replay, out_dir: Path, result: Result) -> dict[str, Path]:
+    """Write ``flight.geojson`` and ``flight.kml`` (with ``result``, the replay's
+    :func:`~companion.analysis.summary.replay_result`), ``measurements.csv`` and
+    ``estimates.csv``, and for a binned log ``anchors.csv``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"geojson": out_dir / "flight.geojson", "kml": out_dir / "flight.kml",
              "measurements": out_dir / "measurements.csv",
              "estimates": out_dir / "estimates.csv"}
-    paths["geojson"].write_text(json.dumps(geojson(replay), indent=1), encoding="utf-8")
-    tree = kml(replay)
+    paths["geojson"].write_text(json.dumps(geojson(replay, result), indent=1), encoding="utf-8")
+    tree = kml(replay, result)
     ET.indent(tree)
     tree.write(paths["kml"], encoding="utf-8", xml_declaration=True)
     write_measurements_csv(replay, paths["measurements"])

@@ -20,7 +20,7 @@ from companion.analysis.exports import write_exports
 from companion.analysis.figures import comparison_figure, path_loss_fit, write_figures
 from companion.analysis.replay import Progress, no_progress, replay_log
 from companion.analysis.report import LogAnalysis, write_report
-from companion.analysis.summary import SummaryRow, summarize
+from companion.analysis.summary import SummaryRow, replay_result, summarize
 from companion.errors import CompanionError, FieldLogError
 from companion.fieldlog import FieldLog, read_field_log
 
@@ -78,9 +78,10 @@ def analyze_logs(paths: list[Path], out_dir: Path, reader: LogReader = read_fiel
             result.problems.append(str(e))
             continue
         log_dir = out_dir / _unique_stem(path, taken)
+        found = replay_result(replay)
         result.analyses.append(LogAnalysis(replay, summarize(replay), path_loss_fit(replay),
                                            write_figures(replay, log_dir),
-                                           write_exports(replay, log_dir)))
+                                           write_exports(replay, log_dir, found), found))
     if len(result.analyses) > 1:
         result.comparison = out_dir / "comparison.png"
         comparison_figure([a.replay for a in result.analyses]).savefig(result.comparison,

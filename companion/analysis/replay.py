@@ -25,6 +25,7 @@ from companion.geo import GeoOrigin
 from companion.localization import REFERENCES, STRATEGIES, Reference
 from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel, travel_m
+from companion.localization.circular_error import circle_radius_m
 
 log = logging.getLogger(__name__)
 
@@ -36,9 +37,15 @@ class EstimatorTrack:
     """One strategy x reference over the flight, one row per measurement.
 
     ``estimate_enu_m`` (M, 3) is the reported estimate (NaN before the first fix); ``fresh`` (M,)
-    marks a fix of the newest anchor set; ``predicted_error_m`` (M,) the CRLB of the last fix's
-    anchors (NaN where none); ``true_error_m`` (M,) the horizontal-and-vertical distance to the
-    truth (NaN without truth or estimate); ``anchor_indices`` the anchors of the last fresh fix.
+    marks a fix of the newest anchor set; ``predicted_error_m`` (M,) the RMS error predicted for
+    the last fix (the live loop's: the estimator's own covariance or the CRLB of its anchors;
+    NaN where none), ``covariance_m2`` (M, 2, 2) the (east, north) covariance behind it (m^2,
+    NaN where none), ``radius_95_m`` (M,) the radius of its 95 % circle
+    (:func:`companion.localization.circular_error.circle_radius_m`), ``predicted_by`` (M,)
+    where it comes from (``crlb`` or ``fit``), ``outside`` (M,) the compass point where the
+    estimator found the emitter outside the survey (else None); ``true_error_m`` (M,) the
+    horizontal-and-vertical distance to the truth (NaN without truth or estimate);
+    ``anchor_indices`` the anchors of the last fresh fix.
     """
 
     strategy: str
@@ -49,6 +56,10 @@ class EstimatorTrack:
     predicted_error_m: FloatArray
     true_error_m: FloatArray
     anchor_indices: tuple[int, ...]
+    covariance_m2: FloatArray
+    radius_95_m: FloatArray
+    predicted_by: tuple[str, ...]
+    outside: tuple[str | None, ...]
 
     @property
     def name(self) -> str:
@@ -257,6 +268,9 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
     est: dict[tuple[str, Reference], FloatArray] = {}
     fresh: dict[tuple[str, Reference], npt.NDArray[np.bool_]] = {}
     predicted: dict[tuple[str, Reference], FloatArray] = {}
+    covariance: dict[tuple[str, Reference], FloatArray] = {}
+    predicted_by: dict[tuple[str, Reference], list[str]] = {}
+    outside: dict[tuple[str, Reference], list[str | None]] = {}
     anchors_used: dict[tuple[str, Reference], tuple[int, ...]] = {}
     is_primary: dict[tuple[str, Reference], bool] = {}
     for i in progress(range(n), n):
@@ -267,11 +281,17 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                 est[key] = np.full((n, 3), np.nan)
                 fresh[key] = np.zeros(n, dtype=bool)
                 predicted[key] = np.full(n, np.nan)
+                covariance[key] = np.full((n, 2, 2), np.nan)
+                predicted_by[key], outside[key] = [], []
                 is_primary[key] = e.primary
             est[key][i] = e.step.estimate_enu_m
             fresh[key][i] = bool(e.step.fix.ok)
             if e.predicted_error_m is not None:
                 predicted[key][i] = e.predicted_error_m
+            if e.covariance_m2 is not None:
+                covariance[key][i] = e.covariance_m2
+            predicted_by[key].append(e.predicted_by)
+            outside[key].append(e.outside)
             if bool(e.step.fix.ok):
                 sel = e.step.selection
                 anchors_used[key] = (tuple(range(i + 1)) if sel is None or sel.indices is None
@@ -282,7 +302,9 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                  else np.full(n, np.nan))
         tracks.append(EstimatorTrack(key[0], key[1], is_primary[key],
                                      estimates, fresh[key], predicted[key], error,
-                                     anchors_used.get(key, ())))
+                                     anchors_used.get(key, ()), covariance[key],
+                                     circle_radius_m(covariance[key]),
+                                     tuple(predicted_by[key]), tuple(outside[key])))
     tracks.sort(key=lambda t: not t.primary)
     if not continuous(field_log):
         _check_against_log(field_log, tracks)

@@ -1,5 +1,6 @@
-"""The self-contained HTML report: every log's summary table, figures inline as base64 PNG,
-damaged lines and events; several logs side by side (one column each)."""
+"""The self-contained HTML report: first each log's result (where the emitter is and how sure
+we are, :func:`companion.result.result_text`), then every log's summary table, figures inline
+as base64 PNG, damaged lines and events; several logs side by side (one column each)."""
 
 from __future__ import annotations
 
@@ -13,18 +14,20 @@ from pathlib import Path
 from companion.analysis.replay import Replay
 from companion.analysis.summary import SummaryRow
 from companion.calibrate import PathLossFit
+from companion.result import Result, result_text
 
 
 @dataclass(frozen=True)
 class LogAnalysis:
-    """What ``companion analyze`` produced for one log: its replay, summary rows, path-loss fit
-    and the files written (figures by stem, exports by kind)."""
+    """What ``companion analyze`` produced for one log: its replay, summary rows, path-loss fit,
+    the files written (figures by stem, exports by kind) and the primary's result."""
 
     replay: Replay
     rows: list[SummaryRow]
     fit: PathLossFit | None
     figures: dict[str, Path]
     exports: dict[str, Path]
+    result: Result
 
 
 def _cell(value: object) -> str:
@@ -45,6 +48,14 @@ def summary_table(rows: list[SummaryRow]) -> str:
         body.append(f"<tr{cls}>" + "".join(f"<td>{_cell(getattr(r, n))}</td>" for n in names)
                     + "</tr>")
     return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def results_section(analyses: list[LogAnalysis]) -> str:
+    """Each log's result block, as the console prints it, under the log's name."""
+    blocks = "".join(f'<h3>{html.escape(a.replay.log.path.name)}</h3>'
+                     f'<pre class="result">{html.escape(result_text(a.result))}</pre>'
+                     for a in analyses)
+    return f'<section id="result"><h2>Result</h2>{blocks}</section>'
 
 
 def _image(path: Path) -> str:
@@ -111,7 +122,8 @@ def _column(a: LogAnalysis) -> str:
 
 STYLE = ("body{font-family:sans-serif;margin:1em}table{border-collapse:collapse;font-size:12px}"
          "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}"
-         "tr.primary{font-weight:bold}.logs{display:flex;gap:1em;align-items:flex-start}"
+         "tr.primary{font-weight:bold}pre.result{font-size:15px;background:#f4f4f4;padding:6px}"
+         ".logs{display:flex;gap:1em;align-items:flex-start}"
          ".log{flex:1;min-width:0}img{max-width:100%;display:block;margin:0.5em 0}")
 
 
@@ -123,8 +135,11 @@ def render_report(analyses: list[LogAnalysis], comparison: Path | None = None,
     return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\">"
             f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>"
             f"<h1>{html.escape(title)}</h1>"
+            f"{results_section(analyses)}"
             "<p>Errors in metres: the distance to the true target where the log knows it, else "
-            "the predicted error (CRLB of the fix's anchors). dist: the flight distance after "
+            "the predicted error (the fix's own covariance, else the CRLB of its anchors). "
+            "radius_95_m: the radius of the circle holding 95 % of the estimate's normal "
+            "error (a floor where predicted_by is crlb). dist: the flight distance after "
             "which the error stays below theta; gamma: the paper's reliability; no_fix: "
             "measurements from the third on without a fresh fix.</p>"
             f"{summary_table(rows)}"

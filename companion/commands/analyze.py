@@ -99,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
     from companion.analysis import format_summary
     from companion.analysis.pipeline import analyze_logs
     from companion.analysis.report import channel_text
+    from companion.result import result_text
 
     result = analyze_logs(list(args.logs), args.out, _reader(args), args.bin_m,
                           _progress(args.quiet))
@@ -119,6 +120,10 @@ def run(args: argparse.Namespace) -> int:
                       f"({fit.readings} readings)")
         print(f"wrote {result.report}, {result.summary_csv} and "
               f"{', '.join(str(a.figures['map'].parent) for a in result.analyses)}/")
+        for a in result.analyses:  # last: the result of each log
+            if len(result.analyses) > 1:
+                print(f"{a.replay.log.path.name}:")
+            print(result_text(a.result))
     if result.problems:
         raise FieldLogError("; ".join(result.problems))
     return 0

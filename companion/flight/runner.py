@@ -60,7 +60,7 @@ from companion.flight.sampler import (
     SamplingSettings,
 )
 from companion.flight.search import Change, SearchPlan, Segment
-from companion.flight.summary import FlightSummary
+from companion.flight.summary import FlightSummary, ResultFollower
 from companion.flight.track import PositionTrack
 from companion.flight.types import Home
 from companion.flight.vehicle import MavsdkVehicle
@@ -158,6 +158,7 @@ class _Flight:
                 emit=self.work.put_nowait, event=self.event)
         self._position_seen = asyncio.Event()
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
+        self.results = ResultFollower(origin, loc.threshold_m, self.truth)
         self.control = CONTROLS[options.control](
             vehicle=vehicle, plan=self.plan, flight=mission.flight, origin=origin, home=home,
             arrivals=self.work, event=self.event)
@@ -271,6 +272,7 @@ class _Flight:
         self.writer.write_all(estimate_record(measurement_index, est, self.origin, self.truth)
                               for est in estimates)
         self.summary.final = estimates
+        self.summary.result = self.results.add(estimates[0], m.flight_distance_m)
         self._report(m.waypoint_index, measurement_index, m.flight_distance_m, m.rssi_dbm,
                      estimates[0])
         change = self.plan.after_measurement(position, estimates[0], measurement_index,
@@ -373,6 +375,8 @@ async def fly(mission: Mission, options: FlightOptions,
                         flight.summary.readings = flight.sampler.readings
                     flight.event("survey_complete", measurements=flight.summary.measurements,
                                  search=flight.plan.phase)
+                    if flight.summary.result is not None:
+                        flight.event("result", **flight.summary.result.record())
                     await flight.control.finish()
                 except VehicleError as e:
                     flight.event("error", error=str(e))

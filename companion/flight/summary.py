@@ -1,13 +1,20 @@
-"""What a flight produced, and its end-of-flight console table."""
+"""What a flight produced, the primary's result after each measurement, and the end-of-flight
+console block: the per-strategy table (the paper's eight apart from the estimators) and the
+result last."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from companion.flight.localizer import LiveEstimate
+from companion.flight.records import TruthEnu, threshold_error_m, true_error_m
+from companion.geo import GeoOrigin
+from companion.localization.strategies import PAPER_STRATEGIES
+from companion.result import Result, make_result, result_text
 
 
 @dataclass
@@ -25,10 +32,63 @@ class FlightSummary:
     the close of the bin) to the logged estimates."""
     readings: int = 0
     """Continuous sampling: readings logged (0 in the per-waypoint mode)."""
+    result: Result | None = None
+    """The primary's result after the newest measurement (None before the first)."""
+
+
+class ResultFollower:
+    """The primary estimator's :class:`~companion.result.Result` after every measurement of a
+    live flight: keeps the error judged against theta (the threshold event's, metres) and the
+    flight distance (metres) per measurement, and the anchor count of the newest fix."""
+
+    def __init__(self, origin: GeoOrigin, threshold_m: float, truth_enu_m: TruthEnu) -> None:
+        self._origin, self._threshold_m, self._truth = origin, threshold_m, truth_enu_m
+        self._errors: list[float] = []
+        self._flown: list[float] = []
+        self._anchors = 0
+
+    def add(self, primary: LiveEstimate, flight_distance_m: float) -> Result:
+        """The result after the measurement the primary estimate ``primary`` took in."""
+        error, source = threshold_error_m(primary, self._truth)
+        self._errors.append(math.nan if error is None else error)
+        self._flown.append(flight_distance_m)
+        if bool(primary.step.fix.ok):
+            sel = primary.step.selection
+            self._anchors = (primary.readings if sel is None or sel.indices is None
+                             else int(np.sum(np.asarray(sel.indices) >= 0)))
+        return make_result(
+            estimator=f"{primary.strategy}/{primary.reference}",
+            estimate_enu_m=primary.step.estimate_enu_m, covariance_m2=primary.covariance_m2,
+            radius_source=primary.predicted_by, outside=primary.outside,
+            anchors=self._anchors, error_m=self._errors, flight_distance_m=self._flown,
+            error_source=source, threshold_m=self._threshold_m, origin=self._origin,
+            true_error_m=true_error_m(primary, self._truth))
+
+
+def _table(estimates: list[LiveEstimate]) -> list[str]:
+    """The final estimate of every strategy x reference: the paper's eight, then the
+    estimators beyond the paper (``*`` marks the primary)."""
+    lines = []
+    for title, group in (("the paper's strategies", [e for e in estimates
+                                                      if e.strategy in PAPER_STRATEGIES]),
+                         ("estimators", [e for e in estimates
+                                         if e.strategy not in PAPER_STRATEGIES])):
+        if not group:
+            continue
+        lines.append(f"{title + ':':24} {'east m':>8} {'north m':>8} {'state':>10}")
+        for est in group:
+            p = est.step.estimate_enu_m
+            where = (f"{p[0]:8.1f} {p[1]:8.1f}" if np.isfinite(p).all()
+                     else f"{'-':>8} {'-':>8}")
+            state = "fix" if est.step.fix.ok else ("held" if np.isfinite(p).all() else "no fix")
+            mark = "*" if est.primary else " "
+            lines.append(f"  {est.strategy:8} {est.reference:4}{'':9} {where} {state:>10} {mark}")
+    return lines
 
 
 def format_flight_summary(summary: FlightSummary) -> str:
-    """Final estimate of every strategy x reference, primary first, and the threshold event."""
+    """The flight's counts, the threshold event, every strategy x reference's final estimate
+    and, last, the primary's result block (:func:`companion.result.result_text`)."""
     lines = [f"field log: {summary.log_path}",
              (f"measurements: {summary.measurements} of {summary.waypoints} waypoints"
               if not summary.readings else f"measurements: {summary.measurements} bins of "
@@ -36,11 +96,7 @@ def format_flight_summary(summary: FlightSummary) -> str:
              ("threshold reached at measurement "
               f"{summary.threshold_measurement + 1}" if summary.threshold_measurement is not None
               else "threshold not reached"),
-             f"{'strategy':8} {'ref':4} {'east m':>8} {'north m':>8} {'state':>10}"]
-    for est in summary.final:
-        p = est.step.estimate_enu_m
-        where = (f"{p[0]:8.1f} {p[1]:8.1f}" if np.isfinite(p).all() else f"{'-':>8} {'-':>8}")
-        state = "fix" if est.step.fix.ok else ("held" if np.isfinite(p).all() else "no fix")
-        mark = "*" if est.primary else " "
-        lines.append(f"{est.strategy:8} {est.reference:4} {where} {state:>10} {mark}")
+             *_table(summary.final)]
+    if summary.result is not None:
+        lines.append(result_text(summary.result))
     return "\n".join(lines)

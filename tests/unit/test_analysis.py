@@ -15,6 +15,7 @@ import pytest
 from matplotlib.image import imread
 
 from companion.analysis import replay_log, summarize
+from companion.analysis.summary import replay_result
 from companion.analysis.exports import write_exports
 from companion.analysis.figures import (
     FIGURES,
@@ -214,7 +215,7 @@ def test_rssi_figure_draws_the_fitted_path_loss(tmp_path: Path) -> None:
 def test_exports_parse_with_the_standard_library(flight_log: Path, tmp_path: Path) -> None:
     log = read_field_log(flight_log)
     replay = replay_log(log)
-    paths = write_exports(replay, tmp_path)
+    paths = write_exports(replay, tmp_path, replay_result(replay))
     doc = json.loads(paths["geojson"].read_text())
     kinds = [f["properties"]["kind"] for f in doc["features"]]
     assert kinds.count("trajectory") == 1
