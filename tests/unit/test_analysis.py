@@ -15,7 +15,6 @@ import pytest
 from matplotlib.image import imread
 
 from companion.analysis import replay_log, summarize
-from companion.analysis.summary import replay_result
 from companion.analysis.exports import write_exports
 from companion.analysis.figures import (
     FIGURES,
@@ -26,6 +25,7 @@ from companion.analysis.figures import (
     write_figures,
 )
 from companion.analysis.pipeline import analyze_logs
+from companion.analysis.summary import replay_result
 from companion.analysis.uncertainty import crlb_covariance_m2
 from companion.config import Mission, load_mission, with_overrides
 from companion.fieldlog import FieldLogWriter, Measurement, read_field_log

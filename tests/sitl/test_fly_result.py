@@ -1,0 +1,55 @@
+"""`companion fly --sitl-stub` as a real process: its last line block is the result, the same
+point as the field log's final primary estimate, in degrees and MGRS, and the same block as
+the log's `result` event."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import mgrs
+import pytest
+
+from companion.fieldlog import read_field_log
+
+pytestmark = pytest.mark.sitl
+
+REPO = Path(__file__).resolve().parents[2]
+HEAD = re.compile(r"^Emitter: (\d+\.\d{5}) ([NS]) (\d+\.\d{5}) ([EW]) \(([0-9A-Z ]+)\), "
+                  r"95 %: (>= )?([\d.,]+) m( \(CRLB floor\))?, (.+)$")
+
+
+def test_fly_ends_with_the_result(tmp_path: Path) -> None:
+    log_path = tmp_path / "flight.jsonl"
+    done = subprocess.run(
+        [sys.executable, "-m", "companion.cli", "fly", "missions/paper.yaml", "--sitl-stub",
+         "--speedup", "50", "--log", str(log_path)],
+        cwd=REPO, capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.strip().splitlines()
+    match = HEAD.match(lines[-3])
+    assert match, lines[-3:]
+    lat = float(match[1]) * (1 if match[2] == "N" else -1)
+    lon = float(match[3]) * (1 if match[4] == "E" else -1)
+    log = read_field_log(log_path)
+    last = max(e.measurement_index for e in log.estimates)
+    primary = next(e for e in log.estimates if e.primary and e.measurement_index == last)
+    assert primary.lat_deg is not None
+    assert primary.lon_deg is not None
+    assert (lat, lon) == (round(primary.lat_deg, 5), round(primary.lon_deg, 5))
+    expected_grid = mgrs.MGRS().toMGRS(primary.lat_deg, primary.lon_deg, MGRSPrecision=5)
+    assert match[5].replace(" ", "") == expected_grid
+    # the CUM/DRL primary predicts with the CRLB of its anchors: said to be a floor
+    assert match[6] == ">= "
+    assert match[8] == " (CRLB floor)"
+    event = next(e for e in log.events if e.name == "result")
+    assert event.detail["text"].splitlines() == lines[-3:]
+    assert event.detail["measurements"] == len(log.measurements)
+    threshold = next((e for e in log.events if e.name == "threshold_reached"), None)
+    if event.detail["state"] == "held":
+        assert threshold is not None
+        assert event.detail["held_since_m"] >= threshold.detail["flight_distance_m"]
+        assert match[9].startswith("held below 20 m since ")
+    assert lines[-4].split()[0] == "HYBRID"  # the table stays, above the result
