@@ -82,7 +82,8 @@ def _table(estimates: list[LiveEstimate]) -> list[str]:
                      else f"{'-':>8} {'-':>8}")
             state = "fix" if est.step.fix.ok else ("held" if np.isfinite(p).all() else "no fix")
             mark = "*" if est.primary else " "
-            lines.append(f"  {est.strategy:8} {est.reference:4}{'':9} {where} {state:>10} {mark}")
+            lines.append(f"  {est.strategy:8} {est.reference:4}{'':9} {where} {state:>10} "
+                         f"{mark}".rstrip())
     return lines
 
 
