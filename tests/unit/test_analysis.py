@@ -26,6 +26,7 @@ from companion.analysis.figures import (
     write_figures,
 )
 from companion.analysis.pipeline import analyze_logs
+from companion.analysis.summary import replay_result
 from companion.analysis.uncertainty import crlb_covariance_m2
 from companion.config import Mission, load_mission, with_overrides
 from companion.fieldlog import FieldLogWriter, Measurement, read_field_log
@@ -216,7 +217,7 @@ def test_rssi_figure_draws_the_fitted_path_loss(tmp_path: Path) -> None:
 def test_exports_parse_with_the_standard_library(flight_log: Path, tmp_path: Path) -> None:
     log = read_field_log(flight_log)
     replay = replay_log(log)
-    paths = write_exports(replay, tmp_path)
+    paths = write_exports(replay, tmp_path, replay_result(replay))
     doc = json.loads(paths["geojson"].read_text())
     kinds = [f["properties"]["kind"] for f in doc["features"]]
     assert kinds.count("trajectory") == 1
