@@ -23,7 +23,9 @@ from companion.localization import (
 from companion.localization.bounds import horizontal_covariance_m2
 from companion.localization.ml import misfit
 from companion.localization.strategies import line_spread_m
+from companion.localization.tracker import Tracker as _Tracker
 from companion.localization.tracker import reference_matters
+from companion.localization.uncertainty import circle_radius_m, error_model, predicted_error
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -31,11 +33,15 @@ FloatArray = npt.NDArray[np.float64]
 @dataclass(frozen=True)
 class LiveEstimate:
     """One strategy x reference after the newest anchor; ``step`` is the tracker's result,
-    ``predicted_error_m`` the RMS error predicted for its fix (metres) and ``covariance_m2``
-    the (east, north) covariance (2, 2, m^2) behind it: the estimator's own where it computes
-    one that covers its real error (ML-CH's sandwich covariance), else the CRLB of the anchors
-    its fix used, at the estimate (zeros without shadowing, NaN where singular). Both are of
-    the last fix while a fix is held. ``misfit``
+    ``predicted_error_m`` the RMS error predicted for its estimate (metres), ``covariance_m2``
+    the (east, north) matrix (2, 2, m^2) behind it and ``radius95_m`` the radius (metres) of
+    the circle about the estimate that holds the emitter with probability 0.95: the
+    estimator's own covariance where it computes one that covers its real error (ML-CH's
+    sandwich; the radius of the circle holding 95 % of its normal), else the posterior of
+    every reading so far about the estimate (``localization.uncertainty``: its mean-square
+    error matrix and its 95 % quantile of distance; zeros without shadowing), recomputed for a
+    held estimate too (ML-CH's: of its last fix). ``crlb_m`` is the CRLB of the anchors its
+    last fix used, at that fix (metres): a floor, never the error bar. ``misfit``
     is the mean squared dB residual (in sigma^2) of every reading so far at the primary's
     reported estimate (``localization.ml.misfit``, the active search's trigger reads it; None
     for the others, before the first estimate, and for an estimator that fits the channel
@@ -51,12 +57,14 @@ class LiveEstimate:
     readings: int = 0
     anchor_spread_m: float = 0.0
     """Spread of every anchor so far about their best-fit line (metres; 0 on one line)."""
-    predicted_by: str = "crlb"
-    """Where ``predicted_error_m`` comes from: ``crlb`` (a floor) or ``fit`` (the estimator's
-    own covariance)."""
+    predicted_by: str = "posterior"
+    """Where ``predicted_error_m`` comes from: ``posterior`` (every reading's posterior about
+    the estimate) or ``fit`` (the estimator's own covariance)."""
     outside: str | None = None
     """The compass point from the survey's centre where the estimator found the emitter
     outside the survey area (ML-CH), else None."""
+    radius95_m: float | None = None
+    crlb_m: float | None = None
 
     @property
     def no_fix_reason(self) -> str | None:
@@ -72,9 +80,9 @@ class LiveLocalizer:
                  target_up_m: float, exponent: float = 2.0, sigma_db: float = 0.0) -> None:
         self.primary = primary
         self._exponent, self._sigma_db = exponent, sigma_db
-        self._predicted: dict[tuple[str, Reference], float | None] = {}
-        self._predicted_by: dict[tuple[str, Reference], str] = {}
-        self._covariance: dict[tuple[str, Reference], FloatArray] = {}
+        self._solver = solver
+        self._predicted: dict[tuple[str, Reference], _Predicted] = {}
+        self._crlb: dict[tuple[str, Reference], float | None] = {}
         # a strategy whose estimate does not depend on the reference runs once for both
         self._trackers: dict[tuple[str, Reference], Tracker] = {}
         for s in strategies:
@@ -101,6 +109,7 @@ class LiveLocalizer:
         out = []
         spread = line_spread_m(history.positions_enu_m[:, :2]) if self.n >= 2 else 0.0
         done: dict[int, TrackerStep] = {}
+        predicted: dict[int, _Predicted | None] = {}
         for key, tracker in self._trackers.items():
             if id(tracker) not in done:
                 done[id(tracker)] = tracker.update(history)
@@ -110,25 +119,58 @@ class LiveLocalizer:
                    if key == self.primary and np.isfinite(step.estimate_enu_m).all()
                    and not tracker.strategy.predicts_own_error else None)
             if bool(step.fix.ok):
-                (self._predicted[key], self._covariance[key],
-                 self._predicted_by[key]) = self._bound(history, step, tracker)
-            out.append(LiveEstimate(key[0], key[1], key == self.primary, step,
-                                    self._predicted.get(key), self._covariance.get(key), fit,
-                                    self.n, spread, self._predicted_by.get(key, "crlb"),
-                                    tracker.strategy.outside_direction()))
+                self._crlb[key] = self._floor(history, step)
+            if id(tracker) not in predicted:
+                predicted[id(tracker)] = self._predict(history, step, tracker)
+            if predicted[id(tracker)] is not None:
+                self._predicted[key] = predicted[id(tracker)]  # type: ignore[assignment]
+            honest = self._predicted.get(key)
+            out.append(LiveEstimate(
+                key[0], key[1], key == self.primary, step,
+                None if honest is None else honest.rms_m,
+                None if honest is None else honest.covariance_m2, fit, self.n, spread,
+                "posterior" if honest is None else honest.by,
+                tracker.strategy.outside_direction(),
+                None if honest is None else honest.radius95_m, self._crlb.get(key)))
         return sorted(out, key=lambda e: not e.primary)
 
-    def _bound(self, history: History, step: TrackerStep,
-               tracker: Tracker) -> tuple[float | None, FloatArray, str]:
-        """The predicted error (metres) and its covariance (m^2) of a fresh fix: the
-        estimator's own where it has one (ML-CH), else the CRLB of its anchors at the fix."""
-        own = tracker.strategy.own_covariance_m2()
-        if own is not None:
-            return float(np.sqrt(np.abs(np.trace(own)))), own, "fit"
+    def _predict(self, history: History, step: TrackerStep,
+                 tracker: _Tracker) -> _Predicted | None:
+        """The honest error of the tracker's estimate, None to keep the last one: the
+        estimator's own covariance at a fresh fix where it computes one (ML-CH), else the
+        posterior of every reading so far about the (fresh or held) estimate."""
+        if tracker.strategy.predicts_own_error:
+            own = tracker.strategy.own_covariance_m2() if bool(step.fix.ok) else None
+            if own is None:
+                return None
+            return _Predicted(float(np.sqrt(np.abs(np.trace(own)))), own,
+                              float(circle_radius_m(own)), "fit")
+        if not np.isfinite(step.estimate_enu_m).all():
+            return None
+        model = error_model(self._exponent, self._sigma_db, tracker.strategy)
+        error = predicted_error(history, step, self._solver, model)
+        if not np.isfinite(error.radius95_m):
+            return None
+        return _Predicted(float(error.rms_m), error.covariance_m2, float(error.radius95_m),
+                          "posterior")
+
+    def _floor(self, history: History, step: TrackerStep) -> float | None:
+        """The CRLB (metres) of a fresh fix's anchors at the fix: the floor shown as ``crlb``."""
         indices = None if step.selection is None else step.selection.indices
         anchors = history.positions_enu_m if indices is None else history.positions_enu_m[
             np.asarray(indices).reshape(-1)]
         covariance = horizontal_covariance_m2(anchors, step.fix.position_enu_m, self._exponent,
                                               self._sigma_db)
         bound = float(np.sqrt(np.abs(np.trace(covariance))))
-        return (bound if np.isfinite(bound) else None), covariance, "crlb"
+        return bound if np.isfinite(bound) else None
+
+
+@dataclass(frozen=True)
+class _Predicted:
+    """One estimate's honest error: RMS (metres), its (2, 2) matrix (m^2), the 95 % radius
+    (metres) and where it comes from (``posterior`` or ``fit``)."""
+
+    rms_m: float
+    covariance_m2: FloatArray
+    radius95_m: float
+    by: str

@@ -85,7 +85,6 @@ class MaximumLikelihood(_EveryAnchor):
     """ML: dB-domain maximum likelihood over every anchor so far, PL0 known."""
 
     name = "ML"
-    unknown_pl0: ClassVar[bool] = False
 
     def start(self, batch_shape: tuple[int, ...], options: SolverOptions,
               target_up_m: FloatArray) -> None:

@@ -87,6 +87,9 @@ class Strategy(ABC):
 
     uses_reference: ClassVar[bool] = True
     """False when the estimate does not depend on the linearisation reference (SRL = DRL)."""
+    unknown_pl0: ClassVar[bool] = False
+    """True when the estimator treats the transmit power (PL0) as unknown (ML-PL0): the
+    posterior of :mod:`~companion.localization.uncertainty` then integrates it out."""
     predicts_own_error: ClassVar[bool] = False
     """True when the estimator judges its fix against its own fitted channel and predicts its
     own error (:meth:`own_covariance_m2`), so the assumed model's misfit does not apply."""

@@ -1,0 +1,290 @@
+"""An honest error for a fix: the posterior of the emitter's position about the estimate.
+
+The CRLB (:mod:`~companion.localization.bounds`) is a floor: at 4 dB of shadowing a fix is
+often several bounds away (a wrong side of a row, a pinned corner, the bend of the likelihood
+far from the anchors). What covers the real error is the posterior of the emitter's (east,
+north) position given every reading so far, under the model the estimators assume (eq. 1 with
+the mission's exponent, PL0 and sigma, independent log-normal shadowing) and a flat prior over
+the survey area (``SolverOptions.area``; the whole plane without it):
+
+    p(x | rho) ~ exp(-sum_k (ln rho_k - ln d_k(x))^2 / (2 beta^2)),  beta = sigma ln 10 / (10 n)
+
+(with PL0 unknown, ML-PL0, the log offset is integrated out under a flat prior, which leaves the
+residuals about their mean). For ANY estimator's fix x_hat, the circle about x_hat holding 95 %
+of that posterior holds the emitter in 95 % of flights drawn from the prior: the posterior's
+mass of a region chosen from the data is, averaged over the flights, the probability that the
+region holds the emitter. So one computation serves every strategy, the paper's eight too;
+their estimate only moves the circle's centre.
+
+It is computed on a ``POSTERIOR_GRID`` x ``POSTERIOR_GRID`` grid (cell centres) over a window
+about the posterior's mode (ML refined from the estimate), ``WINDOW_SIGMAS`` times the CRLB's
+largest standard deviation there, clipped to the survey area; the distances are from the
+estimate, wherever it lies.
+Outputs:
+
+* ``radius95_m``: the 95 % quantile of |x - x_hat| under the posterior (the circle, not the
+  ellipse: one number a team can draw);
+* ``covariance_m2``: E[(x - x_hat)(x - x_hat)^T | rho], the (east, north) mean-square error
+  matrix about the estimate (it includes the estimate's offset from the posterior's centre), and
+  its trace's root the predicted RMS error.
+
+The model's sigma is raised by the fit's residual chi-square where the readings disagree with it
+(``beta^2 max(1, chi2_min / dof)`` with dof = readings - 2, or - 3 with PL0 unknown, once dof >=
+``MIN_DOF``), so a channel noisier than assumed widens the region instead of hiding in it.
+
+Where an estimator gives its own covariance instead (ML-CH's sandwich), the 95 % radius is the
+radius of the circle about the estimate holding 95 % of the zero-mean bivariate normal of that
+covariance (:func:`circle_radius_m`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from companion.localization.area import AreaBox
+from companion.localization.bounds import covariance_bound_m2, fisher_information
+from companion.localization.fix import SolverOptions
+from companion.localization.ml import refine_ml
+from companion.localization.strategies import History, Strategy
+from companion.localization.tracker import TrackerStep
+
+FloatArray = npt.NDArray[np.float64]
+
+COVERAGE = 0.95
+"""The share of the posterior (or of the normal) the stated radius holds."""
+POSTERIOR_GRID = 31
+"""Grid points per side of the posterior window."""
+WINDOW_SIGMAS = 8.0
+"""Half-width of the window in the CRLB's largest standard deviation at the fix."""
+MIN_DOF = 10
+"""Residual degrees of freedom from which the chi-square may raise sigma."""
+_MIN_WINDOW_M = 1e-3
+"""The smallest window half-width (metres): a finer posterior is a point."""
+
+_jit = numba.njit(cache=True, error_model="numpy", nogil=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ErrorModel:
+    """The model the posterior assumes: eq. (1)'s ``exponent``, the shadowing ``sigma_db`` (dB)
+    and whether PL0 is unknown (ML-PL0)."""
+
+    exponent: float
+    sigma_db: float
+    unknown_pl0: bool = False
+
+    @property
+    def beta(self) -> float:
+        """Standard deviation of ln(range) the shadowing gives (dimensionless)."""
+        return self.sigma_db * math.log(10.0) / (10.0 * self.exponent)
+
+
+@dataclass(frozen=True)
+class PredictedError:
+    """``covariance_m2`` (..., 2, 2) the mean-square error matrix about the estimate (m^2),
+    ``radius95_m`` (...) the radius holding the emitter with probability ``COVERAGE``
+    (metres); NaN without an estimate."""
+
+    covariance_m2: FloatArray
+    radius95_m: FloatArray
+
+    @property
+    def rms_m(self) -> FloatArray:
+        """sqrt(trace(covariance)) (...), metres: the predicted RMS error."""
+        return np.sqrt(np.abs(np.trace(self.covariance_m2, axis1=-2, axis2=-1)))
+
+
+def error_model(exponent: float, sigma_db: float, strategy: Strategy) -> ErrorModel:
+    """The posterior's model for ``strategy``'s fixes: the assumed eq. (1) exponent and
+    shadowing sigma (dB), PL0 unknown where the strategy estimates it
+    (``Strategy.unknown_pl0``)."""
+    return ErrorModel(exponent=exponent, sigma_db=sigma_db, unknown_pl0=strategy.unknown_pl0)
+
+
+def predicted_error(history: History, step: TrackerStep, options: SolverOptions,
+                    model: ErrorModel) -> PredictedError:
+    """The error of a tracker's reported estimate (fresh or held) given every reading of
+    ``history``: :func:`posterior_error` with the survey area of ``options`` as the prior, its
+    window about the posterior's mode (ML refined from the estimate, :func:`refine_ml`). The
+    flight's localizer and ``benchmarks/coverage.py`` both call this."""
+    estimate = step.estimate_enu_m
+    if model.sigma_db == 0:
+        return posterior_error(history.positions_enu_m, history.ranges_m, estimate, model,
+                               options.area)
+    mode = refine_ml(history.positions_enu_m, history.ranges_m, (estimate,), estimate[..., 2],
+                     area=options.area, unknown_pl0=model.unknown_pl0)
+    centre = np.where(mode.ok[..., None], mode.position_enu_m, estimate)
+    return posterior_error(history.positions_enu_m, history.ranges_m, estimate, model,
+                           options.area, centre)
+
+
+def posterior_error(anchors_enu_m: FloatArray, ranges_m: FloatArray, estimate_enu_m: FloatArray,
+                    model: ErrorModel, area: AreaBox | None,
+                    centre_enu_m: FloatArray | None = None) -> PredictedError:
+    """The posterior's error about ``estimate_enu_m`` (..., 3) given every reading: anchors
+    (N, 3) shared by the batch, ``ranges_m`` (..., N) (NaN = no reading); ENU metres.
+
+    The window is centred on ``centre_enu_m`` (..., 3), the posterior's mode where known (the
+    estimate by default): it must hold the posterior's mass, wherever the estimate lies (an LLS
+    fix can lie many posterior widths from it). Without shadowing the error is 0.
+    """
+    estimate = np.asarray(estimate_enu_m, dtype=float)
+    ranges = np.asarray(ranges_m, dtype=float)
+    batch = np.broadcast_shapes(estimate.shape[:-1], ranges.shape[:-1])
+    if model.sigma_db == 0:
+        zero = np.where(np.isfinite(estimate).all(axis=-1), 0.0, np.nan)
+        return PredictedError(np.broadcast_to(zero[..., None, None], (*batch, 2, 2)).copy(),
+                              np.broadcast_to(zero, batch).copy())
+    anchors = np.asarray(anchors_enu_m, dtype=float)
+    est = np.broadcast_to(estimate, (*batch, 3)).reshape(-1, 3)
+    log_range = np.log(np.broadcast_to(ranges, (*batch, ranges.shape[-1]))).reshape(
+        -1, ranges.shape[-1])
+    centre = est if centre_enu_m is None else np.broadcast_to(
+        np.asarray(centre_enu_m, dtype=float), (*batch, 3)).reshape(-1, 3)
+    half = _window_half_m(anchors, centre, model)
+    frame, box = _windows(centre, half, area)
+    cov = np.full((len(est), 2, 2), np.nan)
+    radius = np.full(len(est), np.nan)
+    active = np.isfinite(est).all(axis=-1) & np.isfinite(centre).all(axis=-1) & np.isfinite(half)
+    _posterior_rows(anchors, log_range, est, frame, box, model.beta, model.unknown_pl0,
+                    POSTERIOR_GRID, MIN_DOF, COVERAGE, active, cov, radius)
+    return PredictedError(cov.reshape(*batch, 2, 2), radius.reshape(batch))
+
+
+def _window_half_m(anchors: FloatArray, centre: FloatArray, model: ErrorModel) -> FloatArray:
+    """Half-width of each row's window (B,), metres: WINDOW_SIGMAS x the CRLB's largest
+    standard deviation at the window's centre; where the bound is singular (one row of
+    anchors), twice the farthest anchor's distance, which the survey area then bounds."""
+    at = np.nan_to_num(centre)
+    cov = covariance_bound_m2(fisher_information(anchors, at, model.exponent, model.sigma_db,
+                                                 unknown_pl0=model.unknown_pl0))
+    eig = np.linalg.eigvalsh(np.nan_to_num(cov, nan=0.0))[..., -1]
+    sigma = np.where(np.isnan(cov).any(axis=(-2, -1)), np.inf, np.sqrt(np.maximum(eig, 0.0)))
+    reach = 2.0 * np.max(np.linalg.norm(at[:, None, :2] - anchors[None, :, :2], axis=-1), axis=1)
+    return np.maximum(np.minimum(WINDOW_SIGMAS * sigma, np.maximum(reach, 1.0)), _MIN_WINDOW_M)
+
+
+def _windows(centre: FloatArray, half: FloatArray,
+             area: AreaBox | None) -> tuple[FloatArray, FloatArray]:
+    """Each row's window: the frame (origin east, north, along east, north) (4,) and the box
+    (u_lo, u_hi, v_lo, v_hi) (B, 4) in it, metres. With an area, the area's own frame and the
+    square about the centre's nearest point in the area, cut to the area (the prior is flat
+    inside it and 0 outside); without, ENU about the centre."""
+    h = np.nan_to_num(half, posinf=0.0)
+    if area is None:
+        frame = np.array([0.0, 0.0, 1.0, 0.0])
+        c = np.nan_to_num(centre[:, :2])
+        return frame, np.stack([c[:, 0] - h, c[:, 0] + h, c[:, 1] - h, c[:, 1] + h], axis=1)
+    frame = np.array([*area.corner_enu_m, *area.along])
+    c = area.to_local(np.nan_to_num(centre))
+    cu = np.clip(c[:, 0], 0.0, area.width_m)
+    cv = np.clip(c[:, 1], 0.0, area.height_m)
+    return frame, np.stack([np.maximum(cu - h, 0.0), np.minimum(cu + h, area.width_m),
+                            np.maximum(cv - h, 0.0), np.minimum(cv + h, area.height_m)], axis=1)
+
+
+@_jit
+def _posterior_rows(anchors: FloatArray, log_range: FloatArray, est: FloatArray,
+                    frame: FloatArray, box: FloatArray, beta: float, unknown_pl0: bool,
+                    grid: int, min_dof: int, coverage: float,
+                    active: npt.NDArray[np.bool_], cov: FloatArray, radius: FloatArray) -> None:
+    """Every ``active`` row's posterior on a ``grid`` x ``grid`` window: its mean-square
+    error matrix ``cov`` (B, 2, 2) about ``est`` and its ``coverage`` radius (B,)."""
+    n_anchor = anchors.shape[0]
+    points = grid * grid
+    cost = np.empty(points)
+    east = np.empty(points)
+    north = np.empty(points)
+    dist = np.empty(points)
+    ae, an = frame[2], frame[3]
+    for row in range(log_range.shape[0]):
+        if not active[row]:
+            continue
+        count = 0
+        for k in range(n_anchor):
+            if not math.isnan(log_range[row, k]):
+                count += 1
+        du = (box[row, 1] - box[row, 0]) / grid
+        dv = (box[row, 3] - box[row, 2]) / grid
+        best = math.inf
+        for i in range(grid):
+            u = box[row, 0] + (i + 0.5) * du
+            for j in range(grid):
+                v = box[row, 2] + (j + 0.5) * dv
+                g = i * grid + j
+                x = frame[0] + u * ae - v * an
+                y = frame[1] + u * an + v * ae
+                east[g], north[g] = x, y
+                total, total_sq = 0.0, 0.0
+                for k in range(n_anchor):
+                    lr = log_range[row, k]
+                    if math.isnan(lr):
+                        continue
+                    dx, dy, dz = x - anchors[k, 0], y - anchors[k, 1], est[row, 2] - anchors[k, 2]
+                    r = lr - 0.5 * math.log(max(dx * dx + dy * dy + dz * dz, 1e-6))
+                    total += r
+                    total_sq += r * r
+                c = total_sq - total * total / count if unknown_pl0 and count > 0 else total_sq
+                cost[g] = c
+                best = min(best, c)
+        dof = count - (3 if unknown_pl0 else 2)
+        var = beta * beta
+        if dof >= min_dof:
+            var = max(var, best / dof)  # the residual chi-square raises sigma, never lowers it
+        mass, see, sen, snn = 0.0, 0.0, 0.0, 0.0
+        for g in range(points):
+            w = math.exp(-(cost[g] - best) / (2.0 * var))
+            cost[g] = w
+            oe, on = east[g] - est[row, 0], north[g] - est[row, 1]
+            dist[g] = math.sqrt(oe * oe + on * on)
+            mass += w
+            see += w * oe * oe
+            sen += w * oe * on
+            snn += w * on * on
+        cov[row, 0, 0], cov[row, 0, 1] = see / mass, sen / mass
+        cov[row, 1, 0], cov[row, 1, 1] = sen / mass, snn / mass
+        order = np.argsort(dist)
+        held = 0.0
+        # a cell's mass is spread over its own width: the radius interpolates into it
+        cell = 0.5 * math.sqrt(du * du + dv * dv)
+        for g in order:
+            held += cost[g]
+            if held >= coverage * mass:
+                over = (held - coverage * mass) / cost[g] if cost[g] > 0 else 0.0
+                radius[row] = max(dist[g] + cell * (0.5 - over), 0.0)
+                break
+
+
+def circle_radius_m(covariance_m2: npt.ArrayLike, coverage: float = COVERAGE) -> FloatArray:
+    """Radius (...) of the circle about the mean holding ``coverage`` of the zero-mean
+    bivariate normal of ``covariance_m2`` (..., 2, 2), metres; NaN where it is not finite.
+
+    With eigenvalues l1, l2, P(|x| <= R) = (1 / (2 pi sqrt(l1 l2))) int_0^2pi (1 - exp(-R^2
+    a / 2)) / a dtheta, a = cos^2 / l1 + sin^2 / l2 (polar coordinates); R by bisection. It is
+    2.45 sqrt(l) for a round normal (chi-square, 2 dof) and 1.96 sqrt(l1) for a flat one.
+    """
+    cov = np.asarray(covariance_m2, dtype=float)
+    finite = np.isfinite(cov).all(axis=(-2, -1))
+    eig = np.linalg.eigvalsh(np.where(finite[..., None, None], cov, np.eye(2)))
+    big = np.maximum(eig[..., 1], 0.0)
+    q = np.clip(eig[..., 0] / np.where(big > 0, big, 1.0), 0.0, 1.0)  # l2 / l1 in [0, 1]
+    theta = (np.arange(256) + 0.5) * (0.5 * math.pi / 256)
+    cos2, sin2 = np.cos(theta) ** 2, np.sin(theta) ** 2
+    ratio = q[..., None]
+    # in units of sqrt(l1): a = cos^2 + sin^2 / q, and the prefactor 1 / sqrt(q)
+    safe_q = np.maximum(ratio, 1e-12)
+    a = cos2 + sin2 / safe_q
+    lo, hi = np.zeros(q.shape), np.full(q.shape, 10.0)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        inside = np.mean((1.0 - np.exp(-0.5 * mid[..., None] ** 2 * a)) / a, axis=-1) / np.sqrt(
+            safe_q[..., 0])
+        # a flat normal (q -> 0) is the 1D one: P = erf(R / sqrt 2)
+        inside = np.where(q < 1e-9, np.vectorize(math.erf)(mid / math.sqrt(2.0)), inside)
+        lo, hi = np.where(inside < coverage, mid, lo), np.where(inside < coverage, hi, mid)
+    return np.where(finite, 0.5 * (lo + hi) * np.sqrt(big), np.nan)
