@@ -10,8 +10,9 @@ draws them (:func:`companion.simulate.monte_carlo.draw_ranges_m`), the Monte Car
 tracker of each strategy (default the mission's primary ``localization.strategy`` /
 ``reference``) flies the survey; at the anchor closing each tenth of the flight distance after
 the first fix, the estimate's 95 % radius comes from the code the flight's localizer uses
-(:func:`companion.localization.uncertainty.predicted_error`, the posterior) and the table gives the fraction of trials whose true
-(east, north) error lies inside it (goal 0.93-0.97), the median radius and RMS error, and, for
+(:func:`companion.localization.uncertainty.predicted_error`, the posterior) and the table
+gives the fraction of trials whose true (east, north) error lies inside it (goal 0.93-0.97),
+the median radius and RMS error, and, for
 comparison, the same fraction for the circle holding 95 % of the CRLB's normal at the fix (the
 floor read as an error bar: what the flight showed before). ``min`` is the smallest coverage
 over every anchor after the first fix (``--every-anchor``; slower).

@@ -5,7 +5,8 @@ often several bounds away (a wrong side of a row, a pinned corner, the bend of t
 far from the anchors). What covers the real error is the posterior of the emitter's (east,
 north) position given every reading so far, under the model the estimators assume (eq. 1 with
 the mission's exponent, PL0 and sigma, independent log-normal shadowing) and a flat prior over
-the survey area (``SolverOptions.area``; the whole plane without it):
+the survey area grown by ``PRIOR_MARGIN`` (``SolverOptions.area``; the whole plane without
+it):
 
     p(x | rho) ~ exp(-sum_k (ln rho_k - ln d_k(x))^2 / (2 beta^2)),  beta = sigma ln 10 / (10 n)
 
@@ -61,6 +62,11 @@ POSTERIOR_GRID = 31
 """Grid points per side of the posterior window."""
 WINDOW_SIGMAS = 8.0
 """Half-width of the window in the CRLB's largest standard deviation at the fix."""
+PRIOR_MARGIN = 0.05
+"""The flat prior's rectangle is the survey area grown by this share of its shorter side on
+every side (15 m for the paper's 300 m survey): an emitter on the survey's edge, as the
+target grid puts many, would otherwise have its side of the posterior cut off (coverage of edge
+targets 0.83-0.92 with the bare area, 0.93-0.96 with the margin, benchmarks/coverage.py)."""
 MIN_DOF = 10
 """Residual degrees of freedom from which the chi-square may raise sigma."""
 _MIN_WINDOW_M = 1e-3
@@ -181,11 +187,12 @@ def _windows(centre: FloatArray, half: FloatArray,
         c = np.nan_to_num(centre[:, :2])
         return frame, np.stack([c[:, 0] - h, c[:, 0] + h, c[:, 1] - h, c[:, 1] + h], axis=1)
     frame = np.array([*area.corner_enu_m, *area.along])
+    grow = PRIOR_MARGIN * min(area.width_m, area.height_m)
+    u_lo, u_hi, v_lo, v_hi = -grow, area.width_m + grow, -grow, area.height_m + grow
     c = area.to_local(np.nan_to_num(centre))
-    cu = np.clip(c[:, 0], 0.0, area.width_m)
-    cv = np.clip(c[:, 1], 0.0, area.height_m)
-    return frame, np.stack([np.maximum(cu - h, 0.0), np.minimum(cu + h, area.width_m),
-                            np.maximum(cv - h, 0.0), np.minimum(cv + h, area.height_m)], axis=1)
+    cu, cv = np.clip(c[:, 0], u_lo, u_hi), np.clip(c[:, 1], v_lo, v_hi)
+    return frame, np.stack([np.maximum(cu - h, u_lo), np.minimum(cu + h, u_hi),
+                            np.maximum(cv - h, v_lo), np.minimum(cv + h, v_hi)], axis=1)
 
 
 @_jit
