@@ -36,9 +36,12 @@ class EstimatorTrack:
     """One strategy x reference over the flight, one row per measurement.
 
     ``estimate_enu_m`` (M, 3) is the reported estimate (NaN before the first fix); ``fresh`` (M,)
-    marks a fix of the newest anchor set; ``predicted_error_m`` (M,) the CRLB of the last fix's
-    anchors (NaN where none); ``true_error_m`` (M,) the horizontal-and-vertical distance to the
-    truth (NaN without truth or estimate); ``anchor_indices`` the anchors of the last fresh fix.
+    marks a fix of the newest anchor set; ``predicted_error_m`` (M,) the predicted RMS error of
+    the estimate (the flight's :class:`~companion.flight.localizer.LiveEstimate`: the posterior,
+    or ML-CH's own covariance; NaN where none), ``radius95_m`` (M,) its 95 % radius and
+    ``crlb_m`` (M,) the CRLB of the last fix's anchors (a floor); ``true_error_m`` (M,) the
+    horizontal-and-vertical distance to the truth (NaN without truth or estimate);
+    ``anchor_indices`` the anchors of the last fresh fix.
     """
 
     strategy: str
@@ -49,6 +52,8 @@ class EstimatorTrack:
     predicted_error_m: FloatArray
     true_error_m: FloatArray
     anchor_indices: tuple[int, ...]
+    radius95_m: FloatArray
+    crlb_m: FloatArray
 
     @property
     def name(self) -> str:
@@ -257,6 +262,8 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
     est: dict[tuple[str, Reference], FloatArray] = {}
     fresh: dict[tuple[str, Reference], npt.NDArray[np.bool_]] = {}
     predicted: dict[tuple[str, Reference], FloatArray] = {}
+    radius: dict[tuple[str, Reference], FloatArray] = {}
+    floor: dict[tuple[str, Reference], FloatArray] = {}
     anchors_used: dict[tuple[str, Reference], tuple[int, ...]] = {}
     is_primary: dict[tuple[str, Reference], bool] = {}
     for i in progress(range(n), n):
@@ -267,11 +274,17 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                 est[key] = np.full((n, 3), np.nan)
                 fresh[key] = np.zeros(n, dtype=bool)
                 predicted[key] = np.full(n, np.nan)
+                radius[key] = np.full(n, np.nan)
+                floor[key] = np.full(n, np.nan)
                 is_primary[key] = e.primary
             est[key][i] = e.step.estimate_enu_m
             fresh[key][i] = bool(e.step.fix.ok)
             if e.predicted_error_m is not None:
                 predicted[key][i] = e.predicted_error_m
+            if e.radius95_m is not None:
+                radius[key][i] = e.radius95_m
+            if e.crlb_m is not None:
+                floor[key][i] = e.crlb_m
             if bool(e.step.fix.ok):
                 sel = e.step.selection
                 anchors_used[key] = (tuple(range(i + 1)) if sel is None or sel.indices is None
@@ -282,7 +295,7 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                  else np.full(n, np.nan))
         tracks.append(EstimatorTrack(key[0], key[1], is_primary[key],
                                      estimates, fresh[key], predicted[key], error,
-                                     anchors_used.get(key, ())))
+                                     anchors_used.get(key, ()), radius[key], floor[key]))
     tracks.sort(key=lambda t: not t.primary)
     if not continuous(field_log):
         _check_against_log(field_log, tracks)

@@ -1,9 +1,10 @@
 """Score a replay with the paper's criteria (Section III-F) on the one flown trajectory.
 
 The error curve of a strategy is its true error (metres, distance to the truth) where the truth
-is known, else its predicted error (the CRLB of its fix's anchors, metres); NaN before its first
-estimate. On that curve: the required flight distance by the "drops below theta and stays below"
-rule, the reliability gamma with gap beta, and the no-fix count from the third measurement on.
+is known, else its 95 % radius (``EstimatorTrack.radius95_m``: the error is below it with
+probability 0.95; metres), never the CRLB, a floor; NaN before its first estimate. On that
+curve: the required flight distance by the "drops below theta and stays below" rule, the
+reliability gamma with gap beta, and the no-fix count from the third measurement on.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def error_curve(replay: Replay, track: EstimatorTrack) -> tuple[FloatArray, str]
     """The curve the criteria are computed on (metres, NaN = no estimate) and its source."""
     if replay.truth_enu_m is not None:
         return track.true_error_m, "truth"
-    return track.predicted_error_m, "predicted"
+    return track.radius95_m, "predicted"
 
 
 def _finite(value: float) -> float | None:

@@ -72,11 +72,12 @@ def true_error_m(est: LiveEstimate, truth_enu_m: TruthEnu) -> float | None:
 
 def threshold_error_m(primary: LiveEstimate, truth_enu_m: TruthEnu) -> tuple[float | None, str]:
     """The error held against theta and where it comes from: the truth where the radio knows
-    it, the predicted error otherwise, so labelled (``truth`` or ``predicted``)."""
+    it, otherwise the 95 % radius of the estimate (the error is below it with probability
+    0.95; never the CRLB, a floor), so labelled (``truth`` or ``predicted``)."""
     if truth_enu_m is not None:
         return true_error_m(primary, truth_enu_m), "truth"
     has = bool(np.isfinite(primary.step.estimate_enu_m).all())
-    return (primary.predicted_error_m if has else None), "predicted"
+    return (primary.radius95_m if has else None), "predicted"
 
 
 def estimate_record(measurement_index: int, est: LiveEstimate, origin: GeoOrigin,
@@ -100,15 +101,17 @@ def estimate_record(measurement_index: int, est: LiveEstimate, origin: GeoOrigin
 def progress_line(waypoint_index: int, planned_waypoints: int, distance_m: float,
                   rssi_dbm: float, primary: LiveEstimate, truth_enu_m: TruthEnu) -> str:
     """The console line of a measurement: waypoint, flight distance (m), RSSI (dBm), the
-    primary's estimate (ENU m), its error where the truth is known, its predicted error."""
+    primary's estimate (ENU m), its error where the truth is known, its 95 % radius (``r95``,
+    ``fit`` for ML-CH's own covariance) and the CRLB of its fix (``crlb``, a floor)."""
     position = primary.step.estimate_enu_m
     has = bool(np.isfinite(position).all())
     true_error = true_error_m(primary, truth_enu_m)
     est = f"({position[0]:7.1f}, {position[1]:7.1f})" if has else "no fix yet"
     err = "" if true_error is None else f" err {true_error:6.1f} m"
-    bound = ("" if primary.predicted_error_m is None
-             else f" {'crlb' if primary.predicted_by == 'crlb' else 'pred'} "
-                  f"{primary.predicted_error_m:5.1f} m")
+    source = " fit" if primary.predicted_by == "fit" else ""
+    bound = "" if primary.radius95_m is None else f" r95 {primary.radius95_m:5.1f} m{source}"
+    if primary.crlb_m is not None:
+        bound += f" crlb {primary.crlb_m:5.1f} m"
     outside = ("" if primary.outside is None
                else f" outside the survey, towards {primary.outside}")
     return (f"wp {waypoint_index + 1:4d}/{planned_waypoints} {distance_m:7.0f} m  "

@@ -108,7 +108,8 @@ class SearchPlan:
         distance = float(self.segment.distance_m[position])
         here = self.segment.enu_m[position]
         if self.phase == "survey":
-            if not bool(should_replan(primary.predicted_error_m, self.params,
+            # the honest 95 % radius, never the CRLB (a floor): localization.uncertainty
+            if not bool(should_replan(primary.radius95_m, self.params,
                                       estimate_enu_m=estimate, area=self.area,
                                       misfit=primary.misfit, readings=primary.readings,
                                       off_line=primary.anchor_spread_m >= self.min_spread_m,
@@ -154,6 +155,7 @@ class SearchPlan:
             "measurement_index": measurement_index, "waypoint_index": self._trigger_index,
             "predicted_error_m": primary.predicted_error_m,
             "trigger_error_m": self.params.trigger_error_m,
+            "radius95_m": primary.radius95_m, "crlb_m": primary.crlb_m,
             "predicted_by": primary.predicted_by, "outside": primary.outside,
             "misfit": primary.misfit, "readings": primary.readings,
             "anchor_spread_m": primary.anchor_spread_m,
@@ -169,9 +171,9 @@ class SearchPlan:
         }
         where = ("" if primary.outside is None
                  else f" outside the survey, towards {primary.outside}")
-        label = "crlb" if primary.predicted_by == "crlb" else "pred"
-        line = (f"search: re-planned at wp {self._trigger_index + 1} ({label} "
-                f"{primary.predicted_error_m:.1f} m < {self.params.trigger_error_m:g} m): "
+        line = (f"search: re-planned at wp {self._trigger_index + 1} (r95 "
+                f"{primary.radius95_m:.1f} m < {self.params.trigger_error_m:g} m, crlb "
+                f"{primary.crlb_m if primary.crlb_m is not None else math.nan:.1f} m): "
                 f"{len(wp)} waypoints around ({estimate[0]:.1f}, {estimate[1]:.1f}){where}, "
                 f"half-legs {pattern.half_legs_m[0]:.0f} and {pattern.half_legs_m[1]:.0f} m")
         return Change(new, "search_replanned", detail, line)

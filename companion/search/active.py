@@ -7,10 +7,12 @@ The rules (the same in ``companion fly`` and ``companion simulate``):
 
 1. **Survey.** Fly the lawnmower and measure at each of its waypoints. After each survey
    measurement, if no re-plan has happened yet and :func:`should_replan` holds for the primary
-   estimate's predicted error (the CRLB of the anchors its fix used, at the fix, or the
-   estimator's own covariance where it has one: ML-CH) and the estimate lies inside the survey
-   area (or the estimator found it outside: then the pattern goes there, bounded by the
-   geofence alone), plan with :func:`plan_pattern` from that
+   estimate's error (in ``companion fly`` its honest 95 % radius, ``LiveEstimate.radius95_m``
+   of ``localization.uncertainty``, with that posterior's matrix as the covariance; the
+   simulation, ``companion/simulate/active*.py``, still takes the CRLB of the anchors its fix
+   used, or ML-CH's own covariance, until it is brought in line) and the estimate lies
+   inside the survey area (or the estimator found it outside: then the pattern goes there,
+   bounded by the geofence alone), plan with :func:`plan_pattern` from that
    measurement's waypoint (its planned position), around the primary estimate, with the CRLB
    covariance of the same anchors at the estimate (``covariance_bound_m2(fisher_information(
    anchors, estimate, exponent, sigma_db))``; zeros without shadowing). The estimate must also
@@ -59,10 +61,10 @@ _EAST_NORTH = np.eye(2)
 class ActiveSearch:
     """Parameters of the active search.
 
-    ``trigger_error_m``: re-plan once the primary estimate's predicted error is below this
-    (metres). ``leg_points``: waypoints per leg (two legs). ``uncertainty_sigmas``: half-leg in
-    standard deviations of the estimate along the leg. ``min_half_leg_m``: the floor of a
-    half-leg (metres); None means the flight altitude above the target. ``max_half_leg_m``: the
+    ``trigger_error_m``: re-plan once the primary estimate's error (the flight: its 95 %
+    radius) is below this (metres). ``leg_points``: waypoints per leg (two legs).
+    ``uncertainty_sigmas``: half-leg in standard deviations of the estimate along the leg.
+    ``min_half_leg_m``: the floor of a half-leg (metres); None means the flight altitude above the target. ``max_half_leg_m``: the
     ceiling (metres), also the half-leg along east and north when the covariance is unusable.
     ``fallback_factor``: the estimate has left the pattern when it is farther than this times
     the longer half-leg from the estimate the pattern was planned around.
