@@ -65,7 +65,8 @@ class ActiveSearch:
     radius) is below this (metres). ``leg_points``: waypoints per leg (two legs).
     ``uncertainty_sigmas``: half-leg in standard deviations of the estimate along the leg.
     ``min_half_leg_m``: the floor of a half-leg (metres); None means the flight altitude above
-    the target. ``max_half_leg_m``: the ceiling (metres), also the half-leg along east and north when the covariance is unusable.
+    the target. ``max_half_leg_m``: the ceiling (metres), also the half-leg along east and
+    north when the covariance is unusable.
     ``fallback_factor``: the estimate has left the pattern when it is farther than this times
     the longer half-leg from the estimate the pattern was planned around.
     """
