@@ -1,0 +1,112 @@
+"""The honest 95 % radius (localization.uncertainty): it holds the emitter in about 95 % of
+simulated flights per estimator family, where the CRLB read as an error bar does not."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.config import load_mission
+from companion.flight.localizer import LiveLocalizer
+from companion.localization import History, Tracker, make_strategy
+from companion.localization.bounds import horizontal_covariance_m2
+from companion.localization.uncertainty import (
+    ErrorModel,
+    circle_radius_m,
+    error_model,
+    posterior_error,
+    predicted_error,
+)
+from companion.simulate.job import experiments
+from companion.simulate.monte_carlo import draw_ranges_m
+
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+TRIALS = 200
+
+
+def coverage(mission_name: str, strategy: str, at: tuple[int, ...]) -> dict[int, tuple[float,
+                                                                                  float]]:
+    """(posterior, CRLB circle) coverage over TRIALS flights to the mission's fixed target,
+    at the anchors ``at`` (1-based)."""
+    mission = load_mission(MISSIONS / mission_name)
+    mission = mission.model_copy(update={"simulation": mission.simulation.model_copy(
+        update={"trials": TRIALS, "targets": "fixed", "seed": 3})})
+    spec = experiments(mission, (strategy,), ("DRL",))["fixed"]
+    model = error_model(spec.channel.exponent, spec.channel.shadowing_sigma_db,
+                        make_strategy(strategy))
+    ranges = draw_ranges_m(spec, 0)  # (trials, N)
+    truth = spec.targets_enu_m[0]
+    tracker = Tracker(make_strategy(strategy), "DRL", spec.solver, (TRIALS,), truth[2])
+    out = {}
+    for n in range(1, max(at) + 1):
+        history = History(spec.anchors_enu_m[:n], ranges[:, :n])
+        step = tracker.update(history)
+        if n in at:
+            error = np.linalg.norm((step.estimate_enu_m - truth)[:, :2], axis=-1)
+            radius = predicted_error(history, step, spec.solver, model).radius95_m
+            crlb = circle_radius_m(horizontal_covariance_m2(
+                spec.anchors_enu_m[:n], step.estimate_enu_m, model.exponent, model.sigma_db))
+            out[n] = (float(np.mean(error <= radius)), float(np.mean(error <= crlb)))
+    return out
+
+
+def test_lls_cum_radius_covers_where_the_crlb_does_not() -> None:
+    """LLS-CUM at the paper's 0.1 dB: its fix lies several bounds from the truth, so the
+    CRLB circle holds it far less often than 95 %; the posterior's radius about 95 %."""
+    for posterior, crlb in coverage("paper.yaml", "CUM", (62, 121)).values():
+        assert 0.90 <= posterior <= 0.99
+        assert crlb < 0.80
+
+
+@pytest.mark.parametrize("strategy", ["ML", "ML-PL0"])
+def test_ml_radius_covers_at_field_shadowing(strategy: str) -> None:
+    """ML and ML-PL0 at the field mission's 4 dB, after two tracks and at the end."""
+    for posterior, _ in coverage("field.yaml", strategy, (33, 121)).values():
+        assert 0.90 <= posterior <= 0.99
+
+
+def test_circle_radius_matches_sampled_normals() -> None:
+    """The circle holding 95 % of N(0, C): against 200,000 draws per covariance (an oracle),
+    and the closed forms 2.448 sqrt(l) (round) and 1.960 sqrt(l) (flat)."""
+    covs = np.array([[[9.0, 2.0], [2.0, 1.0]], [[4.0, 0.0], [0.0, 4.0]], [[1.0, 0.0], [0.0, 0.0]]])
+    radius = circle_radius_m(covs)
+    rng = np.random.default_rng(5)
+    for cov, r in zip(covs, radius, strict=True):
+        draws = rng.multivariate_normal([0.0, 0.0], cov, 200_000)
+        assert np.mean(np.linalg.norm(draws, axis=1) <= r) == pytest.approx(0.95, abs=0.003)
+    assert radius[1] == pytest.approx(2.0 * np.sqrt(-2.0 * np.log(0.05)), rel=1e-4)
+    assert radius[2] == pytest.approx(1.95996, rel=1e-4)
+
+
+def test_posterior_of_a_far_estimate_reaches_it() -> None:
+    """An estimate 30 m from where the readings put the emitter gets a radius of about 30 m,
+    and no shadowing gives 0."""
+    anchors = np.array([[x, y, 20.0] for x in range(0, 301, 60) for y in range(0, 301, 60)])
+    truth = np.array([150.0, 150.0, 0.0])
+    ranges = np.linalg.norm(anchors - truth, axis=1)
+    model = ErrorModel(exponent=2.0, sigma_db=0.1)
+    far = posterior_error(anchors, ranges, truth + [30.0, 0.0, 0.0], model, None, truth)
+    assert 29.0 < float(far.radius95_m) < 31.5
+    none = posterior_error(anchors, ranges, truth, ErrorModel(exponent=2.0, sigma_db=0.0), None)
+    assert float(none.radius95_m) == 0.0
+
+
+def test_live_estimates_carry_the_radius_and_the_floor() -> None:
+    """The flight's localizer labels the posterior, gives radius95_m and keeps the CRLB."""
+    mission = load_mission(MISSIONS / "field.yaml")
+    channel = mission.radio.channel()
+    localizer = LiveLocalizer(("ML", "CUM"), ("DRL",), ("ML", "DRL"), mission.solver(), 0.0,
+                              channel.exponent, channel.shadowing_sigma_db)
+    rng = np.random.default_rng(2)
+    truth = np.array([120.0, 170.0, 0.0])
+    for x, y in [(x, y) for y in (0.0, 60.0, 120.0) for x in range(0, 301, 30)]:
+        anchor = np.array([x, y, 30.0])
+        rng_m = np.linalg.norm(anchor - truth) * 10 ** (rng.normal(0, 4.0) / 20.0)
+        estimates = localizer.add((x, y, 30.0), float(rng_m))
+    primary = estimates[0]
+    assert primary.primary and primary.predicted_by == "posterior"
+    assert primary.radius95_m is not None and primary.crlb_m is not None
+    assert primary.predicted_error_m is not None and primary.covariance_m2 is not None
+    assert primary.radius95_m > primary.predicted_error_m > 0
