@@ -106,7 +106,10 @@ def test_live_estimates_carry_the_radius_and_the_floor() -> None:
         rng_m = np.linalg.norm(anchor - truth) * 10 ** (rng.normal(0, 4.0) / 20.0)
         estimates = localizer.add((x, y, 30.0), float(rng_m))
     primary = estimates[0]
-    assert primary.primary and primary.predicted_by == "posterior"
-    assert primary.radius95_m is not None and primary.crlb_m is not None
-    assert primary.predicted_error_m is not None and primary.covariance_m2 is not None
+    assert primary.primary
+    assert primary.predicted_by == "posterior"
+    assert primary.radius95_m is not None
+    assert primary.crlb_m is not None
+    assert primary.predicted_error_m is not None
+    assert primary.covariance_m2 is not None
     assert primary.radius95_m > primary.predicted_error_m > 0
