@@ -11,8 +11,10 @@ States: ``no_fix`` (no estimate yet), ``outside`` (the estimator found the emitt
 survey, towards a compass point), ``held`` (the error has stayed below theta since
 ``held_since_m`` of flight: the paper's required-flight-distance rule on the curve so far),
 ``converging`` (an estimate, not held below theta). The error judged against theta is the
-threshold event's: the true error where the radio knows the truth (simulated), else the
-predicted RMS error, labelled. A radius from the CRLB alone is a floor and is said to be one.
+threshold event's: the true error where the radio knows the truth (simulated), else the 95 %
+radius, labelled. The radius is the one the estimator states (``LiveEstimate.radius95_m``: the
+posterior of every reading about the estimate, or the circle of ML-CH's own covariance;
+docs/localization.md, "The 95 % radius"), never the CRLB, which is a floor.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.geo import GeoOrigin, enu_to_wgs84
-from companion.localization.circular_error import PROBABILITY, Ellipse, circle_radius_m, ellipse
+from companion.localization.circular_error import PROBABILITY, Ellipse, ellipse
 from companion.localization.metrics import required_flight_distance_m
 
 State = Literal["no_fix", "converging", "held", "outside"]
@@ -39,9 +41,10 @@ _MGRS = re.compile(r"^(\d{0,2}[A-Z])([A-Z]{2})(\d*)$")
 @dataclass(frozen=True, kw_only=True)
 class Result:
     """The primary estimate at one moment. Positions: WGS84 degrees and mission ENU metres;
-    ``radius_95_m`` is the radius of the circle holding 95 % of N(estimate, covariance)
-    (None where the covariance is singular), from ``radius_source`` (``crlb``: the bound of
-    the fix's anchors, a floor; ``fit``: the estimator's own covariance). ``anchors`` is the
+    ``radius_95_m`` is the radius of the circle about the estimate holding the emitter with
+    probability 0.95 (None where the estimator states none), from ``radius_source``
+    (``posterior``: every reading's likelihood under the mission's channel; ``fit``: ML-CH's
+    own covariance); the ellipse is the covariance's 95 % contour. ``anchors`` is the
     size of the anchor set of the newest fix, out of ``measurements`` so far, after
     ``flight_distance_m`` of flight. ``error_source`` (``truth`` or ``predicted``) is what
     ``error_m``, the error judged against ``threshold_m`` (theta), is."""
@@ -60,16 +63,11 @@ class Result:
     east_m: float | None = None
     north_m: float | None = None
     radius_95_m: float | None = None
-    radius_source: str = "crlb"
+    radius_source: str = "posterior"
     ellipse_95: Ellipse | None = None
     held_since_m: float | None = None
     outside_towards: str | None = None
     true_error_m: float | None = None
-
-    @property
-    def radius_is_floor(self) -> bool:
-        """The radius comes from the CRLB alone: the real error can be larger."""
-        return self.radius_source == "crlb"
 
     def record(self) -> dict[str, Any]:
         """The result as flat JSON-ready fields (the field log's ``result`` event, the GeoJSON
@@ -103,14 +101,16 @@ def _finite(value: float | None) -> float | None:
 
 
 def make_result(*, estimator: str, estimate_enu_m: npt.ArrayLike,
-                covariance_m2: npt.ArrayLike | None, radius_source: str, outside: str | None,
+                covariance_m2: npt.ArrayLike | None, radius_95_m: float | None,
+                radius_source: str, outside: str | None,
                 anchors: int, error_m: npt.ArrayLike, flight_distance_m: npt.ArrayLike,
                 error_source: str, threshold_m: float, origin: GeoOrigin,
                 true_error_m: float | None = None) -> Result:
     """The result after the last of ``error_m`` (the curve judged against theta so far, one
     value per measurement, metres, NaN without an estimate) flown at ``flight_distance_m``
     (metres, the same length), for the estimate ``estimate_enu_m`` (3,) (NaN: none yet) with
-    its (east, north) covariance (m^2; None or NaN where unknown)."""
+    its (east, north) covariance (m^2; None or NaN where unknown) and the 95 % radius the
+    estimator states for it (metres: the posterior's, or the circle of ML-CH's covariance)."""
     curve = np.asarray(error_m, dtype=float).reshape(-1)
     flown = np.asarray(flight_distance_m, dtype=float).reshape(-1)
     if len(curve) == 0 or len(curve) != len(flown):
@@ -124,7 +124,7 @@ def make_result(*, estimator: str, estimate_enu_m: npt.ArrayLike,
         return common
     geo = enu_to_wgs84(position, origin)
     cov = None if covariance_m2 is None else np.asarray(covariance_m2, dtype=float)
-    radius = None if cov is None else _finite(float(circle_radius_m(cov)))
+    radius = _finite(radius_95_m)
     held = required_flight_distance_m(curve, flown, threshold_m)
     state: State = ("outside" if outside is not None else
                     "held" if held is not None else "converging")
@@ -147,11 +147,9 @@ def _degrees(lat_deg: float, lon_deg: float) -> str:
 
 
 def radius_text(result: Result) -> str:
-    """``95 %: 14 m``, or ``95 %: >= 14 m (CRLB floor)`` when only the CRLB stands behind it."""
+    """``95 %: 14 m`` (or ``95 %: unknown`` when the estimator states none yet)."""
     if result.radius_95_m is None:
-        return "95 %: unknown (singular covariance)"
-    if result.radius_is_floor:
-        return f"95 %: >= {_metres(result.radius_95_m)} (CRLB floor)"
+        return "95 %: unknown"
     return f"95 %: {_metres(result.radius_95_m)}"
 
 
@@ -179,8 +177,7 @@ def result_text(result: Result) -> str:
     shape = ("" if e is None else f"; 95 % ellipse {_metres(e.semi_major_m)[:-2]} x "
              f"{_metres(e.semi_minor_m)} (semi-axes), major axis {e.major_bearing_deg:03.0f} deg")
     judged = ("true error (simulated radio)" if result.error_source == "truth" else
-              "predicted RMS error" + (" (CRLB floor)" if result.radius_is_floor else
-                                       f" ({result.radius_source})"))
+              f"95 % radius ({result.radius_source})")
     now = "none" if result.error_m is None else _metres(result.error_m)
     return (f"Emitter: {_degrees(result.lat_deg, result.lon_deg)} ({result.mgrs}), "
             f"{radius_text(result)}, {state_text(result)}\n"

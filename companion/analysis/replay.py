@@ -25,7 +25,6 @@ from companion.geo import GeoOrigin
 from companion.localization import REFERENCES, STRATEGIES, Reference
 from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel, travel_m
-from companion.localization.circular_error import circle_radius_m
 
 log = logging.getLogger(__name__)
 
@@ -37,13 +36,13 @@ class EstimatorTrack:
     """One strategy x reference over the flight, one row per measurement.
 
     ``estimate_enu_m`` (M, 3) is the reported estimate (NaN before the first fix); ``fresh`` (M,)
-    marks a fix of the newest anchor set; ``predicted_error_m`` (M,) the RMS error predicted for
-    the last fix (the live loop's: the estimator's own covariance or the CRLB of its anchors;
-    NaN where none), ``covariance_m2`` (M, 2, 2) the (east, north) covariance behind it (m^2,
-    NaN where none), ``radius_95_m`` (M,) the radius of its 95 % circle
-    (:func:`companion.localization.circular_error.circle_radius_m`), ``predicted_by`` (M,)
-    where it comes from (``crlb`` or ``fit``), ``outside`` (M,) the compass point where the
-    estimator found the emitter outside the survey (else None); ``true_error_m`` (M,) the
+    marks a fix of the newest anchor set; ``predicted_error_m`` (M,) the predicted RMS error of
+    the estimate (the flight's :class:`~companion.flight.localizer.LiveEstimate`: the posterior,
+    or ML-CH's own covariance; NaN where none), ``covariance_m2`` (M, 2, 2) the (east, north)
+    covariance behind it (m^2, NaN where none), ``radius95_m`` (M,) its 95 % radius,
+    ``crlb_m`` (M,) the CRLB of the last fix's anchors (a floor), ``predicted_by`` (M,) where
+    the prediction comes from (``posterior`` or ``fit``), ``outside`` (M,) the compass point
+    where the estimator found the emitter outside the survey (else None); ``true_error_m`` (M,) the
     horizontal-and-vertical distance to the truth (NaN without truth or estimate);
     ``anchor_indices`` the anchors of the last fresh fix.
     """
@@ -57,7 +56,8 @@ class EstimatorTrack:
     true_error_m: FloatArray
     anchor_indices: tuple[int, ...]
     covariance_m2: FloatArray
-    radius_95_m: FloatArray
+    radius95_m: FloatArray
+    crlb_m: FloatArray
     predicted_by: tuple[str, ...]
     outside: tuple[str | None, ...]
 
@@ -271,6 +271,8 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
     covariance: dict[tuple[str, Reference], FloatArray] = {}
     predicted_by: dict[tuple[str, Reference], list[str]] = {}
     outside: dict[tuple[str, Reference], list[str | None]] = {}
+    radius: dict[tuple[str, Reference], FloatArray] = {}
+    floor: dict[tuple[str, Reference], FloatArray] = {}
     anchors_used: dict[tuple[str, Reference], tuple[int, ...]] = {}
     is_primary: dict[tuple[str, Reference], bool] = {}
     for i in progress(range(n), n):
@@ -283,6 +285,8 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                 predicted[key] = np.full(n, np.nan)
                 covariance[key] = np.full((n, 2, 2), np.nan)
                 predicted_by[key], outside[key] = [], []
+                radius[key] = np.full(n, np.nan)
+                floor[key] = np.full(n, np.nan)
                 is_primary[key] = e.primary
             est[key][i] = e.step.estimate_enu_m
             fresh[key][i] = bool(e.step.fix.ok)
@@ -292,6 +296,10 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                 covariance[key][i] = e.covariance_m2
             predicted_by[key].append(e.predicted_by)
             outside[key].append(e.outside)
+            if e.radius95_m is not None:
+                radius[key][i] = e.radius95_m
+            if e.crlb_m is not None:
+                floor[key][i] = e.crlb_m
             if bool(e.step.fix.ok):
                 sel = e.step.selection
                 anchors_used[key] = (tuple(range(i + 1)) if sel is None or sel.indices is None
@@ -302,9 +310,8 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                  else np.full(n, np.nan))
         tracks.append(EstimatorTrack(key[0], key[1], is_primary[key],
                                      estimates, fresh[key], predicted[key], error,
-                                     anchors_used.get(key, ()), covariance[key],
-                                     circle_radius_m(covariance[key]),
-                                     tuple(predicted_by[key]), tuple(outside[key])))
+                                     anchors_used.get(key, ()), covariance[key], radius[key],
+                                     floor[key], tuple(predicted_by[key]), tuple(outside[key])))
     tracks.sort(key=lambda t: not t.primary)
     if not continuous(field_log):
         _check_against_log(field_log, tracks)

@@ -59,7 +59,8 @@ class ResultFollower:
         return make_result(
             estimator=f"{primary.strategy}/{primary.reference}",
             estimate_enu_m=primary.step.estimate_enu_m, covariance_m2=primary.covariance_m2,
-            radius_source=primary.predicted_by, outside=primary.outside,
+            radius_95_m=primary.radius95_m, radius_source=primary.predicted_by,
+            outside=primary.outside,
             anchors=self._anchors, error_m=self._errors, flight_distance_m=self._flown,
             error_source=source, threshold_m=self._threshold_m, origin=self._origin,
             true_error_m=true_error_m(primary, self._truth))
