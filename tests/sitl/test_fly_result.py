@@ -18,7 +18,7 @@ pytestmark = pytest.mark.sitl
 
 REPO = Path(__file__).resolve().parents[2]
 HEAD = re.compile(r"^Emitter: (\d+\.\d{5}) ([NS]) (\d+\.\d{5}) ([EW]) \(([0-9A-Z ]+)\), "
-                  r"95 %: (>= )?([\d.,]+) m( \(CRLB floor\))?, (.+)$")
+                  r"95 %: ([\d.,]+) m, (.+)$")
 
 
 def test_fly_ends_with_the_result(tmp_path: Path) -> None:
@@ -41,15 +41,16 @@ def test_fly_ends_with_the_result(tmp_path: Path) -> None:
     assert (lat, lon) == (round(primary.lat_deg, 5), round(primary.lon_deg, 5))
     expected_grid = mgrs.MGRS().toMGRS(primary.lat_deg, primary.lon_deg, MGRSPrecision=5)
     assert match[5].replace(" ", "") == expected_grid
-    # the CUM/DRL primary predicts with the CRLB of its anchors: said to be a floor
-    assert match[6] == ">= "
-    assert match[8] == " (CRLB floor)"
     event = next(e for e in log.events if e.name == "result")
+    # the CUM/DRL primary's radius is the posterior's, stated as the log's result has it
+    assert event.detail["radius_source"] == "posterior"
+    assert float(match[6].replace(",", "")) == pytest.approx(event.detail["radius_95_m"],
+                                                             abs=0.051)
     assert event.detail["text"].splitlines() == lines[-3:]
     assert event.detail["measurements"] == len(log.measurements)
     threshold = next((e for e in log.events if e.name == "threshold_reached"), None)
     if event.detail["state"] == "held":
         assert threshold is not None
         assert event.detail["held_since_m"] >= threshold.detail["flight_distance_m"]
-        assert match[9].startswith("held below 20 m since ")
+        assert match[7].startswith("held below 20 m since ")
     assert lines[-4].split()[0] == "HYBRID"  # the table stays, above the result

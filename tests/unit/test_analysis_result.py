@@ -17,7 +17,6 @@ from test_analysis import write_synthetic_log
 from companion.analysis.pipeline import analyze_logs
 from companion.cli import main
 from companion.geo import enu_to_wgs84, wgs84_to_enu
-from companion.localization.circular_error import circle_radius_m
 from companion.result import mgrs_reference, result_text
 
 KML = "{http://www.opengis.net/kml/2.2}"
@@ -36,9 +35,8 @@ def test_the_result_is_the_primarys_final_estimate(analysed) -> None:
     lat, lon, _ = enu_to_wgs84(final, replay.origin)
     assert (result.lat_deg, result.lon_deg) == pytest.approx((lat, lon), abs=1e-12)
     assert result.mgrs == mgrs_reference(float(lat), float(lon))
-    assert result.radius_95_m == pytest.approx(float(circle_radius_m(
-        replay.primary.covariance_m2[-1])))
-    assert result.radius_source == "crlb"  # ML predicts with the CRLB of its anchors
+    assert result.radius_95_m == pytest.approx(float(replay.primary.radius95_m[-1]))
+    assert result.radius_source == "posterior"  # the likelihood of every reading
     primary_row = next(r for r in analysed.rows if r.primary)
     assert result.held_since_m == primary_row.required_flight_distance_m
     assert result.state == ("held" if primary_row.required_flight_distance_m is not None
@@ -56,8 +54,8 @@ def test_the_console_ends_with_the_result_block(tmp_path: Path,
     head = next(i for i, line in enumerate(out) if line.startswith("Emitter: "))
     assert head == len(out) - 3  # the last line block
     assert re.match(r"Emitter: \d+\.\d{5} N \d+\.\d{5} W \(\d{2}[A-Z] [A-Z]{2} \d{5} \d{5}\), "
-                    r"95 %: >= [\d.]+ m \(CRLB floor\), ", out[head])
-    assert out[-1].startswith("  theta 20 m judged on the predicted RMS error (CRLB floor)")
+                    r"95 %: [\d.]+ m, ", out[head])
+    assert out[-1].startswith("  theta 20 m judged on the 95 % radius (posterior)")
     # the estimators' rows come after the paper's eight, each group under its title
     paper, estimators = out.index("the paper's strategies:"), out.index("estimators:")
     strategies = [line.split()[1] for line in out[paper + 1:estimators]]

@@ -88,10 +88,11 @@ def test_mgrs_reference_is_the_librarys_spaced() -> None:
 
 
 def result(curve: list[float], *, outside: str | None = None, estimate=(150.0, 150.0, 0.0),
-           source: str = "crlb", error_source: str = "predicted"):
+           source: str = "fit", error_source: str = "predicted"):
     flown = [30.0 * i for i in range(len(curve))]
-    return make_result(estimator="ML-CH/SRL", estimate_enu_m=estimate,
-                       covariance_m2=np.diag([16.0, 9.0]), radius_source=source,
+    cov = np.diag([16.0, 9.0])
+    return make_result(estimator="ML-CH/SRL", estimate_enu_m=estimate, covariance_m2=cov,
+                       radius_95_m=float(circle_radius_m(cov)), radius_source=source,
                        outside=outside, anchors=len(curve), error_m=curve,
                        flight_distance_m=flown, error_source=error_source, threshold_m=20.0,
                        origin=ORIGIN)
@@ -128,13 +129,13 @@ def test_outside_the_survey_names_the_direction() -> None:
     assert result_text(r).splitlines()[0].endswith(", outside the survey, towards S")
 
 
-def test_a_crlb_radius_is_stated_as_a_floor() -> None:
+def test_the_stated_radius_and_its_source_are_shown() -> None:
     radius = float(circle_radius_m(np.diag([16.0, 9.0])))
-    floor = result_text(result([10.0], source="crlb")).splitlines()[0]
-    assert f"95 %: >= {radius:.1f} m (CRLB floor)" in floor
-    fit = result_text(result([10.0], source="fit")).splitlines()[0]
-    assert f"95 %: {radius:.1f} m," in fit
-    assert "floor" not in fit
+    lines = result_text(result([10.0], source="fit")).splitlines()
+    assert f"95 %: {radius:.1f} m," in lines[0]
+    assert lines[-1].startswith("  theta 20 m judged on the 95 % radius (fit): now 10 m")
+    truth = result_text(result([10.0], error_source="truth")).splitlines()
+    assert truth[-1].startswith("  theta 20 m judged on the true error (simulated radio)")
 
 
 def test_record_carries_the_text_and_the_ellipse() -> None:
