@@ -24,9 +24,8 @@ from companion.localization.bounds import horizontal_covariance_m2
 from companion.localization.circular_error import circle_radius_m
 from companion.localization.ml import misfit
 from companion.localization.strategies import line_spread_m
-from companion.localization.tracker import Tracker as _Tracker
 from companion.localization.tracker import reference_matters
-from companion.localization.uncertainty import error_model, predicted_error
+from companion.localization.uncertainty import ErrorModel, error_model, shared_predicted_error
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -110,10 +109,11 @@ class LiveLocalizer:
         out = []
         spread = line_spread_m(history.positions_enu_m[:, :2]) if self.n >= 2 else 0.0
         done: dict[int, TrackerStep] = {}
-        predicted: dict[int, _Predicted | None] = {}
-        for key, tracker in self._trackers.items():
+        for tracker in self._trackers.values():
             if id(tracker) not in done:
                 done[id(tracker)] = tracker.update(history)
+        predicted = self._predict_all(history, done)
+        for key, tracker in self._trackers.items():
             step = done[id(tracker)]
             fit = (float(misfit(history.positions_enu_m, history.ranges_m, step.estimate_enu_m,
                                 self._exponent, self._sigma_db))
@@ -121,9 +121,7 @@ class LiveLocalizer:
                    and not tracker.strategy.predicts_own_error else None)
             if bool(step.fix.ok):
                 self._crlb[key] = self._floor(history, step)
-            if id(tracker) not in predicted:
-                predicted[id(tracker)] = self._predict(history, step, tracker)
-            if predicted[id(tracker)] is not None:
+            if predicted.get(id(tracker)) is not None:
                 self._predicted[key] = predicted[id(tracker)]  # type: ignore[assignment]
             honest = self._predicted.get(key)
             out.append(LiveEstimate(
@@ -135,25 +133,35 @@ class LiveLocalizer:
                 None if honest is None else honest.radius95_m, self._crlb.get(key)))
         return sorted(out, key=lambda e: not e.primary)
 
-    def _predict(self, history: History, step: TrackerStep,
-                 tracker: _Tracker) -> _Predicted | None:
-        """The honest error of the tracker's estimate, None to keep the last one: the
-        estimator's own covariance at a fresh fix where it computes one (ML-CH), else the
-        posterior of every reading so far about the (fresh or held) estimate."""
-        if tracker.strategy.predicts_own_error:
-            own = tracker.strategy.own_covariance_m2() if bool(step.fix.ok) else None
-            if own is None:
-                return None
-            return _Predicted(float(np.sqrt(np.abs(np.trace(own)))), own,
-                              float(circle_radius_m(own)), "fit")
-        if not np.isfinite(step.estimate_enu_m).all():
-            return None
-        model = error_model(self._exponent, self._sigma_db, tracker.strategy)
-        error = predicted_error(history, step, self._solver, model)
-        if not np.isfinite(error.radius95_m):
-            return None
-        return _Predicted(float(error.rms_m), error.covariance_m2, float(error.radius95_m),
-                          "posterior")
+    def _predict_all(self, history: History,
+                     steps: dict[int, TrackerStep]) -> dict[int, _Predicted | None]:
+        """The honest error of every tracker's estimate (by tracker id; None keeps the last
+        one): the estimator's own covariance at a fresh fix where it computes one (ML-CH),
+        else the posterior of every reading so far about the (fresh or held) estimate, one
+        posterior per error model shared by the trackers that assume it."""
+        out: dict[int, _Predicted | None] = {}
+        groups: dict[ErrorModel, list[int]] = {}
+        trackers = {id(t): t for t in self._trackers.values()}
+        for tid, tracker in trackers.items():
+            step = steps[tid]
+            if tracker.strategy.predicts_own_error:
+                own = tracker.strategy.own_covariance_m2() if bool(step.fix.ok) else None
+                out[tid] = None if own is None else _Predicted(
+                    float(np.sqrt(np.abs(np.trace(own)))), own, float(circle_radius_m(own)),
+                    "fit")
+            elif np.isfinite(step.estimate_enu_m).all():
+                model = error_model(self._exponent, self._sigma_db, tracker.strategy)
+                groups.setdefault(model, []).append(tid)
+        for model, ids in groups.items():
+            error = shared_predicted_error(
+                history, np.array([steps[tid].estimate_enu_m for tid in ids]), self._solver,
+                model)
+            for row, tid in enumerate(ids):
+                finite = bool(np.isfinite(error.radius95_m[row]))
+                out[tid] = None if not finite else _Predicted(
+                    float(error.rms_m[row]), error.covariance_m2[row],
+                    float(error.radius95_m[row]), "posterior")
+        return out
 
     def _floor(self, history: History, step: TrackerStep) -> float | None:
         """The CRLB (metres) of a fresh fix's anchors at the fix: the floor shown as ``crlb``."""

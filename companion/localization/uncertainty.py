@@ -129,6 +129,36 @@ def predicted_error(history: History, step: TrackerStep, options: SolverOptions,
                            options.area, centre)
 
 
+def shared_predicted_error(history: History, estimates_enu_m: FloatArray,
+                           options: SolverOptions, model: ErrorModel) -> PredictedError:
+    """:func:`predicted_error` of several estimates (B, 3) (ENU metres; NaN rows: none) given
+    the same readings, as a flight's trackers have them: one posterior, its window about the
+    likeliest mode ML refines from all of them, and each estimate's circle on it (B,). The
+    posterior does not depend on the estimates, so this is one grid instead of B."""
+    est = np.asarray(estimates_enu_m, dtype=float).reshape(-1, 3)
+    active = np.isfinite(est).all(axis=1)
+    cov = np.full((len(est), 2, 2), np.nan)
+    radius = np.full(len(est), np.nan)
+    if not active.any():
+        return PredictedError(cov, radius)
+    if model.sigma_db == 0:
+        return posterior_error(history.positions_enu_m, history.ranges_m, est, model,
+                               options.area)
+    anchors = history.positions_enu_m
+    starts = tuple(est[active])
+    mode = refine_ml(anchors, history.ranges_m, starts, starts[0][2], area=options.area,
+                     unknown_pl0=model.unknown_pl0)
+    centre = np.asarray(mode.position_enu_m if bool(mode.ok) else starts[0], dtype=float)
+    half = _window_half_m(anchors, centre[None, :], model)
+    frame, box = _windows(centre[None, :], half, options.area)
+    if not np.isfinite(half).all():
+        return PredictedError(cov, radius)
+    _shared_posterior(anchors, np.log(history.ranges_m), float(starts[0][2]), frame, box[0],
+                      model.beta, model.unknown_pl0, POSTERIOR_GRID, MIN_DOF, COVERAGE, est,
+                      active, cov, radius)
+    return PredictedError(cov, radius)
+
+
 def posterior_error(anchors_enu_m: FloatArray, ranges_m: FloatArray, estimate_enu_m: FloatArray,
                     model: ErrorModel, area: AreaBox | None,
                     centre_enu_m: FloatArray | None = None) -> PredictedError:
@@ -195,73 +225,124 @@ def _windows(centre: FloatArray, half: FloatArray,
                             np.maximum(cv - h, v_lo), np.minimum(cv + h, v_hi)], axis=1)
 
 
+@numba.njit(inline="always")
+def _grid_cost(anchors: FloatArray, log_range: FloatArray, z_t: float, frame: FloatArray,
+               box: FloatArray, unknown_pl0: bool, grid: int, east: FloatArray,
+               north: FloatArray, cost: FloatArray) -> tuple[float, int]:
+    """The cell centres (ENU ``east``, ``north``, metres) of a ``grid`` x ``grid`` window
+    ``box`` (u_lo, u_hi, v_lo, v_hi) in ``frame``, and each cell's sum of squared log-range
+    residuals (about their mean with PL0 unknown) into ``cost``; the least cost and the
+    readings counted."""
+    count = 0
+    for k in range(anchors.shape[0]):
+        if not math.isnan(log_range[k]):
+            count += 1
+    du, dv = (box[1] - box[0]) / grid, (box[3] - box[2]) / grid
+    ae, an = frame[2], frame[3]
+    best = math.inf
+    for i in range(grid):
+        u = box[0] + (i + 0.5) * du
+        for j in range(grid):
+            v = box[2] + (j + 0.5) * dv
+            g = i * grid + j
+            x = frame[0] + u * ae - v * an
+            y = frame[1] + u * an + v * ae
+            east[g], north[g] = x, y
+            total, total_sq = 0.0, 0.0
+            for k in range(anchors.shape[0]):
+                lr = log_range[k]
+                if math.isnan(lr):
+                    continue
+                dx, dy, dz = x - anchors[k, 0], y - anchors[k, 1], z_t - anchors[k, 2]
+                r = lr - 0.5 * math.log(max(dx * dx + dy * dy + dz * dz, 1e-6))
+                total += r
+                total_sq += r * r
+            c = total_sq - total * total / count if unknown_pl0 and count > 0 else total_sq
+            cost[g] = c
+            best = min(best, c)
+    return best, count
+
+
+@numba.njit(inline="always")
+def _to_weights(cost: FloatArray, best: float, count: int, beta: float, unknown_pl0: bool,
+                min_dof: int) -> float:
+    """``cost`` into the posterior's unnormalised weights, in place; their sum. The residual
+    chi-square raises sigma (beta, ln units), never lowers it."""
+    dof = count - (3 if unknown_pl0 else 2)
+    var = beta * beta
+    if dof >= min_dof:
+        var = max(var, best / dof)
+    mass = 0.0
+    for g in range(len(cost)):
+        cost[g] = math.exp(-(cost[g] - best) / (2.0 * var))
+        mass += cost[g]
+    return mass
+
+
+@numba.njit(inline="always")
+def _circle(east: FloatArray, north: FloatArray, weight: FloatArray, mass: float, est_e: float,
+            est_n: float, cell_m: float, coverage: float, dist: FloatArray, cov: FloatArray,
+            row: int, radius: FloatArray) -> None:
+    """About the estimate (``est_e``, ``est_n``): the weights' mean-square error matrix into
+    ``cov[row]`` and the ``coverage`` radius into ``radius[row]`` (a cell's mass spread over
+    its own width ``cell_m``: the radius interpolates into it)."""
+    see, sen, snn = 0.0, 0.0, 0.0
+    for g in range(len(weight)):
+        oe, on = east[g] - est_e, north[g] - est_n
+        dist[g] = math.sqrt(oe * oe + on * on)
+        see += weight[g] * oe * oe
+        sen += weight[g] * oe * on
+        snn += weight[g] * on * on
+    cov[row, 0, 0], cov[row, 0, 1] = see / mass, sen / mass
+    cov[row, 1, 0], cov[row, 1, 1] = sen / mass, snn / mass
+    held = 0.0
+    for g in np.argsort(dist):
+        held += weight[g]
+        if held >= coverage * mass:
+            over = (held - coverage * mass) / weight[g] if weight[g] > 0 else 0.0
+            radius[row] = max(dist[g] + cell_m * (0.5 - over), 0.0)
+            break
+
+
 @_jit
 def _posterior_rows(anchors: FloatArray, log_range: FloatArray, est: FloatArray,
                     frame: FloatArray, box: FloatArray, beta: float, unknown_pl0: bool,
                     grid: int, min_dof: int, coverage: float,
                     active: npt.NDArray[np.bool_], cov: FloatArray, radius: FloatArray) -> None:
-    """Every ``active`` row's posterior on a ``grid`` x ``grid`` window: its mean-square
-    error matrix ``cov`` (B, 2, 2) about ``est`` and its ``coverage`` radius (B,)."""
-    n_anchor = anchors.shape[0]
+    """Every ``active`` row's posterior on a ``grid`` x ``grid`` window ``box[row]`` given its
+    readings ``log_range[row]``: its mean-square error matrix ``cov`` (B, 2, 2) about
+    ``est[row]`` and its ``coverage`` radius (B,)."""
     points = grid * grid
-    cost = np.empty(points)
-    east = np.empty(points)
-    north = np.empty(points)
-    dist = np.empty(points)
-    ae, an = frame[2], frame[3]
+    cost, east, north, dist = (np.empty(points), np.empty(points), np.empty(points),
+                               np.empty(points))
     for row in range(log_range.shape[0]):
         if not active[row]:
             continue
-        count = 0
-        for k in range(n_anchor):
-            if not math.isnan(log_range[row, k]):
-                count += 1
-        du = (box[row, 1] - box[row, 0]) / grid
-        dv = (box[row, 3] - box[row, 2]) / grid
-        best = math.inf
-        for i in range(grid):
-            u = box[row, 0] + (i + 0.5) * du
-            for j in range(grid):
-                v = box[row, 2] + (j + 0.5) * dv
-                g = i * grid + j
-                x = frame[0] + u * ae - v * an
-                y = frame[1] + u * an + v * ae
-                east[g], north[g] = x, y
-                total, total_sq = 0.0, 0.0
-                for k in range(n_anchor):
-                    lr = log_range[row, k]
-                    if math.isnan(lr):
-                        continue
-                    dx, dy, dz = x - anchors[k, 0], y - anchors[k, 1], est[row, 2] - anchors[k, 2]
-                    r = lr - 0.5 * math.log(max(dx * dx + dy * dy + dz * dz, 1e-6))
-                    total += r
-                    total_sq += r * r
-                c = total_sq - total * total / count if unknown_pl0 and count > 0 else total_sq
-                cost[g] = c
-                best = min(best, c)
-        dof = count - (3 if unknown_pl0 else 2)
-        var = beta * beta
-        if dof >= min_dof:
-            var = max(var, best / dof)  # the residual chi-square raises sigma, never lowers it
-        mass, see, sen, snn = 0.0, 0.0, 0.0, 0.0
-        for g in range(points):
-            w = math.exp(-(cost[g] - best) / (2.0 * var))
-            cost[g] = w
-            oe, on = east[g] - est[row, 0], north[g] - est[row, 1]
-            dist[g] = math.sqrt(oe * oe + on * on)
-            mass += w
-            see += w * oe * oe
-            sen += w * oe * on
-            snn += w * on * on
-        cov[row, 0, 0], cov[row, 0, 1] = see / mass, sen / mass
-        cov[row, 1, 0], cov[row, 1, 1] = sen / mass, snn / mass
-        order = np.argsort(dist)
-        held = 0.0
-        # a cell's mass is spread over its own width: the radius interpolates into it
-        cell = 0.5 * math.sqrt(du * du + dv * dv)
-        for g in order:
-            held += cost[g]
-            if held >= coverage * mass:
-                over = (held - coverage * mass) / cost[g] if cost[g] > 0 else 0.0
-                radius[row] = max(dist[g] + cell * (0.5 - over), 0.0)
-                break
+        best, count = _grid_cost(anchors, log_range[row], est[row, 2], frame, box[row],
+                                 unknown_pl0, grid, east, north, cost)
+        mass = _to_weights(cost, best, count, beta, unknown_pl0, min_dof)
+        cell = 0.5 * math.hypot((box[row, 1] - box[row, 0]) / grid,
+                                (box[row, 3] - box[row, 2]) / grid)
+        _circle(east, north, cost, mass, est[row, 0], est[row, 1], cell, coverage, dist, cov,
+                row, radius)
+
+
+@_jit
+def _shared_posterior(anchors: FloatArray, log_range: FloatArray, z_t: float,
+                      frame: FloatArray, box: FloatArray, beta: float, unknown_pl0: bool,
+                      grid: int, min_dof: int, coverage: float, est: FloatArray,
+                      active: npt.NDArray[np.bool_], cov: FloatArray,
+                      radius: FloatArray) -> None:
+    """One posterior (readings ``log_range`` (N,), window ``box`` (4,)) and every ``active``
+    estimate's error about it: ``cov`` (B, 2, 2) and the ``coverage`` radius (B,)."""
+    points = grid * grid
+    weight, east, north, dist = (np.empty(points), np.empty(points), np.empty(points),
+                                 np.empty(points))
+    best, count = _grid_cost(anchors, log_range, z_t, frame, box, unknown_pl0, grid, east,
+                             north, weight)
+    mass = _to_weights(weight, best, count, beta, unknown_pl0, min_dof)
+    cell = 0.5 * math.hypot((box[1] - box[0]) / grid, (box[3] - box[2]) / grid)
+    for row in range(est.shape[0]):
+        if active[row]:
+            _circle(east, north, weight, mass, est[row, 0], est[row, 1], cell, coverage, dist,
+                    cov, row, radius)

@@ -18,6 +18,7 @@ from companion.localization.uncertainty import (
     error_model,
     posterior_error,
     predicted_error,
+    shared_predicted_error,
 )
 from companion.simulate.job import experiments
 from companion.simulate.monte_carlo import draw_ranges_m
@@ -113,3 +114,28 @@ def test_live_estimates_carry_the_radius_and_the_floor() -> None:
     assert primary.predicted_error_m is not None
     assert primary.covariance_m2 is not None
     assert primary.radius95_m > primary.predicted_error_m > 0
+
+
+def test_one_shared_posterior_gives_each_estimate_its_own_circle() -> None:
+    """The flight's trackers share one posterior (shared_predicted_error): each estimate's
+    radius is the one predicted_error gives it alone, to the grid's interpolation."""
+    mission = load_mission(MISSIONS / "field.yaml")
+    solver = mission.solver()
+    rng = np.random.default_rng(5)
+    anchors = np.array([[x, y, 30.0] for y in (0.0, 60.0, 120.0) for x in range(0, 301, 30)])
+    truth = np.array([140.0, 90.0, 0.0])
+    ranges = np.linalg.norm(anchors - truth, axis=1) * 10 ** (rng.normal(0, 4.0, len(anchors))
+                                                              / 20.0)
+    steps = {}
+    for strategy in ("CUM", "ML", "WLLS", "FML"):
+        tracker = Tracker(make_strategy(strategy), "DRL", solver)
+        for n in range(1, len(anchors) + 1):
+            steps[strategy] = tracker.update(History(anchors[:n], ranges[:n]))
+    model = error_model(2.0, 4.0, make_strategy("ML"))
+    history = History(anchors, ranges)
+    estimates = np.array([s.estimate_enu_m for s in steps.values()])
+    shared = shared_predicted_error(history, estimates, solver, model)
+    alone = [predicted_error(history, s, solver, model) for s in steps.values()]
+    np.testing.assert_allclose(shared.radius95_m, [float(a.radius95_m) for a in alone],
+                               rtol=1e-3)
+    assert len(set(np.round(shared.radius95_m, 1))) == len(steps)  # each about its own fix
