@@ -37,13 +37,14 @@ def port() -> int:
 async def start_stub() -> AsyncIterator[Callable[..., Awaitable[SitlStub]]]:
     """Start in-process stubs: ``await start_stub(port, profile=PX4, speedup=50, ...)``.
 
-    Keyword arguments other than ``speedup`` and ``faults`` go to VehicleConfig. All stubs are
-    stopped when the test ends.
+    Keyword arguments other than ``speedup``, ``faults``, ``signing_key`` and
+    ``require_signed`` go to VehicleConfig. All stubs are stopped when the test ends.
     """
     stubs: list[SitlStub] = []
 
     async def start(
-        port: int, *, speedup: float = 50.0, faults: LinkFaults | None = None, **vehicle: Any
+        port: int, *, speedup: float = 50.0, faults: LinkFaults | None = None,
+        signing_key: bytes | None = None, require_signed: bool = False, **vehicle: Any
     ) -> SitlStub:
         vehicle.setdefault("home", HOME)
         config = StubConfig(
@@ -51,6 +52,8 @@ async def start_stub() -> AsyncIterator[Callable[..., Awaitable[SitlStub]]]:
             connect=f"udpout:127.0.0.1:{port}",
             speedup=speedup,
             faults=faults or LinkFaults(),
+            signing_key=signing_key,
+            require_signed=require_signed,
         )
         stub = SitlStub(config)
         await stub.start()

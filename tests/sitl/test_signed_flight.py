@@ -10,12 +10,12 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from sitl_helpers import HOME, REPO_ROOT, free_udp_port, stub_process
+from sitl_helpers import REPO_ROOT, free_udp_port, stub_process
 
 from companion.config import load_mission, with_overrides
 from companion.fieldlog import read_field_log
@@ -23,7 +23,7 @@ from companion.flight.runner import FlightOptions, fly
 from companion.link.process import SigningRelay
 from companion.link.setup import install_key
 from companion.link.signing import generate_key, timestamp_now, write_key_file
-from sitl_stub import PX4, SitlStub, StubConfig, VehicleConfig
+from sitl_stub import PX4, SitlStub
 
 pytestmark = pytest.mark.sitl
 
@@ -101,30 +101,9 @@ async def in_thread(fn: Callable[..., object], *args: object) -> object:
     return await asyncio.to_thread(fn, *args)
 
 
-@pytest.fixture
-async def start_stub() -> AsyncIterator[Callable[..., Awaitable[SitlStub]]]:
-    """In-process stubs with signing: ``await start_stub(port, signing_key=K, ...)``."""
-    stubs: list[SitlStub] = []
-
-    async def start(port: int, *, signing_key: bytes | None = None,
-                    require_signed: bool = False) -> SitlStub:
-        stub = SitlStub(StubConfig(vehicle=VehicleConfig(profile=PX4, home=HOME),
-                                   connect=f"udpout:127.0.0.1:{port}", speedup=50.0,
-                                   signing_key=signing_key, require_signed=require_signed))
-        await stub.start()
-        stubs.append(stub)
-        return stub
-
-    try:
-        yield start
-    finally:
-        for stub in stubs:
-            await stub.stop()
-
-
 async def test_signed_commands_are_acted_on_and_others_refused(start_stub, port: int,
                                                                key: bytes) -> None:
-    stub = await start_stub(port, signing_key=key, require_signed=True)
+    stub = await start_stub(port, profile=PX4, signing_key=key, require_signed=True)
     to = ("127.0.0.1", stub_port(stub))
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the stub's udpout target
     listener.bind(("127.0.0.1", port))
@@ -170,7 +149,7 @@ def mavlink_signed(messages: list[mavlink.MAVLink_message],
 async def test_signing_setup_installs_the_key(start_stub, port: int, key: bytes) -> None:
     """SETUP_SIGNING over the (trusted) link: afterwards the stub signs with the key and
     refuses unsigned commands."""
-    stub = await start_stub(port, require_signed=True)
+    stub = await start_stub(port, profile=PX4, require_signed=True)
     assert not stub.link.signing.active
     installed = await in_thread(install_key, f"udpin://127.0.0.1:{port}", key)
     assert installed.system_id == 1
