@@ -9,7 +9,8 @@ the one place that catches it, prints ``TypeName: message`` on one line and exit
     ├── ConfigError            a mission/sweep file or a command-line value is invalid (exit 2)
     ├── FieldLogError          a field log cannot be written or read
     ├── VehicleError           the vehicle cannot be reached or refused a step (MAVSDK's reason)
-    └── ReceiverError          an SDR cannot be opened, configured or read (the device's reason)
+    ├── ReceiverError          an SDR cannot be opened, configured or read (the device's reason)
+    └── WorkerError            a worker process of a parallel job died (its signal or exit code)
 """
 
 from __future__ import annotations
@@ -54,3 +55,9 @@ class VehicleError(CompanionError):
 class ReceiverError(CompanionError):
     """An SDR could not be opened, configured or read; the message carries the device's reason.
     The flight loop logs it as ``radio_error`` and flies on."""
+
+
+class WorkerError(CompanionError):
+    """A worker process of a parallel job (``companion simulate``'s chunk pool) died: killed by
+    a signal (out of memory, a crash in compiled code) or exited; the message names the worker,
+    how it died and what was lost."""

@@ -6,7 +6,8 @@ dropouts), inverted to a distance with the model the estimators assume, and ever
 reference tracker takes the new anchor. With continuous sampling (``SimulationSpec.sampling``,
 :mod:`~companion.simulate.sampling`) the readings are taken along the path instead and each bin
 of ``bin_m`` metres of travel is the anchor. Each trial is its own realisation of the world. Work is
-batched over (targets, trials) and split into chunks of targets that run in worker processes.
+batched over (targets, trials) and split into chunks of targets that run in worker processes
+(:mod:`~companion.simulate.pool`).
 Each target draws its world from its own key (seed, stream, target index), so results do not
 depend on chunking or the number of workers.
 
@@ -16,11 +17,8 @@ anchor set that needs it has no fix (the estimate is held), and LLS-CUM leaves i
 
 from __future__ import annotations
 
-import multiprocessing
-from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -38,6 +36,7 @@ from companion.localization.metrics import rmse_m
 from companion.localization.tracker import reference_matters
 from companion.mission import flight_distance_m
 from companion.simulate.channel_bound import anchor_correlation, prefix_channel_crlb_m
+from companion.simulate.pool import run_chunks
 from companion.simulate.sampling import PathSampling
 from companion.world import SimulatedWorld, WorldDraw
 
@@ -45,7 +44,6 @@ FloatArray = npt.NDArray[np.float64]
 Key = tuple[str, Reference]
 
 TARGETS_PER_CHUNK = 8
-T = TypeVar("T")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -184,30 +182,6 @@ def target_chunks(n_targets: int) -> list[list[int]]:
     """Target indices in the chunks that run as one task each (TARGETS_PER_CHUNK at most)."""
     return [list(range(i, min(i + TARGETS_PER_CHUNK, n_targets)))
             for i in range(0, n_targets, TARGETS_PER_CHUNK)]
-
-
-Task = tuple[SimulationSpec, list[int]]
-"""One unit of work: an experiment and the indices of the targets of one chunk."""
-
-
-def run_chunks(work: Callable[[SimulationSpec, list[int]], T], tasks: Sequence[Task],
-               workers: int, merge: Callable[[int, T], None],
-               on_chunk: Callable[[int, int], None] | None = None) -> None:
-    """``merge(i, work(*tasks[i]))`` for every task, in order, on ``workers`` spawned processes
-    (in this one for a single worker or task); ``on_chunk(done, total)`` after each."""
-    if workers <= 1 or len(tasks) == 1:
-        for i, task in enumerate(tasks):
-            merge(i, work(*task))
-            if on_chunk:
-                on_chunk(i + 1, len(tasks))
-        return
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures = [pool.submit(work, *task) for task in tasks]
-        for i, future in enumerate(futures):
-            merge(i, future.result())
-            if on_chunk:
-                on_chunk(i + 1, len(tasks))
 
 
 class _Totals:
