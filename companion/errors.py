@@ -10,7 +10,8 @@ the one place that catches it, prints ``TypeName: message`` on one line and exit
     ├── FieldLogError          a field log cannot be written or read
     ├── VehicleError           the vehicle cannot be reached or refused a step (MAVSDK's reason)
     ├── ReceiverError          an SDR cannot be opened, configured or read (the device's reason)
-    └── WorkerError            a worker process of a parallel job died (its signal or exit code)
+    ├── WorkerError            a worker process of a parallel job died (its signal or exit code)
+    └── TerminatedError        a long command was stopped from outside by SIGTERM (exit 143)
 """
 
 from __future__ import annotations
@@ -61,3 +62,11 @@ class WorkerError(CompanionError):
     """A worker process of a parallel job (``companion simulate``'s chunk pool) died: killed by
     a signal (out of memory, a crash in compiled code) or exited; the message names the worker,
     how it died and what was lost."""
+
+
+class TerminatedError(CompanionError):
+    """A long command (``companion simulate``) was sent SIGTERM from outside: a time limit
+    (``timeout``), a job scheduler or a kill. One line saying so and for how long it ran, instead
+    of a silent exit."""
+
+    exit_code = 143

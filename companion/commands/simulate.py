@@ -4,14 +4,21 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from companion.choices import names
 from companion.config import load_mission, with_overrides
-from companion.errors import ConfigError
+from companion.errors import ConfigError, TerminatedError
 from companion.localization import REFERENCES, STRATEGIES
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 NAME = "simulate"
 HELP = "Monte Carlo evaluation of the strategies (the paper's Table I and Figs. 4-6)"
@@ -77,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--workers", "must be >= 1")
     if args.readings_per_bin is not None and args.readings_per_bin < 1:
         raise ConfigError("--readings-per-bin", f"must be >= 1, got {args.readings_per_bin}")
-    with tqdm(total=1, desc="simulate", unit="chunk", disable=None, leave=False) as bar:
+    with (tqdm(total=1, desc="simulate", unit="chunk", disable=None, leave=False) as bar,
+          _sigterm_as_error(started_s, bar)):
         def on_chunk(done: int, total: int) -> None:
             bar.total = total
             bar.update(done - bar.n)
@@ -91,3 +99,26 @@ def run(args: argparse.Namespace) -> int:
           f"{time.monotonic() - started_s:.1f} s wall time on {args.workers} worker(s)")
     return 0
 
+
+@contextmanager
+def _sigterm_as_error(started_s: float, bar: tqdm[Any]) -> Iterator[None]:
+    """SIGTERM (a time limit, ``timeout``, a kill) raises :class:`TerminatedError` saying how
+    long the run went and how many chunks it finished, instead of a silent exit; the previous
+    handler is restored after."""
+
+    def stopped(signum: int, _: object) -> None:
+        done = (f"{bar.n} of {bar.total} chunks done" if bar.n
+                else "before its first chunk was done")
+        raise TerminatedError(
+            f"companion simulate was stopped by {signal.Signals(signum).name} after "
+            f"{time.monotonic() - started_s:.0f} s, {done} (a time limit or a kill from "
+            f"outside); nothing was written")
+
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread can take a signal
+        return
+    previous = signal.signal(signal.SIGTERM, stopped)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -3,7 +3,8 @@
 A worker that dies (a signal: killed by the kernel for memory, a segfault in compiled code;
 or an exit of its own) breaks the whole pool. That is one :class:`~companion.errors.WorkerError`
 naming the worker, how it died and the chunk being waited for, never a bare traceback or a
-silent exit.
+silent exit. Stopped while it waits (a signal turned into an error, Ctrl-C), it ends its
+workers at once instead of waiting for their chunks.
 """
 
 from __future__ import annotations
@@ -50,15 +51,21 @@ def run_chunks(work: Callable[..., T], tasks: Sequence[tuple[Any, ...]], workers
         futures = [pool.submit(work, *task) for task in tasks]
         # the pool starts its workers as the tasks are submitted
         started = [p for p in multiprocessing.active_children() if p not in before]
-        for i, future in enumerate(futures):
-            try:
-                result = future.result()
-            except BrokenProcessPool:
-                broken_at = i
-                break
-            merge(i, result)
-            if on_chunk:
-                on_chunk(i + 1, len(tasks))
+        try:
+            for i, future in enumerate(futures):
+                try:
+                    result = future.result()
+                except BrokenProcessPool:
+                    broken_at = i
+                    break
+                merge(i, result)
+                if on_chunk:
+                    on_chunk(i + 1, len(tasks))
+        except BaseException:
+            # stopped (a signal's error, Ctrl-C): end the workers rather than wait for their chunks
+            for process in started:
+                process.terminate()
+            raise
     if broken_at is not None:  # the pool has joined every worker: their exit codes are known
         raise WorkerError(f"{death(started)}, while chunk {broken_at + 1} of {len(tasks)} "
                           f"was awaited; nothing was written")
