@@ -203,16 +203,17 @@ class MaximumLikelihoodChannel(_EveryAnchor):
         not pull the fit back to the edge."""
         area = self._options.area
 
-        def solve(bounded: AreaBox | None) -> ChannelFit:
+        def solve(bounded: AreaBox | None, only: npt.NDArray[np.bool_] | None) -> ChannelFit:
             return self.problem.solve((self._previous, start.position_enu_m), area=bounded,
                                       scale_starts_ln=self._scale,
                                       covariance=not self._batch_shape,
-                                      decorrelation_m=decorrelation_m)
+                                      decorrelation_m=decorrelation_m, only=only)
 
-        fit = solve(area)
         if area is None or not self._released.any():
-            return fit
-        return _rows_from(self._released, solve(None), fit)
+            return solve(area, None)
+        # each row fitted once: with the area, or without it once released
+        return _rows_from(self._released, solve(None, self._released),
+                          solve(area, ~self._released))
 
     def own_covariance_m2(self) -> FloatArray | None:
         """The newest fit's sandwich covariance (live only; NaN in a batch, so None)."""

@@ -147,22 +147,26 @@ class ChannelProblem(AnchorArrays):
 
     def solve(self, starts_enu_m: Sequence[FloatArray], *, area: AreaBox | None = None,
               scale_starts_ln: FloatArray | None = None, covariance: bool = True,
-              decorrelation_m: float | None = None) -> ChannelFit:
+              decorrelation_m: float | None = None,
+              only: npt.NDArray[np.bool_] | None = None) -> ChannelFit:
         """Fits from the likeliest of ``starts_enu_m`` (each (..., 3); NaN = no start) and the
         anchor of the smallest measured range.
 
         ``scale_starts_ln`` (batch; NaN = none) weights the first pass (a previous fit's
         scale); ``covariance`` computes the sandwich covariance (O(anchors^2) a row);
         ``decorrelation_m`` is Gudmundson's dc (metres; 0 = independent readings, None =
-        estimated from the residuals)."""
+        estimated from the residuals); ``only`` (batch; None = all) fits only the rows where
+        it is True, the others left unfitted (no fix, ``NoFix.TOO_FEW_ANCHORS``, NaN)."""
         rows = len(self.z_t)
         starts = np.stack([*(np.broadcast_to(s[..., :2], (*self.batch, 2)).reshape(-1, 2)
                              for s in starts_enu_m), self._strongest()])
         if area is not None:
             starts = area.clip(starts)
         has_start = np.isfinite(starts).all(axis=2).any(axis=0)
-        no_fix = np.where((self._usable < MIN_ANCHORS) | ~has_start, NoFix.TOO_FEW_ANCHORS,
-                          NoFix.FIX).astype(np.int64)
+        skip = (self._usable < MIN_ANCHORS) | ~has_start
+        if only is not None:
+            skip |= ~np.broadcast_to(only, self.batch).reshape(-1)
+        no_fix = np.where(skip, NoFix.TOO_FEW_ANCHORS, NoFix.FIX).astype(np.int64)
         scale0 = (np.full(rows, np.nan) if scale_starts_ln is None else kernel_array(
             np.broadcast_to(scale_starts_ln, self.batch).reshape(-1)))
         box = _box(area)
