@@ -32,9 +32,9 @@ def add_arguments(sim: argparse.ArgumentParser) -> None:
     sim.add_argument("--sigma", type=float, help="shadowing sigma, dB")
     sim.add_argument("--altitude", type=float, help="flight altitude, metres")
     sim.add_argument("--strategies",
-                     help="comma-separated, or 'all' (every registered one: WLLS, ML-PL0 and "
-                          "HYBRID take minutes); default: the paper's eight, ML and "
-                          "localization.strategy")
+                     help="comma-separated, or 'all' (every registered one: WLLS, ML-PL0, "
+                          "HYBRID and most of all ML-CH take minutes); default: the paper's "
+                          "eight, ML and localization.strategy")
     sim.add_argument("--references", default="all", help="SRL, DRL or all")
     sim.add_argument("--degenerate", choices=["no_fix", "min_norm"],
                      help="collinear anchor sets: no fix (default) or paper-literal min-norm")
