@@ -8,6 +8,7 @@ saving; :func:`write_figures` saves them. Axes are ENU metres about the log's or
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -177,9 +178,12 @@ def map_figure(replay: Replay) -> Figure:
     if outside:
         notes.append(f"final estimates outside the view: {', '.join(outside)}")
     if notes:
-        ax.text(0.01, 0.01, "\n".join(notes), transform=ax.transAxes, fontsize=7,
-                va="bottom", ha="left", gid="clipped",
-                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "0.7"})
+        wrapped = "\n".join(textwrap.fill(n, 70, break_on_hyphens=False) for n in notes)
+        note = ax.text(0.01, 0.01, wrapped,
+                       transform=ax.transAxes, fontsize=6.5, va="bottom", ha="left",
+                       gid="clipped", bbox={"facecolor": "white", "alpha": 0.8,
+                                            "edgecolor": "0.7"})
+        note.set_in_layout(False)  # inside the axes: the layout need not make room for it
     ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
@@ -216,8 +220,9 @@ def _label_finals(ax: Axes, replay: Replay, lo: FloatArray, hi: FloatArray) -> N
         else:
             placed.append((final, [name]))
     for at, names in placed:
-        ax.annotate(", ".join(names), (at[0], at[1]), xytext=(4, 4),
-                    textcoords="offset points", fontsize=6.5, gid="final label")
+        label = ax.annotate(", ".join(names), (at[0], at[1]), xytext=(4, 4),
+                            textcoords="offset points", fontsize=6.5, gid="final label")
+        label.set_in_layout(False)
 
 
 def _geodetic_axes(ax: Axes, replay: Replay) -> None:

@@ -85,7 +85,7 @@ def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatA
                  lat_deg: FloatArray, lon_deg: FloatArray, alt_m: FloatArray,
                  rssi_dbm: FloatArray, source: str, *, quality: FloatArray | None = None,
                  min_quality: float | None = None, rssi_unit: str = "dBm",
-                 channel: str = "mission", read_as: str = "") -> FieldLog:
+                 channel: str = "mission", read_as: str = "", unplaced: int = 0) -> FieldLog:
     """A FieldLog of readings at WGS84 positions (altitude AMSL, metres), RSSI in dBm (or
     uncalibrated dB, ``rssi_unit``), one measurement per usable reading.
 
@@ -93,7 +93,8 @@ def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatA
     (NaN RSSI) are left out and counted in the header's ``import`` record; ``channel`` is
     ``mission`` (ranges from the mission's eq. 1) or ``fit`` (ranges left NaN: the analysis
     fits the channel). The header's ``sampling: continuous`` makes the analysis bin the
-    readings by travel; ``read_as`` says which CSV columns and delimiter were read.
+    readings by travel; ``read_as`` says which CSV columns and delimiter were read, ``unplaced``
+    how many of its rows were skipped for an empty time or position.
     """
     # as the live loop: east, north on the origin's level; up is the height above the origin
     enu = wgs84_to_enu(lat_deg, lon_deg, np.full_like(alt_m, origin.alt_m), origin).reshape(-1, 3)
@@ -119,7 +120,8 @@ def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatA
                     rssi_dbm=float(rssi_dbm[i]), range_m=float(ranges[i]), samples=1,
                     flight_distance_m=float(flown[i]))
         for i in np.flatnonzero(keep)]
-    imported = {"rows": len(rssi_dbm), "lost": int(np.sum(lost & ~below)),
+    imported = {"rows": len(rssi_dbm) + unplaced, "unplaced": unplaced,
+                "lost": int(np.sum(lost & ~below)),
                 "below_quality": int(np.sum(below)), "min_quality": min_quality,
                 "rssi_unit": rssi_unit, "channel": channel, "read_as": read_as}
     return FieldLog(path, _header(mission, origin, source, imported), measurements, [], [], 0,
@@ -147,7 +149,7 @@ def import_readings_csv(path: Path, mission: Mission | None, origin: GeoOrigin |
     return readings_log(path, mission, origin, table.time_s, table.lat_deg, table.lon_deg,
                         table.alt_m, table.rssi, "csv", quality=table.quality,
                         min_quality=gate, rssi_unit=table.rssi_unit, channel=channel,
-                        read_as=table.read_as)
+                        read_as=table.read_as, unplaced=table.unplaced)
 
 
 Track = tuple[FloatArray, FloatArray, FloatArray, FloatArray]

@@ -6,8 +6,8 @@ Columns (names case-insensitive; aliases and delimiters in
 ``alt`` (metres, any datum: AMSL or above takeoff), one of ``rssi_dbm`` (calibrated, dBm) or
 ``rssi_db`` (uncalibrated dB: an unknown receiver offset), and optionally ``quality`` (the
 receiver's detection quality, higher is better). An empty RSSI cell is a lost reading; a row
-with an empty time or position is skipped (counted in the log); any other cell that is not a
-number is an error naming its line and column.
+with an empty time or position is skipped (counted where the analysis states the rows); any
+other cell that is not a number is an error naming its line and column.
 
 Without a mission (:func:`track_mission`) the ENU frame has its origin at the south-west corner
 of the track's bounding rectangle (east, north of every reading >= 0), the survey area is that
@@ -18,7 +18,6 @@ area flown, so the estimators are not held inside it (``localization.area_constr
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,8 +29,6 @@ from companion.analysis.csv_table import read_csv_table
 from companion.config import Mission, parse_mission
 from companion.errors import FieldLogError
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
-
-log = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -56,6 +53,8 @@ class ReadingsTable:
     columns: tuple[str, ...]
     read_as: str = ""
     """What was read, as :meth:`CsvTable.describe` says it."""
+    unplaced: int = 0
+    """Rows skipped for an empty time or position (not in the columns)."""
 
 
 def read_readings_csv(path: Path) -> ReadingsTable:
@@ -97,9 +96,6 @@ def read_readings_csv(path: Path) -> ReadingsTable:
                                     f"(leave the cell empty for a lost reading)") from None
     placed = np.isfinite(values["time"]) & np.isfinite(values["lat"]) & np.isfinite(
         values["lon"]) & np.isfinite(values["alt"])
-    if not placed.all():
-        log.warning("%s: %d rows without a time or position skipped", path,
-                    int(np.sum(~placed)))
     v = {k: a[placed] for k, a in values.items()}
     if len(v["time"]) == 0:
         raise FieldLogError(f"{path}: no row has a time and a position ({COLUMNS_HINT})")
@@ -115,7 +111,7 @@ def read_readings_csv(path: Path) -> ReadingsTable:
             for k, c in found.items()}
     return ReadingsTable(v["time"], v["lat"], v["lon"], v["alt"], v["rssi"],
                          "dBm" if dbm is not None else "dB", v.get("quality"), tuple(header),
-                         csv_table.describe(used))
+                         csv_table.describe(used), int(np.sum(~placed)))
 
 
 def _check_range(path: Path, rows: list[list[str]], placed: npt.NDArray[np.bool_],

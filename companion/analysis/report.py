@@ -78,8 +78,10 @@ def channel_text(replay: Replay) -> str | None:
     if imp.get("min_quality") is not None:
         gate = (f", {imp.get('below_quality', 0)} below quality {imp['min_quality']:g} "
                 f"dropped")
-    rows = (f"{imp['rows']} rows ({imp.get('lost', 0)} lost{gate}); " if "rows" in imp
-            else "")
+    unplaced = (f", {imp['unplaced']} without a time or position skipped"
+                if imp.get("unplaced") else "")
+    rows = (f"{imp['rows']} rows ({imp.get('lost', 0)} lost{unplaced}{gate}); "
+            if "rows" in imp else "")
     where = (f" (outside the area flown, towards {fit.direction})" if fit.outside else "")
     dc = ("too short a log for a decorrelation distance" if not math.isfinite(
         fit.decorrelation_m) else f"decorrelation distance {fit.decorrelation_m:.1f} m "

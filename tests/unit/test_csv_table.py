@@ -11,6 +11,7 @@ from companion.analysis.csv_table import read_csv_table
 from companion.analysis.importers import import_log
 from companion.analysis.readings_csv import read_readings_csv
 from companion.analysis.synthetic import SyntheticFlight, write_flight_csv
+from companion.cli import main
 from companion.errors import FieldLogError
 
 RENAMED = {"time": "Timestamp", "lat": "Latitude", "lon": "Longitude", "alt": "Altitude",
@@ -65,3 +66,21 @@ def test_a_nul_byte_is_one_error_line_naming_the_cell(tmp_path: Path) -> None:
     path.write_bytes(b"time,lat,lon,alt,rssi_dbm\n1,2\x00,3,4,5\n")
     with pytest.raises(FieldLogError, match=r"line 2: lat '2\\x00' is not a number"):
         read_readings_csv(path)
+
+
+def test_rows_without_a_position_are_counted_alike_in_console_and_report(
+        flight: SyntheticFlight, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with flight.path.open() as f:
+        rows = list(csv.reader(f))
+    for row in rows[5:12]:  # seven rows lose their latitude
+        row[rows[0].index("lat")] = ""
+    damaged = tmp_path / "gaps.csv"
+    with damaged.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    assert main(["analyze", str(damaged), "--out", str(tmp_path / "out"), "-q"]) == 0
+    said = f"{len(rows) - 1} rows ("
+    console = capsys.readouterr().out
+    report = (tmp_path / "out" / "report.html").read_text()
+    for text in (console, report):
+        assert said in text
+        assert "7 without a time or position skipped" in text
