@@ -371,6 +371,7 @@ async def fly(mission: Mission, options: FlightOptions,
                     await flight.control.start(waypoints)
                     await flight.run()
                     flight.summary.waypoints = flight.plan.planned_waypoints
+                    flight.summary.skipped_waypoints = flight.plan.skipped_waypoints
                     if flight.sampler is not None:
                         flight.summary.readings = flight.sampler.readings
                     flight.event("survey_complete", measurements=flight.summary.measurements,

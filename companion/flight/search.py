@@ -98,6 +98,14 @@ class SearchPlan:
         extra = 0 if self.pattern is None else len(self.pattern.waypoints_enu_m)
         return len(self.lawnmower_enu_m) + extra
 
+    @property
+    def skipped_waypoints(self) -> int:
+        """Lawnmower waypoints the search meant not to fly: those after the re-plan's trigger,
+        until a fallback flies them after all (0 for the plain lawnmower)."""
+        if self.pattern is None or self.phase == "fallback":
+            return 0
+        return len(self.lawnmower_enu_m) - (self._trigger_index + 1)
+
     def after_measurement(self, position: int, primary: LiveEstimate, measurement_index: int,
                           now_s: float) -> Change | None:
         """Apply the rules after the measurement at ``position`` of the current segment."""

@@ -32,6 +32,8 @@ class FlightSummary:
     the close of the bin) to the logged estimates."""
     readings: int = 0
     """Continuous sampling: readings logged (0 in the per-waypoint mode)."""
+    skipped_waypoints: int = 0
+    """Active search: lawnmower waypoints it meant not to fly (of ``waypoints``)."""
     result: Result | None = None
     """The primary's result after the newest measurement (None before the first)."""
 
@@ -91,10 +93,13 @@ def _table(estimates: list[LiveEstimate]) -> list[str]:
 def format_flight_summary(summary: FlightSummary) -> str:
     """The flight's counts, the threshold event, every strategy x reference's final estimate
     and, last, the primary's result block (:func:`companion.result.result_text`)."""
+    meant = summary.waypoints - summary.skipped_waypoints
+    skipped = (f" ({summary.skipped_waypoints} lawnmower waypoints skipped by the active "
+               f"search)" if summary.skipped_waypoints else "")
     lines = [f"field log: {summary.log_path}",
-             (f"measurements: {summary.measurements} of {summary.waypoints} waypoints"
+             (f"measurements: {summary.measurements} of {meant} waypoints{skipped}"
               if not summary.readings else f"measurements: {summary.measurements} bins of "
-              f"{summary.readings} readings over {summary.waypoints} waypoints"),
+              f"{summary.readings} readings over {meant} waypoints{skipped}"),
              ("threshold reached at measurement "
               f"{summary.threshold_measurement + 1}" if summary.threshold_measurement is not None
               else "threshold not reached"),

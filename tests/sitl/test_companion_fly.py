@@ -92,7 +92,7 @@ async def test_fly_the_paper_survey(tmp_path: Path, autopilot: str) -> None:
     assert all(e.primary == ((e.strategy, e.reference) == ("CUM", "DRL")) for e in log.estimates)
     names = [e.name for e in log.events]
     assert names[:3] == ["connected", "uploaded", "mission_started"]
-    assert names[-2:] == ["survey_complete", "return_to_launch"]
+    assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
     # the threshold event is where simulate predicts it for the same seed and noise stream
     threshold = [e for e in log.events if e.name == "threshold_reached"]
     assert len(threshold) == 1
@@ -211,7 +211,7 @@ async def test_packet_loss_and_an_outage_lose_no_measurement_taken(tmp_path: Pat
     assert sorted(measured + missed) == list(range(121))  # every waypoint accounted for
     assert len(measured) >= 115
     assert len(log.estimates) == len(measured) * len(STRATEGIES) * len(REFERENCES)
-    assert [e.name for e in log.events][-2:] == ["survey_complete", "return_to_launch"]
+    assert [e.name for e in log.events][-3:] == ["survey_complete", "result", "return_to_launch"]
 
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
@@ -299,7 +299,7 @@ async def test_a_long_outage_is_logged_and_the_survey_completes(tmp_path: Path) 
     assert missed  # the vehicle flew on while we were blind
     assert sorted(measured + missed) == list(range(121))
     assert len(set(measured)) == len(measured)  # duplicates did not double a measurement
-    assert names[-2:] == ["survey_complete", "return_to_launch"]
+    assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
 
 
 @pytest.mark.parametrize(

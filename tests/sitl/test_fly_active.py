@@ -16,6 +16,7 @@ from companion.config import Mission, with_overrides
 from companion.errors import ConfigError
 from companion.fieldlog import FieldLog, read_field_log
 from companion.flight.runner import FlightOptions, fly, radio_for
+from companion.flight.summary import format_flight_summary
 from companion.flight.waypoints import to_waypoints
 from companion.geo import GeoOrigin
 from companion.localization.area import AreaBox
@@ -124,14 +125,19 @@ async def test_active_search_in_mission_control(tmp_path: Path, autopilot: str) 
     # the pattern finishes the search: no lawnmower waypoint after the trigger is measured
     assert len(flown_sequence(log_path)) == trigger + 1 + PATTERN < LAWNMOWER
     assert summary.measurements == len(log.measurements)
+    # the summary counts what the search meant to fly: the skipped lawnmower is not missing
+    assert summary.skipped_waypoints == LAWNMOWER - (trigger + 1)
+    assert (f"measurements: {summary.measurements} of {trigger + 1 + PATTERN} waypoints "
+            f"({LAWNMOWER - trigger - 1} lawnmower waypoints skipped by the active search)"
+            ) in format_flight_summary(summary)
     lawnmower = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
     full_length = float(np.sum(np.hypot(*np.diff(lawnmower[:, :2], axis=0).T)))
     assert log.measurements[-1].flight_distance_m < full_length / 2
     names = [e.name for e in log.events]
     assert names.count("uploaded") == 2
     assert names.count("mission_started") == 2
-    assert names[-2:] == ["survey_complete", "return_to_launch"]
-    assert log.events[-2].detail["search"] == "pattern"
+    assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
+    assert log.events[-3].detail["search"] == "pattern"
     assert "search_fallback" not in names
     # near the simulated target at the end
     final = next(e for e in reversed(log.estimates) if e.primary)
@@ -157,7 +163,7 @@ async def test_active_search_in_guided_control(tmp_path: Path) -> None:
     assert len(flown_sequence(log_path)) == detail["waypoint_index"] + 1 + PATTERN
     names = [e.name for e in log.events]
     assert "uploaded" not in names
-    assert names[-2:] == ["survey_complete", "return_to_launch"]
+    assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
 
 
 class MovedEmitter:
@@ -225,8 +231,8 @@ async def test_the_estimate_leaving_the_pattern_falls_back_to_the_lawnmower(
                        if m.waypoint_index == fallback["waypoint_index"])
     assert fallback["flight_distance_m"] == pytest.approx(at_fallback.flight_distance_m)
     assert names.count("uploaded") == 3
-    assert names[-2:] == ["survey_complete", "return_to_launch"]
-    assert log.events[-2].detail["search"] == "fallback"
+    assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
+    assert log.events[-3].detail["search"] == "fallback"
 
 
 async def test_active_search_needs_a_control_that_can_replan(tmp_path: Path) -> None:

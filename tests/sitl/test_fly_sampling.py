@@ -87,8 +87,8 @@ def check_sampled_log(log: FieldLog, path: Path) -> None:
         assert group[0] == ("measurement", None)
         assert group[1:] == [("estimate", i)] * (per - 1)
     names = [e.name for e in log.events]
-    assert names[-2:] == ["survey_complete", "return_to_launch"]
-    assert log.events[-2].detail["measurements"] == len(ms)
+    assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
+    assert log.events[-3].detail["measurements"] == len(ms)
     assert "threshold_reached" in names
     assert names.index("sampling_stopped") < names.index("survey_complete")
 
@@ -184,7 +184,7 @@ async def test_bins_drive_the_active_search(tmp_path: Path) -> None:
             "waypoint_index"]
         assert max(rest) < 121
     assert names.count("uploaded") == 3 if fallback else 2
-    assert names[-2:] == ["survey_complete", "return_to_launch"]
-    assert log.events[-2].detail["search"] == ("fallback" if fallback else "pattern")
+    assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
+    assert log.events[-3].detail["search"] == ("fallback" if fallback else "pattern")
     final = next(e for e in reversed(log.estimates) if e.primary)
     assert final.true_error_m < mission.localization.threshold_m
