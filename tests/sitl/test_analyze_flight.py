@@ -82,7 +82,10 @@ async def test_analyze_a_stub_flight(tmp_path: Path, capsys: pytest.CaptureFixtu
     # and through the CLI, with the same numbers on the console
     assert main(["analyze", str(log_path), "--out", str(tmp_path / "cli")]) == 0
     out = capsys.readouterr().out
-    assert f"{cum.final_error_m:8.1f}" in out.splitlines()[1]
+    lines = out.splitlines()
+    primary_row = lines[lines.index("the paper's strategies:") + 1]  # the primary leads
+    assert "CUM" in primary_row
+    assert f"{cum.final_error_m:8.1f}" in primary_row
 
 
 @pytest.fixture(scope="module")
