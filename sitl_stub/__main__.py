@@ -15,8 +15,6 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-
 from .clock import MAX_SPEEDUP, MIN_SPEEDUP
 from .identity import PROFILES
 from .kinematics import GeoPoint, LocalFrame
@@ -25,13 +23,11 @@ from .sensors import BatteryConfig, GpsConfig
 from .signing import read_key
 from .state import VehicleConfig
 from .stub import SitlStub, StubConfig
+from .telemetry import STREAM_RATES
 
 logger = logging.getLogger("sitl_stub")
 
-HOME_SPACING_M = 10.0
-QUIET_RATES_HZ = {
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0
-}  # vehicle i of --count starts i * this many metres east of --home
+HOME_SPACING_M = 10.0  # vehicle i of --count starts i * this many metres east of --home
 
 
 def _home(text: str) -> GeoPoint:
@@ -73,10 +69,21 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="after an upload, refuse the mission mode this many simulated s (as PX4 may)",
     )
-    p.add_argument(
+    streams = p.add_mutually_exclusive_group()
+    streams.add_argument(
+        "--stream-rates",
+        choices=sorted(STREAM_RATES),
+        default="lite",
+        help="lite: a few streams, each at most 250/s of wall time; px4: PX4's onboard-link "
+        "rates on simulated time, uncapped (about 100 messages per simulated s); quiet: "
+        "HEARTBEAT only until a client sets message intervals (as ArduPilot)",
+    )
+    streams.add_argument(
         "--quiet-streams",
-        action="store_true",
-        help="send only HEARTBEAT until a client sets message intervals (as ArduPilot does)",
+        action="store_const",
+        const="quiet",
+        dest="stream_rates",
+        help="the same as --stream-rates quiet",
     )
     signing = p.add_argument_group("MAVLink 2 signing (docs/security.md)")
     signing.add_argument(
@@ -157,7 +164,7 @@ def configs_from_args(args: argparse.Namespace) -> list[StubConfig]:
             battery=battery,
             param_overrides=params or None,
             seed=args.seed + i,
-            stream_rates_hz=QUIET_RATES_HZ if args.quiet_streams else None,
+            streams=STREAM_RATES[args.stream_rates],
             mission_check_s=args.mission_check_s,
         )
         connect = str(Endpoint(mode=endpoint.mode, host=endpoint.host, port=endpoint.port + i))

@@ -88,6 +88,7 @@ class AutopilotProfile:
     auto_needs_takeoff_item: bool  # ArduPilot refuses AUTO on the ground without NAV_TAKEOFF
     takeoff_param7_amsl: bool  # PX4 NAV_TAKEOFF param7 is AMSL, ArduPilot's is relative
     reposition_needs_mode_flag: bool  # ArduPilot repositions outside GUIDED only on request
+    hold_after_mission: bool  # PX4 holds when a mission ends; Copter loiters on in AUTO
     global_position_before_fix: bool  # ArduPilot sends lat = lon = 0 before its GPS is ready
     request_with_float: bool  # ArduPilot requests upload items with MISSION_REQUEST
     capabilities: int
@@ -177,6 +178,7 @@ PX4 = AutopilotProfile(
     auto_needs_takeoff_item=False,
     takeoff_param7_amsl=True,
     reposition_needs_mode_flag=False,
+    hold_after_mission=True,
     global_position_before_fix=False,
     request_with_float=False,
     capabilities=_COMMON_CAPS | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
@@ -259,6 +261,7 @@ ARDUPILOT = AutopilotProfile(
     auto_needs_takeoff_item=True,
     takeoff_param7_amsl=False,
     reposition_needs_mode_flag=True,
+    hold_after_mission=False,
     global_position_before_fix=True,
     request_with_float=True,
     capabilities=_COMMON_CAPS

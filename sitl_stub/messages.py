@@ -4,17 +4,14 @@ it is named after (units as the MAVLink spec gives them: degE7, mm, cm/s, cdeg, 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from . import estimator_messages
 from .identity import Behaviour
 from .mode_rules import arm_refusal
 from .state import VehicleState
-from .telemetry import wrap_pi
-
-GRAVITY_M_S2 = 9.80665
 
 Builder = Callable[[VehicleState, mavlink.MAVLink], "mavlink.MAVLink_message | None"]
 
@@ -138,16 +135,8 @@ def global_position_int(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLin
 
 
 def attitude(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
-    b = v.body
-    yaw = math.radians(b.yaw_deg)
-    # Tilt that produces the horizontal acceleration: forward accel pitches the nose down.
-    a_fwd = b.accel_north_m_s2 * math.cos(yaw) + b.accel_east_m_s2 * math.sin(yaw)
-    a_right = -b.accel_north_m_s2 * math.sin(yaw) + b.accel_east_m_s2 * math.cos(yaw)
-    pitch = -math.atan2(a_fwd, GRAVITY_M_S2)
-    roll = math.atan2(a_right, GRAVITY_M_S2)
-    return mav.attitude_encode(
-        int(v.t_sim_s * 1000) & 0xFFFFFFFF, roll, pitch, wrap_pi(yaw), 0.0, 0.0, 0.0
-    )
+    roll, pitch, yaw = estimator_messages.attitude_rad(v)
+    return mav.attitude_encode(int(v.t_sim_s * 1000) & 0xFFFFFFFF, roll, pitch, yaw, 0.0, 0.0, 0.0)
 
 
 def vfr_hud(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
@@ -261,4 +250,5 @@ BUILDERS: dict[int, Builder] = {
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: home_position,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current_msg,
     mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+    **estimator_messages.BUILDERS,
 }

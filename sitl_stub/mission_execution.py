@@ -120,6 +120,8 @@ def _mission_end(v: VehicleState) -> Setpoint | None:
             up_m=v.body.up_m,
             speed_m_s=v.cruise_speed_m_s,
         )
+        if v.profile.hold_after_mission:  # PX4: "Mission finished, loitering" in AUTO.LOITER
+            enter(v, v.profile.mode_named(v.profile.hold_mode))
     return v.target if v.in_air else None
 
 

@@ -18,7 +18,7 @@ from .mission_items import MissionItem
 from .mission_protocol import MissionServer
 from .params import ParamServer
 from .sensors import BatteryConfig, BatteryModel, GpsConfig, GpsModel
-from .telemetry import TelemetryScheduler
+from .telemetry import STREAM_RATES, StreamRates, TelemetryScheduler
 
 logger = logging.getLogger(__name__)
 
@@ -35,7 +35,7 @@ class RtlPhase(enum.Enum):
 class VehicleConfig:
     """One simulated vehicle. Times are simulated seconds; ``home`` is WGS84 with AMSL altitude.
 
-    ``stream_rates_hz`` replaces the default telemetry rates (simulated Hz, by message id);
+    ``streams`` are the telemetry streams it starts with (telemetry.STREAM_RATES);
     ``param_overrides`` sets autopilot parameters at boot (e.g. ``{"MPC_XY_CRUISE": 10}``).
     ``mission_check_s`` reproduces PX4 checking a new mission: for that long after an upload a
     switch to the mission mode is ACKed but not made, with a STATUSTEXT saying why.
@@ -49,8 +49,7 @@ class VehicleConfig:
     battery: BatteryConfig = field(default_factory=BatteryConfig)
     home_delay_s: float = 1.0
     max_mission_items: int = 1000
-    stream_rates_hz: dict[int, float] | None = None
-    max_stream_wall_hz: float = 250.0
+    streams: StreamRates = STREAM_RATES["lite"]
     param_overrides: dict[str, float] | None = None
     seed: int = 0
     mission_check_s: float = 0.0

@@ -5,12 +5,13 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 logger = logging.getLogger(__name__)
 
-# Default stream rates in Hz of simulated time (what PX4 sends on its onboard link, roughly).
+# The stub's light default: rates in Hz of simulated time, each capped in wall time.
 DEFAULT_RATES_HZ: Mapping[int, float] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
@@ -26,6 +27,42 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
 }
 DEFAULT_MAX_WALL_RATE_HZ = 250.0
 
+# PX4 v1.16 SIH on its MAVSDK/API link (UDP 14540), measured at PX4_SIM_SPEED_FACTOR=10 as
+# messages per wall second over 5 s (docs/sitl_stub.md), divided by 10: Hz of simulated time.
+# The streams not measured keep the light default's rates; in all about 100 messages per
+# simulated second, about 1,000 per wall second at 10x, uncapped.
+PX4_RATES_HZ: Mapping[int, float] = {
+    **DEFAULT_RATES_HZ,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 25.0,
+    mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: 13.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 12.5,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 12.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 8.0,
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: 7.5,
+    mavlink.MAVLINK_MSG_ID_TIMESYNC: 2.5,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: 2.5,
+}
+CATCH_UP_S = 0.25  # a stream further behind than this (simulated s) restarts, without a burst
+
+
+@dataclass(frozen=True, kw_only=True)
+class StreamRates:
+    """The streams a vehicle starts with: simulated Hz by message id (streams not listed are
+    off until requested; SET_MESSAGE_INTERVAL 0 restores these), and the most often one stream
+    is sent per wall second (Hz; None: no cap, as PX4 at any speedup)."""
+
+    rates_hz: Mapping[int, float]
+    max_wall_hz: float | None
+
+
+STREAM_RATES: Mapping[str, StreamRates] = {
+    "lite": StreamRates(rates_hz=DEFAULT_RATES_HZ, max_wall_hz=DEFAULT_MAX_WALL_RATE_HZ),
+    "px4": StreamRates(rates_hz=PX4_RATES_HZ, max_wall_hz=None),
+    # ArduPilot sends only HEARTBEAT on a new link until a client sets message intervals
+    "quiet": StreamRates(rates_hz={mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0},
+                         max_wall_hz=DEFAULT_MAX_WALL_RATE_HZ),
+}
+
 Builder = Callable[[], "mavlink.MAVLink_message | None"]
 
 
@@ -36,30 +73,29 @@ class TelemetryScheduler:
     ----------
     builders:
         Message id -> function returning the current message (None: nothing to send now).
-    rates_hz:
-        Initial stream rates in simulated Hz; streams not listed are off until requested.
+    rates:
+        The initial streams and the wall-clock cap per stream.
     send:
         Sends one encoded message.
     speedup:
-        Simulated seconds per wall second; with ``max_wall_rate_hz`` it caps how often a stream
-        is sent per wall second (at high speedup a 10 Hz stream would otherwise be 1000 Hz).
+        Simulated seconds per wall second; with a wall cap it bounds how often a stream is sent
+        per wall second (at high speedup a 10 Hz stream would otherwise be 1000 Hz).
     """
 
     def __init__(
         self,
         *,
         builders: Mapping[int, Builder],
-        rates_hz: Mapping[int, float],
+        rates: StreamRates,
         send: Callable[[mavlink.MAVLink_message], None],
         speedup: float,
-        max_wall_rate_hz: float = DEFAULT_MAX_WALL_RATE_HZ,
     ) -> None:
         self._builders = dict(builders)
-        self._defaults_s = {mid: 1.0 / hz for mid, hz in rates_hz.items() if hz > 0}
+        self._defaults_s = {mid: 1.0 / hz for mid, hz in rates.rates_hz.items() if hz > 0}
         self._intervals_s: dict[int, float] = dict(self._defaults_s)
         self._next_due_s: dict[int, float] = dict.fromkeys(self._intervals_s, 0.0)
         self._send = send
-        self._min_interval_s = speedup / max_wall_rate_hz
+        self._min_interval_s = 0.0 if rates.max_wall_hz is None else speedup / rates.max_wall_hz
 
     def knows(self, msg_id: int) -> bool:
         """True if the vehicle can send message ``msg_id``."""
@@ -106,17 +142,22 @@ class TelemetryScheduler:
             self._send(msg)
 
     def run_due(self, t_sim_s: float) -> None:
-        """Send every stream due at simulated time ``t_sim_s``."""
+        """Send every stream due at simulated time ``t_sim_s``: a stream faster than the calls
+        sends each message that fell due since the last call (the phase kept, the rate exact),
+        but one further behind than CATCH_UP_S restarts instead of bursting."""
         for msg_id, due_s in self._next_due_s.items():
             if t_sim_s < due_s:
                 continue
             interval_s = max(self._intervals_s[msg_id], self._min_interval_s)
-            # Keep the phase, but do not burst to catch up after a stall.
-            next_due = due_s + interval_s
-            self._next_due_s[msg_id] = next_due if next_due > t_sim_s else t_sim_s + interval_s
-            msg = self._builders[msg_id]()
-            if msg is not None:
-                self._send(msg)
+            if t_sim_s - due_s > CATCH_UP_S:
+                due_s = t_sim_s
+            build = self._builders[msg_id]
+            while due_s <= t_sim_s:
+                due_s += interval_s
+                msg = build()
+                if msg is not None:
+                    self._send(msg)
+            self._next_due_s[msg_id] = due_s
 
 
 def wrap_pi(angle_rad: float) -> float:

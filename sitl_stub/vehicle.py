@@ -42,7 +42,6 @@ class Vehicle(VehicleState):
         speedup: float = 1.0,
     ) -> None:
         profile = config.profile
-        rates = DEFAULT_RATES_HZ if config.stream_rates_hz is None else config.stream_rates_hz
         super().__init__(
             config,
             mav=mav,
@@ -62,10 +61,9 @@ class Vehicle(VehicleState):
                     msg_id: functools.partial(build, self, mav)
                     for msg_id, build in BUILDERS.items()
                 },
-                rates_hz=rates,
+                rates=config.streams,
                 send=send,
                 speedup=speedup,
-                max_wall_rate_hz=config.max_stream_wall_hz,
             ),
         )
         self._handlers: dict[int, Callable[[mavlink.MAVLink_message], None]] = {
