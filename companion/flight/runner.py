@@ -228,7 +228,9 @@ class _Flight:
 
         The position is the recorded one nearest (in 3D) to the waypoint since the segment
         began: on a survey that starts above home, the climb passes under the first waypoint
-        and must not count as there, nor an earlier pass near a pattern waypoint."""
+        and must not count as there, nor an earlier pass near a pattern waypoint. Once the
+        autopilot has ended the segment, readings left share one read timeout from its end;
+        a waypoint past it is logged missed unread."""
         index = seg.indices[position]
         closest = self.positions.nearest(tuple(seg.enu_m[position]), seg.since_s)
         if closest is None:
@@ -240,8 +242,15 @@ class _Flight:
             self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m)
             return False
         radio = self.mission.radio
+        read_s = radio.read_timeout_s + radio.dwell_s
+        if seg.ended_s is not None:
+            read_s = min(read_s, seg.ended_s + read_s - time.monotonic())
+            if read_s <= 0:
+                self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m,
+                           reason="mission_ended")
+                return False
         try:
-            async with asyncio.timeout(radio.read_timeout_s + radio.dwell_s):
+            async with asyncio.timeout(read_s):
                 reading = await self.radio.read(enu, radio.samples_per_reading, radio.dwell_s)
         except TimeoutError:
             self.event("radio_timeout", waypoint_index=index)
@@ -369,6 +378,7 @@ async def fly(mission: Mission, options: FlightOptions,
                     await flight.control.start(waypoints)
                     await flight.run()
                     flight.summary.waypoints = flight.plan.planned_waypoints
+                    flight.summary.dropped_callbacks = vehicle.dropped_callbacks
                     if flight.sampler is not None:
                         flight.summary.readings = flight.sampler.readings
                     flight.event("survey_complete", measurements=flight.summary.measurements,

@@ -36,7 +36,9 @@ class Segment:
     queued so far; ``consumed``: arrivals taken by the measurement loop (in observe control
     they come in the pilot's order, so the last waypoint is not the end). ``synced``: the
     vehicle's mission progress describes this segment (false between a mid-flight upload and
-    the first progress report of the new mission)."""
+    the first progress report of the new mission). ``ended_s`` (monotonic seconds): when the
+    autopilot said it finished flying this segment (None: not yet); every waypoint is then
+    announced, and readings are not waited for beyond one read timeout after it."""
 
     indices: list[int]
     enu_m: FloatArray
@@ -45,6 +47,7 @@ class Segment:
     announced: int = 0
     consumed: int = 0
     synced: bool = True
+    ended_s: float | None = None
 
     def __len__(self) -> int:
         return len(self.indices)

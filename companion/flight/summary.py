@@ -25,6 +25,15 @@ class FlightSummary:
     the close of the bin) to the logged estimates."""
     readings: int = 0
     """Continuous sampling: readings logged (0 in the per-waypoint mode)."""
+    dropped_callbacks: int = 0
+    """MAVSDK's count of subscription callbacks it dropped (telemetry lost), at its last
+    warning; each warning is a ``callbacks_dropped`` event."""
+
+    @property
+    def missed(self) -> int:
+        """Waypoints logged ``waypoint_missed`` (off the track, or unread at the mission's
+        end)."""
+        return self.events.count("waypoint_missed")
 
 
 def format_flight_summary(summary: FlightSummary) -> str:
@@ -33,6 +42,8 @@ def format_flight_summary(summary: FlightSummary) -> str:
              (f"measurements: {summary.measurements} of {summary.waypoints} waypoints"
               if not summary.readings else f"measurements: {summary.measurements} bins of "
               f"{summary.readings} readings over {summary.waypoints} waypoints"),
+             f"waypoints missed: {summary.missed}; MAVSDK dropped callbacks: "
+             f"{summary.dropped_callbacks}",
              ("threshold reached at measurement "
               f"{summary.threshold_measurement + 1}" if summary.threshold_measurement is not None
               else "threshold not reached"),

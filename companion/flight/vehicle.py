@@ -21,7 +21,7 @@ from collections.abc import AsyncIterator, Sequence
 from contextlib import AsyncExitStack
 from types import TracebackType
 
-from mavsdk import LogLevel, log_subscribe
+from mavsdk import log_subscribe
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, MavsdkError
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
@@ -30,6 +30,7 @@ from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from companion.errors import VehicleError
+from companion.flight import mavsdk_log
 from companion.flight.types import Home, MissionState, Position, Waypoint
 
 log = logging.getLogger(__name__)
@@ -57,19 +58,16 @@ class Autopilot(enum.Enum):
     OTHER = "other"
 
 
-_MAVSDK_LEVELS = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.DEBUG,
-                  LogLevel.WARN: logging.WARNING, LogLevel.ERROR: logging.ERROR}
-_mavsdk_log = logging.getLogger("mavsdk")
-
-
-def _route_mavsdk_log(level: LogLevel, message: str, file: str, line: int) -> bool:
-    """Send MAVSDK's own log to Python logging; vehicle status texts at INFO."""
-    if "MAVLink:" in message:
-        _mavsdk_log.info("vehicle %s", message.split("MAVLink:", 1)[1].strip())
-    else:
-        _mavsdk_log.log(_MAVSDK_LEVELS.get(level, logging.DEBUG), "%s (%s:%d)", message, file,
-                        line)
-    return True  # handled: MAVSDK prints nothing itself
+PX4_STREAMS_NOT_NEEDED = ("attitude_euler", "attitude_quaternion", "imu", "odometry",
+                          "position_velocity_ned", "altitude", "fixedwing_metrics")
+"""PX4 streams these fast on its MAVSDK link (ATTITUDE, ATTITUDE_QUATERNION, HIGHRES_IMU,
+ODOMETRY, LOCAL_POSITION_NED, ALTITUDE, VFR_HUD): nothing here reads them, so they are lowered
+to NOT_NEEDED_RATE_HZ. TIMESYNC, which MAVSDK itself uses, has no setter and is left alone."""
+NOT_NEEDED_RATE_HZ = 1.0
+NEEDED_RATES_HZ = {"position": 10.0, "health": 2.0, "home": 1.0, "landed_state": 2.0,
+                   "in_air": 2.0, "gps_info": 1.0, "battery": 1.0}
+"""What the flight reads, in Hz of the vehicle's own time (a sped-up simulator multiplies
+them): positions 1 m apart at 10 m/s for the track, the rest for the watchers and health."""
 
 
 class MavsdkVehicle:
@@ -81,9 +79,19 @@ class MavsdkVehicle:
         self._stack = AsyncExitStack()
         self._system: object | None = None
         self._raw_offset = 0
+        self.dropped_callbacks = 0
+        """MAVSDK's count of dropped subscription callbacks at its last warning (0: none)."""
+        self._drops: asyncio.Queue[int] = asyncio.Queue()
 
     async def __aenter__(self) -> MavsdkVehicle:
-        log_subscribe(_route_mavsdk_log)
+        log_subscribe(mavsdk_log.route)
+        loop = asyncio.get_running_loop()
+
+        def on_drops(so_far: int) -> None:  # on MAVSDK's thread
+            self.dropped_callbacks = max(self.dropped_callbacks, so_far)
+            loop.call_soon_threadsafe(self._drops.put_nowait, so_far)
+
+        self._stack.callback(mavsdk_log.listen(on_drops))
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         mavsdk = await self._stack.enter_async_context(Mavsdk(config))
         try:
@@ -105,22 +113,24 @@ class MavsdkVehicle:
         self.mission = MissionAsync(system)
         self.mission_raw = MissionRawAsync(system)
         log.info("connected to %s autopilot on %s", self.autopilot.value, self.url)
-        if self.autopilot is Autopilot.ARDUPILOT:
-            await self._request_streams()
+        await self._request_streams()
         return self
 
     async def _request_streams(self) -> None:
-        """ArduPilot streams nothing on a new link until asked (SET_MESSAGE_INTERVAL); MAVSDK
-        asks only for a few, so health would never come good. Rates in Hz."""
-        rates = {"position": 10.0, "health": 2.0, "home": 1.0, "landed_state": 2.0,
-                 "in_air": 2.0, "gps_info": 1.0, "battery": 1.0}
+        """Ask for the telemetry the flight reads (SET_MESSAGE_INTERVAL through MAVSDK's
+        set_rate_*): ArduPilot streams nothing on a new link until asked, and MAVSDK asks only
+        for a few, so health would never come good; PX4 streams fast on simulated time (about
+        1,000 messages per wall second at 10x), so what is not read is lowered as well."""
+        rates = dict(NEEDED_RATES_HZ)
+        if self.autopilot is Autopilot.PX4:
+            rates.update(dict.fromkeys(PX4_STREAMS_NOT_NEEDED, NOT_NEEDED_RATE_HZ))
         for name, hz in rates.items():
             setter = getattr(self.telemetry, f"set_rate_{name}")
             try:
                 await self._call(f"set {name} rate", setter(hz))
             except VehicleError as e:  # MAVSDK answers UNSUPPORTED for some on ArduPilot
                 level = logging.INFO if "UNSUPPORTED" in str(e) else logging.WARNING
-                log.log(level, "%s; that telemetry may be missing", e)
+                log.log(level, "%s; that stream stays as the vehicle sends it", e)
 
     async def __aexit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                         tb: TracebackType | None) -> None:
@@ -291,6 +301,17 @@ class MavsdkVehicle:
             total = p.total - self._raw_offset
             yield MissionState(reached=max(0, min(p.current - self._raw_offset, total)),
                                total=total)
+
+    async def mission_finished(self) -> bool:
+        """Whether MAVSDK holds the mission as finished (its last MISSION_CURRENT and
+        MISSION_ITEM_REACHED, which dropped subscription callbacks do not lose)."""
+        plugin = self.mission_raw if self.autopilot is Autopilot.ARDUPILOT else self.mission
+        return bool(await self._call("mission finished", plugin.is_mission_finished()))
+
+    async def dropped_callback_counts(self) -> AsyncIterator[int]:
+        """MAVSDK's running count of dropped subscription callbacks, at each of its warnings."""
+        while True:
+            yield await self._drops.get()
 
     async def flight_modes(self) -> AsyncIterator[str]:
         """Flight mode names (MAVSDK's FlightMode)."""

@@ -1,7 +1,7 @@
 """The flight's telemetry watchers: each change they see is a logged event, nothing more.
 
-Link loss and recovery (from the position reports), flight mode, armed and landed state, and a
-low battery.
+Link loss and recovery (from the position reports), flight mode, armed and landed state, a
+low battery, and MAVSDK dropping subscription callbacks (telemetry lost before it reached us).
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ async def watch_link(position_seen: asyncio.Event, event: EventLog) -> None:
 
 
 async def watch_state(vehicle: MavsdkVehicle, event: EventLog) -> None:
-    """Log every change of flight mode, armed and landed state, and a low battery."""
+    """Log every change of flight mode, armed and landed state, a low battery, and each of
+    MAVSDK's dropped-callback warnings (``callbacks_dropped``, ``so_far``: its running count)."""
     async def changes(name: str, stream: AsyncIterator[Any]) -> None:
         last = None
         async for value in stream:
@@ -51,7 +52,12 @@ async def watch_state(vehicle: MavsdkVehicle, event: EventLog) -> None:
                 warned = True
                 event("battery_low", remaining_pct=pct)
 
+    async def drops() -> None:
+        async for so_far in vehicle.dropped_callback_counts():
+            event("callbacks_dropped", so_far=so_far)
+
     async with asyncio.TaskGroup() as tg:
+        tg.create_task(drops())
         tg.create_task(changes("flight_mode", vehicle.flight_modes()))
         tg.create_task(changes("armed", vehicle.armed_states()))
         tg.create_task(changes("landed_state", vehicle.landed_states()))

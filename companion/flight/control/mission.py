@@ -1,12 +1,16 @@
 """Mission control: the survey is uploaded and the autopilot flies it.
 
 Arrivals come from the mission progress, and from the position track where progress messages
-are lost. A new segment of an active search is uploaded mid-flight.
+are lost. The mission's end (progress at its total, or the vehicle in HOLD with MAVSDK holding
+the mission finished: PX4 switches to HOLD when it is done, ArduPilot loiters in AUTO) ends the
+segment at once: every waypoint not yet announced is announced, to be measured from the track
+or logged missed. A new segment of an active search is uploaded mid-flight.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Coroutine
 from typing import Any
 
@@ -28,8 +32,8 @@ class MissionControl(ControlMode):
         self.event("mission_started")
 
     def tasks(self) -> list[Coroutine[Any, Any, None]]:
-        """The progress reader and the position-track fallback."""
-        return [self.read_progress(), self.arrivals_by_position()]
+        """The progress reader, the position-track fallback and the hold watcher."""
+        return [self.read_progress(), self.arrivals_by_position(), self.end_on_hold()]
 
     async def take_up(self, segment: Segment) -> None:
         """Upload ``segment`` mid-flight and start it (an empty one: nothing to fly)."""
@@ -57,6 +61,26 @@ class MissionControl(ControlMode):
                 self.event("progress_jump", from_reached=seg.announced,
                            to_reached=state.reached)
             await self._announce_up_to(seg, state.reached)
+            if state.total and state.reached >= state.total:
+                await self._end(seg, "progress")
+
+    async def end_on_hold(self) -> None:
+        """End the segment when the vehicle enters HOLD with its mission finished (a progress
+        report lost on the way must not leave the flight waiting for arrivals)."""
+        async for mode in self.vehicle.flight_modes():
+            if mode == "HOLD" and await self.vehicle.mission_finished():
+                seg = self.plan.segment
+                if seg.synced:
+                    await self._end(seg, "hold")
+
+    async def _end(self, seg: Segment, source: str) -> None:
+        """The autopilot has finished ``seg``: log it and announce every waypoint left."""
+        if seg.ended_s is not None:
+            return
+        seg.ended_s = time.monotonic()
+        self.event("mission_ended", source=source, announced=seg.announced,
+                   waypoints=len(seg))
+        await self._announce_up_to(seg, len(seg))
 
     async def arrivals_by_position(self) -> None:
         """The same arrivals from the position track, for when progress messages are lost:

@@ -1,0 +1,42 @@
+"""MAVSDK's own log: routed to Python logging, and its dropped-callback warnings counted.
+
+MAVSDK has one log callback per process (``mavsdk.log_subscribe``); the vehicle adapter
+installs :func:`route` there. MAVSDK hands telemetry to Python from one thread through a bounded
+queue; when that queue overflows it drops updates and warns "Dropping subscription callbacks
+(N so far): a subscriber is not keeping up", N counting every drop since it started. That is
+telemetry the flight never saw (a gap in the position track), so every such warning reaches the
+listeners with its N. No mavsdk import here: levels are MAVSDK's ints (0 debug to 3 error).
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Callable
+
+DROPPED_CALLBACKS = re.compile(r"Dropping subscription callbacks \((\d+) so far\)")
+_LEVELS = {0: logging.DEBUG, 1: logging.DEBUG, 2: logging.WARNING, 3: logging.ERROR}
+_log = logging.getLogger("mavsdk")
+_listeners: set[Callable[[int], None]] = set()
+
+
+def route(level: int, message: str, file: str | None, line: int) -> bool:
+    """MAVSDK's log callback: vehicle status texts at INFO, MAVSDK's own lines at their level
+    (its INFO as DEBUG); a dropped-callback warning also goes to every listener. Runs on a
+    MAVSDK thread. Returns True: handled, MAVSDK prints nothing itself."""
+    if "MAVLink:" in message:
+        _log.info("vehicle %s", message.split("MAVLink:", 1)[1].strip())
+        return True
+    _log.log(_LEVELS.get(int(level), logging.DEBUG), "%s (%s:%d)", message, file, line)
+    dropped = DROPPED_CALLBACKS.search(message)
+    if dropped is not None:
+        for listener in tuple(_listeners):
+            listener(int(dropped.group(1)))
+    return True
+
+
+def listen(listener: Callable[[int], None]) -> Callable[[], None]:
+    """Call ``listener`` (on MAVSDK's thread) with N at each dropped-callback warning; returns
+    the function that stops it. MAVSDK counts for the whole process, not per vehicle."""
+    _listeners.add(listener)
+    return lambda: _listeners.discard(listener)
