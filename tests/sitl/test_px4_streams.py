@@ -1,0 +1,167 @@
+"""PX4's stream rates (``sitl_stub --stream-rates px4``, about 2,000 messages per wall second at
+20x) and a companion that keeps up with them: it lowers what it does not read, sees MAVSDK drop
+callbacks when something starves it, flies the survey without a drop, and ends the survey when
+the autopilot ends the mission."""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from sitl_helpers import HOME
+from test_companion_fly import fly_stub, paper_mission
+
+from companion.config import Mission
+from companion.fieldlog import read_field_log
+from companion.flight.runner import radio_for
+from companion.flight.stub_process import StubProcess
+from companion.flight.vehicle import NEEDED_RATES_HZ, NOT_NEEDED_RATE_HZ, MavsdkVehicle
+from companion.simulate.job import experiments
+from sitl_stub import PX4
+from sitl_stub.telemetry import PX4_RATES_HZ, STREAM_RATES
+
+pytestmark = pytest.mark.sitl
+
+SPEEDUP = 20.0
+COUNT_S = 4.0  # wall seconds of counting: 80 simulated seconds at 20x
+RATE_TOLERANCE = 0.1
+
+
+def test_px4_rates_stream_on_simulated_time(start_cli_stub) -> None:
+    stub = start_cli_stub("--stream-rates", "px4", "--speedup", f"{SPEEDUP:g}")
+    client = stub.client
+    client.recv(mavlink.MAVLink_global_position_int_message, timeout_s=5.0)  # GPS has a fix
+    counts: collections.Counter[int] = collections.Counter()
+    deadline = time.monotonic() + COUNT_S
+    while (remaining := deadline - time.monotonic()) > 0:
+        client.sock.settimeout(remaining)
+        try:
+            data, _ = client.sock.recvfrom(65535)
+        except TimeoutError:
+            break
+        for msg in client.mav.parse_buffer(data) or []:
+            counts[msg.get_msgId()] += 1
+    for msg_id, rate_hz in PX4_RATES_HZ.items():
+        expected = rate_hz * SPEEDUP * COUNT_S
+        name = mavlink.mavlink_map[msg_id].msgname
+        assert abs(counts[msg_id] - expected) <= RATE_TOLERANCE * expected + 2, (name, counts)
+    total = sum(counts.values()) / COUNT_S
+    assert total > 0.9 * sum(PX4_RATES_HZ.values()) * SPEEDUP  # no wall cap: ~2,000 per s
+
+
+async def test_the_companion_lowers_what_it_does_not_read(start_stub, port) -> None:
+    stub = await start_stub(port, profile=PX4, speedup=SPEEDUP, streams=STREAM_RATES["px4"])
+    async with MavsdkVehicle(f"udpin://127.0.0.1:{port}"):
+        telemetry = stub.vehicle.telemetry
+
+        def rate_hz(msg_id: int) -> float:
+            return 1e6 / telemetry.interval_us(msg_id)
+
+        assert rate_hz(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT) == NEEDED_RATES_HZ["position"]
+        assert rate_hz(mavlink.MAVLINK_MSG_ID_SYS_STATUS) == NEEDED_RATES_HZ["health"]
+        for msg_id in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                       mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, mavlink.MAVLINK_MSG_ID_ODOMETRY,
+                       mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ALTITUDE):
+            assert rate_hz(msg_id) == NOT_NEEDED_RATE_HZ
+        # MAVSDK uses TIMESYNC itself and has no setter for it: left at PX4's rate
+        tsync = mavlink.MAVLINK_MSG_ID_TIMESYNC
+        assert rate_hz(tsync) == PX4_RATES_HZ[tsync]
+
+
+async def test_dropped_callbacks_are_seen_when_telemetry_is_starved() -> None:
+    # MAVSDK hands telemetry to Python on its own thread; a Python thread that keeps the GIL
+    # (as pure-Python estimator work would) starves it until its queue overflows
+    with StubProcess(HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m, speedup=50,
+                     extra_args=("--stream-rates", "px4")) as process:
+        async with MavsdkVehicle(process.url) as vehicle:
+            await vehicle.wait_ready()
+            counts = vehicle.dropped_callback_counts()
+            positions = vehicle.positions()
+            await anext(positions)
+            switch_s = sys.getswitchinterval()
+            sys.setswitchinterval(2.0)
+            try:
+                busy_until = time.monotonic() + 2.0
+                while time.monotonic() < busy_until:
+                    pass
+            finally:
+                sys.setswitchinterval(switch_s)
+            async with asyncio.timeout(10):
+                so_far = await anext(counts)
+            await positions.aclose()
+    assert so_far >= 1
+    assert vehicle.dropped_callbacks >= so_far
+
+
+async def test_fly_at_px4_rates_measures_every_waypoint_without_drops(tmp_path: Path) -> None:
+    mission = paper_mission()
+    log_path = tmp_path / "flight.jsonl"
+    summary = await fly_stub(mission, log_path, stub={
+        "speedup": SPEEDUP, "extra_args": ("--stream-rates", "px4")})
+    log = read_field_log(log_path)
+    names = [e.name for e in log.events]
+    assert [m.waypoint_index for m in log.measurements] == list(range(121))
+    assert "callbacks_dropped" not in names
+    assert summary.dropped_callbacks == 0
+    assert summary.missed == 0
+    assert summary.measurements == 121
+    ended = [e for e in log.events if e.name == "mission_ended"]
+    assert len(ended) == 1
+    assert names[-2:] == ["survey_complete", "return_to_launch"]
+
+
+class HangsNearTheEnd:
+    """The simulated radio, except that it never answers near the last ``count`` waypoints."""
+
+    knows_truth = True
+
+    def __init__(self, mission: Mission, count: int) -> None:
+        self._inner = radio_for(mission)
+        planned = experiments(mission, ("CUM",))["fixed"].waypoints_enu_m
+        self._silent_enu_m = planned[-count:, :2]
+        self._radius_m = 2.0 * mission.flight.acceptance_radius_m
+
+    async def read(self, position_enu_m, samples, dwell_s):  # type: ignore[no-untyped-def]
+        gaps = np.hypot(*(self._silent_enu_m - np.asarray(position_enu_m[:2])).T)
+        if np.min(gaps) <= self._radius_m:
+            await asyncio.Event().wait()  # never answers: the read timeout ends it
+        return await self._inner.read(position_enu_m, samples, dwell_s)
+
+    async def close(self) -> None:
+        await self._inner.close()
+
+
+async def test_the_mission_end_ends_the_survey_and_reports_what_is_unmeasured(
+        tmp_path: Path) -> None:
+    silent = 8
+    mission = paper_mission(**{"radio.read_timeout_s": 1.0})
+    log_path = tmp_path / "flight.jsonl"
+    summary = await fly_stub(mission, log_path, radio=HangsNearTheEnd(mission, silent), stub={
+        "speedup": SPEEDUP, "extra_args": ("--stream-rates", "px4")})
+    log = read_field_log(log_path)
+
+    def at(name: str) -> float:
+        return next(e.t_mono_s for e in log.events if e.name == name)
+
+    hold = next(e.t_mono_s for e in log.events
+                if e.name == "flight_mode" and e.detail["value"] == "HOLD")
+    end = min(hold, at("mission_ended"))
+    # without the end, each silent waypoint would cost its own read timeout (8 s in all)
+    assert at("survey_complete") - end <= mission.radio.read_timeout_s + 1.0
+    missed = {e.detail["waypoint_index"] for e in log.events if e.name == "waypoint_missed"}
+    timed_out = {e.detail["waypoint_index"] for e in log.events if e.name == "radio_timeout"}
+    measured = {m.waypoint_index for m in log.measurements}
+    assert missed
+    assert timed_out
+    assert all(e.detail["reason"] == "mission_ended" for e in log.events
+               if e.name == "waypoint_missed")
+    assert missed | timed_out == set(range(121 - silent, 121))
+    assert measured == set(range(121 - silent))
+    assert summary.missed == len(missed)
+    assert summary.measurements == 121 - silent
