@@ -2,7 +2,8 @@
 """Wall time of the 121-waypoint survey flown by MAVSDK against ``sitl-stub`` at several
 speedups, and the stub's CPU use.
 
-Run:  python benchmarks/stub_flight.py [--speedups 10 50 100] [--autopilot px4] [--smoke]
+Run:  python benchmarks/stub_flight.py [--speedups 10 50 100] [--autopilot px4]
+          [--stream-rates lite|px4] [--smoke]
 
 The stub runs as a child process (as a user would run it); its CPU time comes from
 ``getrusage(RUSAGE_CHILDREN)`` after it exits. The survey generator lives in tests/sitl until the
@@ -56,12 +57,13 @@ async def fly(port: int) -> tuple[float, float]:
         return upload_s, time.monotonic() - t0
 
 
-def run_one(speedup: float, autopilot: str) -> dict[str, float]:
+def run_one(speedup: float, autopilot: str, stream_rates: str) -> dict[str, float]:
     port = free_udp_port()
     cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.Popen(
         [sys.executable, "-m", "sitl_stub", "--autopilot", autopilot, "--connect",
-         f"udpout:127.0.0.1:{port}", "--speedup", f"{speedup:g}", "--log-level", "WARNING"],
+         f"udpout:127.0.0.1:{port}", "--speedup", f"{speedup:g}", "--stream-rates", stream_rates,
+         "--log-level", "WARNING"],
         cwd=REPO,
     )  # fmt: skip
     t0 = time.monotonic()
@@ -80,16 +82,20 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--speedups", type=float, nargs="+", default=[10.0, 50.0, 100.0])
     parser.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
+    parser.add_argument("--stream-rates", choices=["lite", "px4"], default="lite",
+                        help="the stub's telemetry (px4: PX4's rates, ~100 messages per "
+                             "simulated s, uncapped)")
     parser.add_argument("--smoke", action="store_true",
                         help="one flight at 100x (checks the script runs)")
     args = parser.parse_args()
     if args.smoke:
         args.speedups = [100.0]
     log_subscribe(lambda level, *_: level < LogLevel.WARN)
-    print(f"121-waypoint survey (3.6 km at 10 m/s), {args.autopilot} stub, MAVSDK client")
+    print(f"121-waypoint survey (3.6 km at 10 m/s), {args.autopilot} stub with "
+          f"{args.stream_rates} stream rates, MAVSDK client")
     print(f"{'speedup':>8} {'upload s':>9} {'flight s':>9} {'stub CPU s':>11} {'stub CPU %':>11}")
     for speedup in args.speedups:
-        r = run_one(speedup, args.autopilot)
+        r = run_one(speedup, args.autopilot, args.stream_rates)
         cpu_pct = 100.0 * r["cpu_s"] / r["alive_s"]
         print(f"{speedup:8g} {r['upload_s']:9.2f} {r['flight_s']:9.1f} {r['cpu_s']:11.2f} "
               f"{cpu_pct:10.0f}%", flush=True)  # fmt: skip
