@@ -302,11 +302,17 @@ class MavsdkVehicle:
             yield MissionState(reached=max(0, min(p.current - self._raw_offset, total)),
                                total=total)
 
-    async def mission_finished(self) -> bool:
-        """Whether MAVSDK holds the mission as finished (its last MISSION_CURRENT and
-        MISSION_ITEM_REACHED, which dropped subscription callbacks do not lose)."""
+    async def mission_over(self) -> bool:
+        """Whether the mission is finished or at its last item, as MAVSDK holds it now (its
+        own state, which dropped subscription callbacks do not touch): a MISSION_ITEM_REACHED
+        lost on the link leaves ``is_mission_finished`` false for ever, with the last item
+        current."""
         plugin = self.mission_raw if self.autopilot is Autopilot.ARDUPILOT else self.mission
-        return bool(await self._call("mission finished", plugin.is_mission_finished()))
+        if await self._call("mission finished", plugin.is_mission_finished()):
+            return True
+        progress = await self._call("mission progress", plugin.mission_progress())
+        total, current = progress.total, progress.current  # type: ignore[attr-defined]
+        return bool(total) and current >= total - 1
 
     async def dropped_callback_counts(self) -> AsyncIterator[int]:
         """MAVSDK's running count of dropped subscription callbacks, at each of its warnings."""

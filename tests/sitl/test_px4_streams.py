@@ -1,7 +1,7 @@
 """PX4's stream rates (``sitl_stub --stream-rates px4``, about 2,000 messages per wall second at
 20x) and a companion that keeps up with them: it lowers what it does not read, sees MAVSDK drop
 callbacks when something starves it, flies the survey without a drop, and ends the survey when
-the autopilot ends the mission."""
+the autopilot ends the mission, by its progress or by holding with the mission finished."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import asyncio
 import collections
 import sys
 import time
+from collections.abc import Coroutine
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,7 +21,8 @@ from test_companion_fly import fly_stub, paper_mission
 
 from companion.config import Mission
 from companion.fieldlog import read_field_log
-from companion.flight.runner import radio_for
+from companion.flight.control.mission import MissionControl
+from companion.flight.runner import CONTROLS, radio_for
 from companion.flight.stub_process import StubProcess
 from companion.flight.vehicle import NEEDED_RATES_HZ, NOT_NEEDED_RATE_HZ, MavsdkVehicle
 from companion.simulate.job import experiments
@@ -165,3 +168,34 @@ async def test_the_mission_end_ends_the_survey_and_reports_what_is_unmeasured(
     assert measured == set(range(121 - silent))
     assert summary.missed == len(missed)
     assert summary.measurements == 121 - silent
+
+
+class ProgressLost(MissionControl):
+    """Mission control with every mission-progress report lost (as MAVSDK loses them when it
+    drops callbacks: a progress update is sent once, on change): arrivals only from positions."""
+
+    def tasks(self) -> list[Coroutine[Any, Any, None]]:
+        return [self.arrivals_by_position(), self.end_on_hold()]
+
+
+async def test_hold_after_the_mission_ends_the_survey_when_progress_is_lost(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(CONTROLS, "mission", ProgressLost)
+    mission = paper_mission()
+    log_path = tmp_path / "flight.jsonl"
+    # the link is down over the last waypoints (simulated s; the mission ends near 490 s): no
+    # position of them reaches the track, and the vehicle holds at the last one
+    summary = await fly_stub(mission, log_path, stub={
+        "speedup": SPEEDUP, "extra_args": ("--stream-rates", "px4", "--outage", "440,120")})
+    log = read_field_log(log_path)
+    hold = next(e.t_mono_s for e in log.events
+                if e.name == "flight_mode" and e.detail["value"] == "HOLD")
+    ended = [e for e in log.events if e.name == "mission_ended"]
+    assert [e.detail["source"] for e in ended] == ["hold"]
+    survey_complete = next(e.t_mono_s for e in log.events if e.name == "survey_complete")
+    assert survey_complete - hold <= 2.0  # not the mission timeout (180 s)
+    missed = [e.detail["waypoint_index"] for e in log.events if e.name == "waypoint_missed"]
+    assert missed
+    assert summary.missed == len(missed)
+    assert summary.measurements + len(missed) == 121
+    assert {m.waypoint_index for m in log.measurements} == set(range(121)) - set(missed)

@@ -1,8 +1,8 @@
 """Mission control: the survey is uploaded and the autopilot flies it.
 
 Arrivals come from the mission progress, and from the position track where progress messages
-are lost. The mission's end (progress at its total, or the vehicle in HOLD with MAVSDK holding
-the mission finished: PX4 switches to HOLD when it is done, ArduPilot loiters in AUTO) ends the
+are lost. The mission's end (progress at its total, or the vehicle in HOLD with the mission
+finished or at its last item: PX4 switches to HOLD when it is done) ends the
 segment at once: every waypoint not yet announced is announced, to be measured from the track
 or logged missed. A new segment of an active search is uploaded mid-flight.
 """
@@ -65,10 +65,11 @@ class MissionControl(ControlMode):
                 await self._end(seg, "progress")
 
     async def end_on_hold(self) -> None:
-        """End the segment when the vehicle enters HOLD with its mission finished (a progress
-        report lost on the way must not leave the flight waiting for arrivals)."""
+        """End the segment when the vehicle reports HOLD (every heartbeat) with its mission
+        finished or at its last item: progress reports lost on the way (MAVSDK sends one per
+        change, and drops callbacks when starved) must not leave the flight waiting."""
         async for mode in self.vehicle.flight_modes():
-            if mode == "HOLD" and await self.vehicle.mission_finished():
+            if mode == "HOLD" and await self.vehicle.mission_over():
                 seg = self.plan.segment
                 if seg.synced:
                     await self._end(seg, "hold")
