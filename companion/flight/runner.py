@@ -157,6 +157,7 @@ class _Flight:
                 channel=channel, truth_enu_m=self.truth, write=writer.write,
                 emit=self.work.put_nowait, event=self.event)
         self._position_seen = asyncio.Event()
+        self.radio_timed_out_s = -math.inf  # monotonic s of the last radio timeout
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
         self.control = CONTROLS[options.control](
             vehicle=vehicle, plan=self.plan, flight=mission.flight, origin=origin, home=home,
@@ -229,8 +230,8 @@ class _Flight:
         The position is the recorded one nearest (in 3D) to the waypoint since the segment
         began: on a survey that starts above home, the climb passes under the first waypoint
         and must not count as there, nor an earlier pass near a pattern waypoint. Once the
-        autopilot has ended the segment, readings left share one read timeout from its end;
-        a waypoint past it is logged missed unread."""
+        autopilot has ended the segment, the readings left are taken until one times out;
+        the waypoints after it are logged missed unread (no waiting on a silent radio)."""
         index = seg.indices[position]
         closest = self.positions.nearest(tuple(seg.enu_m[position]), seg.since_s)
         if closest is None:
@@ -242,17 +243,15 @@ class _Flight:
             self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m)
             return False
         radio = self.mission.radio
-        read_s = radio.read_timeout_s + radio.dwell_s
-        if seg.ended_s is not None:
-            read_s = min(read_s, seg.ended_s + read_s - time.monotonic())
-            if read_s <= 0:
-                self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m,
-                           reason="mission_ended")
-                return False
+        if seg.ended_s is not None and self.radio_timed_out_s >= seg.ended_s:
+            self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m,
+                       reason="mission_ended")
+            return False
         try:
-            async with asyncio.timeout(read_s):
+            async with asyncio.timeout(radio.read_timeout_s + radio.dwell_s):
                 reading = await self.radio.read(enu, radio.samples_per_reading, radio.dwell_s)
         except TimeoutError:
+            self.radio_timed_out_s = time.monotonic()
             self.event("radio_timeout", waypoint_index=index)
             return False
         except Exception as e:  # a third-party driver failing must not end the flight

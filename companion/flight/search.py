@@ -38,7 +38,7 @@ class Segment:
     vehicle's mission progress describes this segment (false between a mid-flight upload and
     the first progress report of the new mission). ``ended_s`` (monotonic seconds): when the
     autopilot said it finished flying this segment (None: not yet); every waypoint is then
-    announced, and readings are not waited for beyond one read timeout after it."""
+    announced, and after a radio timeout the readings left are not waited for."""
 
     indices: list[int]
     enu_m: FloatArray

@@ -180,19 +180,27 @@ async def test_a_failing_radio_loses_only_its_readings(tmp_path: Path) -> None:
     def waypoints(name: str) -> set[int]:
         return {e.detail["waypoint_index"] for e in log.events if e.name == name}
 
+    # a measurement loop behind the vehicle at the mission's end (a loaded machine) reads on
+    # until a reading times out after the end; the waypoints after it are reported unread
+    unread = {e.detail["waypoint_index"] for e in log.events
+              if e.name == "waypoint_missed" and e.detail.get("reason") == "mission_ended"}
+    assert unread == set(range(121 - len(unread), 121))
+    if unread:
+        assert max(waypoints("radio_timeout")) < min(unread)
+    read = set(range(121)) - unread
     errors = [e for e in log.events if e.name == "radio_error"]
     assert all("OSError: USB transfer failed" in e.detail["error"] for e in errors)
-    assert waypoints("radio_error") == _every(5)
+    assert waypoints("radio_error") == _every(5) & read
     no_reading = [e for e in log.events if e.name == "no_reading"]
     assert {e.detail["waypoint_index"] for e in no_reading if not e.detail["saturated"]} == (
-        _every(7, (5,)))
+        _every(7, (5,)) & read)
     assert {e.detail["waypoint_index"] for e in no_reading if e.detail["saturated"]} == (
-        _every(11, (5, 7)))
-    assert waypoints("radio_timeout") == _every(13, (5, 7, 11))
+        _every(11, (5, 7)) & read)
+    assert waypoints("radio_timeout") == _every(13, (5, 7, 11)) & read
     lost = waypoints("radio_error") | waypoints("no_reading") | waypoints("radio_timeout")
-    assert [m.waypoint_index for m in log.measurements] == [i for i in range(121)
+    assert [m.waypoint_index for m in log.measurements] == [i for i in sorted(read)
                                                             if i not in lost]
-    assert summary.measurements == 121 - len(lost)
+    assert summary.measurements == 121 - len(lost) - len(unread)
     assert log.events[-1].name == "return_to_launch"
 
 

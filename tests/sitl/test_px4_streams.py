@@ -155,8 +155,9 @@ async def test_the_mission_end_ends_the_survey_and_reports_what_is_unmeasured(
     hold = next(e.t_mono_s for e in log.events
                 if e.name == "flight_mode" and e.detail["value"] == "HOLD")
     end = min(hold, at("mission_ended"))
-    # without the end, each silent waypoint would cost its own read timeout (8 s in all)
-    assert at("survey_complete") - end <= mission.radio.read_timeout_s + 1.0
+    # without the end, each silent waypoint would cost its own read timeout (8 s in all); with
+    # it, at most the reading in progress at the end and one after it
+    assert at("survey_complete") - end <= 2 * mission.radio.read_timeout_s + 1.0
     missed = {e.detail["waypoint_index"] for e in log.events if e.name == "waypoint_missed"}
     timed_out = {e.detail["waypoint_index"] for e in log.events if e.name == "radio_timeout"}
     measured = {m.waypoint_index for m in log.measurements}
