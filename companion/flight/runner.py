@@ -157,6 +157,7 @@ class _Flight:
                 channel=channel, truth_enu_m=self.truth, write=writer.write,
                 emit=self.work.put_nowait, event=self.event)
         self._position_seen = asyncio.Event()
+        self.radio_timed_out_s = -math.inf  # monotonic s of the last radio timeout
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
         self.results = ResultFollower(origin, loc.threshold_m, self.truth)
         self.control = CONTROLS[options.control](
@@ -229,7 +230,9 @@ class _Flight:
 
         The position is the recorded one nearest (in 3D) to the waypoint since the segment
         began: on a survey that starts above home, the climb passes under the first waypoint
-        and must not count as there, nor an earlier pass near a pattern waypoint."""
+        and must not count as there, nor an earlier pass near a pattern waypoint. Once the
+        autopilot has ended the segment, the readings left are taken until one times out;
+        the waypoints after it are logged missed unread (no waiting on a silent radio)."""
         index = seg.indices[position]
         closest = self.positions.nearest(tuple(seg.enu_m[position]), seg.since_s)
         if closest is None:
@@ -241,10 +244,15 @@ class _Flight:
             self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m)
             return False
         radio = self.mission.radio
+        if seg.ended_s is not None and self.radio_timed_out_s >= seg.ended_s:
+            self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m,
+                       reason="mission_ended")
+            return False
         try:
             async with asyncio.timeout(radio.read_timeout_s + radio.dwell_s):
                 reading = await self.radio.read(enu, radio.samples_per_reading, radio.dwell_s)
         except TimeoutError:
+            self.radio_timed_out_s = time.monotonic()
             self.event("radio_timeout", waypoint_index=index)
             return False
         except Exception as e:  # a third-party driver failing must not end the flight
@@ -372,6 +380,7 @@ async def fly(mission: Mission, options: FlightOptions,
                     await flight.run()
                     flight.summary.waypoints = flight.plan.planned_waypoints
                     flight.summary.skipped_waypoints = flight.plan.skipped_waypoints
+                    flight.summary.dropped_callbacks = vehicle.dropped_callbacks
                     if flight.sampler is not None:
                         flight.summary.readings = flight.sampler.readings
                     flight.event("survey_complete", measurements=flight.summary.measurements,

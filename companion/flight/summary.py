@@ -36,6 +36,15 @@ class FlightSummary:
     """Active search: lawnmower waypoints it meant not to fly (of ``waypoints``)."""
     result: Result | None = None
     """The primary's result after the newest measurement (None before the first)."""
+    dropped_callbacks: int = 0
+    """MAVSDK's count of subscription callbacks it dropped (telemetry lost), at its last
+    warning; each warning is a ``callbacks_dropped`` event."""
+
+    @property
+    def missed(self) -> int:
+        """Waypoints logged ``waypoint_missed`` (off the track, or unread at the mission's
+        end)."""
+        return self.events.count("waypoint_missed")
 
 
 class ResultFollower:
@@ -100,6 +109,8 @@ def format_flight_summary(summary: FlightSummary) -> str:
              (f"measurements: {summary.measurements} of {meant} waypoints{skipped}"
               if not summary.readings else f"measurements: {summary.measurements} bins of "
               f"{summary.readings} readings over {meant} waypoints{skipped}"),
+             f"waypoints missed: {summary.missed}; MAVSDK dropped callbacks: "
+             f"{summary.dropped_callbacks}",
              ("threshold reached at measurement "
               f"{summary.threshold_measurement + 1}" if summary.threshold_measurement is not None
               else "threshold not reached"),
