@@ -106,6 +106,16 @@ class Estimate:
     lon_deg: float | None
     predicted_error_m: float | None = None
     true_error_m: float | None = None
+    radius95_m: float | None = None
+    """Radius (metres) of the circle about the estimate holding the emitter with probability
+    0.95 (``LiveEstimate.radius95_m``); None in logs written before it and without a fix."""
+    covariance_m2: list[list[float]] | None = None
+    """The (east, north) 2 x 2 covariance (m^2) behind the radius; None where unknown."""
+    predicted_by: str | None = None
+    """``posterior`` or ``fit`` (the estimator's own covariance, ML-CH): where the radius and
+    covariance come from."""
+    crlb_m: float | None = None
+    """The CRLB of the anchors the fix used (metres): a floor, never the error bar."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -220,6 +230,33 @@ class FieldLog:
     readings: list[Reading] = field(default_factory=list)
 
 
+def parse_line(line: str) -> tuple[str, Any]:
+    """One complete line's kind and its record (for ``header``, its fields as a dict).
+
+    Raises ValueError for a damaged line: not JSON, not an object, no known ``kind``, or fields
+    that do not fit its record."""
+    try:
+        data = json.loads(line)
+    except ValueError:
+        raise ValueError("damaged field-log line (not JSON)") from None
+    return parse_fields(data)
+
+
+def parse_fields(data: Any) -> tuple[str, Any]:
+    """The kind and record of one line's JSON value (not changed); ValueError as
+    :func:`parse_line`."""
+    try:
+        if not isinstance(data, dict):
+            raise TypeError("not an object")
+        fields = dict(data)
+        kind = fields.pop("kind")
+        if kind == "header":
+            return kind, fields
+        return kind, _KINDS[kind](**fields)
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
+        raise ValueError(f"damaged field-log line ({type(e).__name__})") from None
+
+
 def read_field_log(path: str | Path) -> FieldLog:
     """Read a field log, skipping and counting damaged lines.
 
@@ -242,13 +279,12 @@ def read_field_log(path: str | Path) -> FieldLog:
         if not line.strip():
             continue
         try:
-            data = json.loads(line)
-            kind = data.pop("kind")
+            kind, record = parse_line(line)
             if kind == "header" and header is None:
-                header = data
+                header = record
             else:
-                records[kind].append(_KINDS[kind](**data))
-        except (ValueError, KeyError, TypeError, AttributeError):
+                records[kind].append(record)
+        except (ValueError, KeyError):  # KeyError: a second header
             damaged.append(number)
     if header is None:
         raise FieldLogError(f"{p}: not a field log (no header line)")

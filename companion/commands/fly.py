@@ -51,6 +51,13 @@ def add_arguments(fly: argparse.ArgumentParser) -> None:
                      help="lawnmower: fly the whole survey; active: re-plan to a pattern "
                           "around the estimate once it is good enough (default: the "
                           "mission's search.mode; docs/search.md)")
+    fly.add_argument("--serve", nargs="?", const="127.0.0.1:8765", metavar="[HOST:]PORT",
+                     help="serve the live web page of the flight (default 127.0.0.1:8765 "
+                          "when given without a value; docs/view.md)")
+    fly.add_argument("--cot", metavar="URL",
+                     help="send the vehicle and the estimate as Cursor-on-Target to TAK: "
+                          "udp://239.2.3.1:6969 (multicast), udp://HOST:PORT or "
+                          "tcp://HOST:PORT")
 
 
 def _speedup(args: argparse.Namespace) -> float:
@@ -83,12 +90,17 @@ def signing_options(args: argparse.Namespace, mission: Mission) -> Link:
 
 
 def run(args: argparse.Namespace) -> int:
+    from companion.cot import parse_cot_url
     from companion.flight.runner import FlightOptions, fly
     from companion.flight.stub_process import StubProcess
     from companion.flight.summary import FlightSummary, format_flight_summary
     from companion.link.process import SigningRelay
+    from companion.view.live import live_views
+    from companion.view.server import parse_serve
 
     speedup = _speedup(args)
+    serve_at = parse_serve(args.serve) if args.serve else None
+    cot = parse_cot_url(args.cot) if args.cot else None
     if not args.sitl_stub:
         check_connection_url(args.connect)
     mission = load_mission(args.mission)
@@ -127,6 +139,10 @@ def run(args: argparse.Namespace) -> int:
             return await fly(mission, options(relay.url, relay), print, radio)
 
     async def main() -> int:
+        async with live_views(log_path, serve_at=serve_at, cot=cot, uid=mission.name):
+            return await fly_and_report()
+
+    async def fly_and_report() -> int:
         if args.sitl_stub:
             o = mission.origin
             home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None

@@ -95,7 +95,12 @@ def estimate_record(measurement_index: int, est: LiveEstimate, origin: GeoOrigin
         lat_deg=float(geo[0]) if geo is not None else None,
         lon_deg=float(geo[1]) if geo is not None else None,
         predicted_error_m=est.predicted_error_m if has else None,
-        true_error_m=true_error_m(est, truth_enu_m))
+        true_error_m=true_error_m(est, truth_enu_m),
+        radius95_m=est.radius95_m if has else None,
+        covariance_m2=(est.covariance_m2.tolist()
+                       if has and est.covariance_m2 is not None else None),
+        predicted_by=est.predicted_by if has else None,
+        crlb_m=est.crlb_m if has else None)
 
 
 def progress_line(waypoint_index: int, planned_waypoints: int, distance_m: float,
