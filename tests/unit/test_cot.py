@@ -1,0 +1,113 @@
+"""Cursor-on-Target from a followed field log, received by real UDP and TCP listeners on
+127.0.0.1 and parsed as XML."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import socket
+import xml.etree.ElementTree as ET
+from datetime import datetime
+from pathlib import Path
+
+import pytest
+from view_logs import estimate, measurement, write_log
+
+from companion.cot import (
+    ESTIMATE_TYPE,
+    UNKNOWN_ERROR_M,
+    VEHICLE_TYPE,
+    CotTarget,
+    parse_cot_url,
+    run_cot,
+)
+from companion.errors import ConfigError
+
+
+def _time(text: str) -> datetime:
+    return datetime.fromisoformat(text.replace("Z", "+00:00"))
+
+
+def _check(xml: bytes) -> ET.Element:
+    event = ET.fromstring(xml)
+    assert event.tag == "event"
+    assert event.get("version") == "2.0"
+    assert _time(event.get("stale", "")) > _time(event.get("time", ""))
+    return event
+
+
+async def test_udp_listener_receives_the_vehicle_and_the_estimate(tmp_path: Path) -> None:
+    path = tmp_path / "f.jsonl"
+    writer = write_log(path, 2)
+    writer.write_all([estimate(2, radius_m=None)])  # no radius: ce says unknown
+    writer.close()
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.setblocking(False)
+    loop = asyncio.get_running_loop()
+    task = asyncio.create_task(run_cot(path, CotTarget("udp", "127.0.0.1",
+                                                       listener.getsockname()[1]), "paper"))
+    try:
+        got = [_check(await asyncio.wait_for(loop.sock_recv(listener, 65536), 5))
+               for _ in range(5)]  # vehicle, estimate, vehicle, estimate, estimate
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        listener.close()
+    uids = [e.get("uid") for e in got]
+    assert uids == ["paper-vehicle", "paper-emitter", "paper-vehicle", "paper-emitter",
+                    "paper-emitter"]  # the non-primary estimates send nothing
+    vehicle, emitter = got[2], got[1]
+    assert vehicle.get("type") == VEHICLE_TYPE
+    point = vehicle.find("point")
+    assert point is not None
+    m = measurement(1)
+    assert float(point.get("lat", "")) == pytest.approx(m.lat_deg, abs=1e-7)
+    assert float(point.get("lon", "")) == pytest.approx(m.lon_deg, abs=1e-7)
+    assert float(point.get("hae", "")) == pytest.approx(100.0 + m.alt_rel_m)
+    track = vehicle.find("detail/track")
+    assert track is not None
+    assert float(track.get("course", "")) == pytest.approx(90.0)  # 30 m east in 1 s
+    assert float(track.get("speed", "")) == pytest.approx(30.0)
+    assert emitter.get("type") == ESTIMATE_TYPE
+    epoint = emitter.find("point")
+    assert epoint is not None
+    assert float(epoint.get("ce", "")) == pytest.approx(12.5)  # the 95 % radius, not the CRLB
+    last = got[4].find("point")
+    assert last is not None
+    assert float(last.get("ce", "")) == UNKNOWN_ERROR_M
+
+
+async def test_tcp_receiver_gets_the_events_as_a_stream(tmp_path: Path) -> None:
+    path = tmp_path / "f.jsonl"
+    write_log(path, 1).close()
+    received: asyncio.Queue[bytes] = asyncio.Queue()
+
+    async def handle(reader: asyncio.StreamReader, w: asyncio.StreamWriter) -> None:
+        await received.put(await reader.readuntil(b"</event>"))
+        await received.put(await reader.readuntil(b"</event>"))
+        w.close()
+
+    server = await asyncio.start_server(handle, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    task = asyncio.create_task(run_cot(path, CotTarget("tcp", "127.0.0.1", port), "t"))
+    try:
+        first = _check(await asyncio.wait_for(received.get(), 5))
+        second = _check(await asyncio.wait_for(received.get(), 5))
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        server.close()
+        await server.wait_closed()
+    assert [first.get("uid"), second.get("uid")] == ["t-vehicle", "t-emitter"]
+
+
+def test_cot_urls() -> None:
+    assert parse_cot_url("udp://239.2.3.1:6969") == CotTarget("udp", "239.2.3.1", 6969)
+    assert parse_cot_url("udp://239.2.3.1:6969").multicast
+    assert not parse_cot_url("tcp://10.0.0.5:8087").multicast
+    for bad in ("http://x:1", "udp://host", "239.2.3.1:6969", "udp://h:port"):
+        with pytest.raises(ConfigError, match="--cot: expected udp://HOST:PORT"):
+            parse_cot_url(bad)
