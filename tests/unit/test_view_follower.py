@@ -95,3 +95,16 @@ async def test_follow_yields_appended_lines_within_a_poll(tmp_path: Path) -> Non
     assert loop.time() - t0 < 0.25
     writer.close()
     await stream.aclose()
+
+
+def test_an_estimate_logged_before_the_radius_fields_reads_them_as_none(tmp_path: Path) -> None:
+    path = tmp_path / "old.jsonl"
+    write_log(path, 0).close()
+    old = {k: v for k, v in estimate(0).__dict__.items()
+           if k not in ("radius95_m", "covariance_m2", "predicted_by", "crlb_m")}
+    with path.open("a", encoding="utf-8") as f:
+        f.write(json.dumps({"kind": "estimate", **old}) + "\n")
+    (line,) = LogFollower(path).read_new()[-1:]
+    assert line.kind == "estimate"
+    (est,) = read_field_log(path).estimates
+    assert (est.radius95_m, est.covariance_m2, est.predicted_by, est.crlb_m) == (None,) * 4
