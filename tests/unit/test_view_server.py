@@ -196,3 +196,19 @@ def test_companion_view_refuses_a_missing_log(tmp_path: Path) -> None:
     assert proc.returncode == 1
     assert proc.stderr.strip() == (f"FieldLogError: {tmp_path / 'none.jsonl'}: no such field "
                                    "log (companion fly writes them under out/flights/)")
+
+
+def test_fly_with_a_port_in_use_stops_before_the_flight(tmp_path: Path) -> None:
+    log = tmp_path / "f.jsonl"
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly",
+                               "missions/paper.yaml", "--sitl-stub", "--serve",
+                               f"127.0.0.1:{port}", "--log", str(log)], cwd=ROOT,
+                              capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (f"ConfigError: --serve: port {port} on 127.0.0.1 is in use; "
+                                   "choose another: --serve HOST:PORT")
+    assert not log.exists()  # no flight began
