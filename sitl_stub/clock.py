@@ -7,11 +7,29 @@ because they concern the real UDP link.
 
 from __future__ import annotations
 
+import logging
+import os
 import time
 from collections.abc import Callable
 
 MIN_SPEEDUP = 1.0
 MAX_SPEEDUP = 100.0
+CAP_ENV = "SITL_STUB_MAX_SPEEDUP"
+"""Environment variable: when set, no stub runs faster than this (a loaded machine: at 50x a
+10 ms scheduling delay is 5 m of flight at 10 m/s, more than a waypoint's acceptance radius;
+``.ci/run`` sets 20 for its loaded run). The companion's ``StubProcess`` reads it too, so its
+time scale is the stub's."""
+
+log = logging.getLogger(__name__)
+
+
+def capped_speedup(speedup: float) -> float:
+    """``speedup`` no faster than ``$SITL_STUB_MAX_SPEEDUP`` (when set)."""
+    cap = os.environ.get(CAP_ENV)
+    if cap is None or speedup <= float(cap):
+        return speedup
+    log.warning("speedup %g capped to %s by %s", speedup, cap, CAP_ENV)
+    return max(float(cap), MIN_SPEEDUP)
 
 
 class SimClock:
@@ -35,7 +53,7 @@ class SimClock:
     ) -> None:
         if not MIN_SPEEDUP <= speedup <= MAX_SPEEDUP:
             raise ValueError(f"speedup must be in [{MIN_SPEEDUP}, {MAX_SPEEDUP}], got {speedup}")
-        self.speedup = speedup
+        self.speedup = capped_speedup(speedup)
         self._wall_s = wall_s
         self._wall0_s = wall_s()
         self._unix0_s = unix_s()

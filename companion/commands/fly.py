@@ -11,7 +11,12 @@ from companion.choices import one_name
 from companion.config import Link, Mission, load_mission, with_overrides
 from companion.errors import ConfigError
 from companion.flight.connection_url import check_connection_url
-from companion.flight.stub_process import DEFAULT_SPEEDUP, MAX_SPEEDUP, MIN_SPEEDUP
+from companion.flight.stub_process import (
+    DEFAULT_SPEEDUP,
+    MAX_SPEEDUP,
+    MIN_SPEEDUP,
+    stub_speedup,
+)
 from companion.link.signing import read_key_file
 from companion.localization import REFERENCES, STRATEGIES
 
@@ -64,7 +69,7 @@ def _speedup(args: argparse.Namespace) -> float:
     """The stub's simulated time factor; one line, before anything starts, when it is out of
     range or given without --sitl-stub (a real vehicle's time is its own)."""
     if args.speedup is None:
-        return DEFAULT_SPEEDUP
+        return stub_speedup(DEFAULT_SPEEDUP)
     if not args.sitl_stub:
         raise ConfigError("--speedup", "only with --sitl-stub (a real vehicle or SITL keeps "
                                        "its own time: set PX4_SIM_SPEED_FACTOR or SITL's "
@@ -72,7 +77,7 @@ def _speedup(args: argparse.Namespace) -> float:
     if not MIN_SPEEDUP <= args.speedup <= MAX_SPEEDUP:
         raise ConfigError("--speedup", f"must be {MIN_SPEEDUP:g} to {MAX_SPEEDUP:g}, got "
                                        f"{args.speedup:g}")
-    return float(args.speedup)
+    return stub_speedup(float(args.speedup))
 
 
 def signing_options(args: argparse.Namespace, mission: Mission) -> Link:

@@ -6,6 +6,7 @@ separate process, not an import: the companion and the vehicle meet only over MA
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -16,6 +17,15 @@ STOP_TIMEOUT_S = 5.0
 MIN_SPEEDUP, MAX_SPEEDUP = 1.0, 100.0
 """The range of ``sitl-stub --speedup`` (its clock refuses others)."""
 DEFAULT_SPEEDUP = 20.0
+SPEEDUP_CAP_ENV = "SITL_STUB_MAX_SPEEDUP"
+"""When set, the stub runs no faster than this (sitl_stub/clock.py; ``.ci/run``'s loaded run):
+:func:`stub_speedup` applies the same cap, so the companion's time scale is the stub's."""
+
+
+def stub_speedup(speedup: float) -> float:
+    """The speedup the stub will run at: ``speedup``, or ``$SITL_STUB_MAX_SPEEDUP`` if lower."""
+    cap = os.environ.get(SPEEDUP_CAP_ENV)
+    return speedup if cap is None else min(speedup, max(float(cap), MIN_SPEEDUP))
 
 
 def free_udp_port() -> int:
