@@ -27,6 +27,16 @@ _REQUESTED_BY_COMMAND = {
     mavlink.MAV_CMD_GET_HOME_POSITION: mavlink.MAVLINK_MSG_ID_HOME_POSITION,
 }
 _REQUESTS = frozenset({mavlink.MAV_CMD_REQUEST_MESSAGE, *_REQUESTED_BY_COMMAND})
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+
+
+def whole(value: float) -> int | None:
+    """A float parameter that carries an integer (a message id, a mission seq, a mode), or None
+    if it is not a finite number in int32 range: such a command is refused, as a real
+    autopilot's cast would give it no meaning."""
+    if not math.isfinite(value) or not INT32_MIN <= value <= INT32_MAX:
+        return None
+    return int(value)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,8 +94,9 @@ def _run_command(v: VehicleState, cmd: Command) -> None:
     v.send(v.mav.command_ack_encode(cmd.command, result, 0, 0, *cmd.source))
     # Messages requested by command follow their ACK.
     if result == mavlink.MAV_RESULT_ACCEPTED and cmd.command in _REQUESTS:
-        msg_id = _REQUESTED_BY_COMMAND.get(cmd.command, int(cmd.params[0]))
-        v.telemetry.request(msg_id)
+        msg_id = _REQUESTED_BY_COMMAND.get(cmd.command, whole(cmd.params[0]))
+        if msg_id is not None:
+            v.telemetry.request(msg_id)
 
 
 def _cmd_arm_disarm(v: VehicleState, cmd: Command) -> int:
@@ -140,7 +151,10 @@ def _cmd_mission_start(v: VehicleState, _cmd: Command) -> int:
 
 
 def _cmd_set_mode(v: VehicleState, cmd: Command) -> int:
-    custom = v.profile.custom_mode_from_set_mode(cmd.params[1], cmd.params[2])
+    main_mode, sub_mode = whole(cmd.params[1]), whole(cmd.params[2])
+    if main_mode is None or sub_mode is None:
+        return mavlink.MAV_RESULT_DENIED
+    custom = v.profile.custom_mode_from_set_mode(main_mode, sub_mode)
     mode = v.profile.mode_for_custom(custom)
     if mode is None:
         return mavlink.MAV_RESULT_UNSUPPORTED
@@ -159,24 +173,26 @@ def _cmd_reposition(v: VehicleState, cmd: Command) -> int:
     if not (v.armed and v.in_air):
         v.status_text("Reposition denied: not flying", mavlink.MAV_SEVERITY_WARNING)
         return mavlink.MAV_RESULT_DENIED
-    change_mode = int(cmd.params[1]) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+    flags, lat, lon, alt = whole(cmd.params[1]), cmd.params[4], cmd.params[5], cmd.params[6]
+    if flags is None or not all(math.isfinite(x) for x in (lat, lon, alt)):
+        return mavlink.MAV_RESULT_DENIED  # PX4's "keep the current position" is not simulated
+    change_mode = flags & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
     guided = v.profile.mode_named(v.profile.guided_mode)
     if v.mode.behaviour is not guided.behaviour:
         if v.profile.reposition_needs_mode_flag and not change_mode:
             return mavlink.MAV_RESULT_DENIED
         v.mode = guided
-    lat, lon, alt = cmd.params[4], cmd.params[5], cmd.params[6]
     relative = cmd.frame in (
         mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
         mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     )
-    speed = cmd.params[0] if cmd.params[0] > 0 else None
+    speed = cmd.params[0] if math.isfinite(cmd.params[0]) and cmd.params[0] > 0 else None
     go_to(v, lat, lon, alt, None if relative else alt, speed_m_s=speed)
     return mavlink.MAV_RESULT_ACCEPTED
 
 
 def _cmd_change_speed(v: VehicleState, cmd: Command) -> int:
-    if cmd.params[1] > 0:
+    if math.isfinite(cmd.params[1]) and cmd.params[1] > 0:
         v.speed_override_m_s = cmd.params[1]
         if v.target is not None:
             v.target = Setpoint(
@@ -189,7 +205,8 @@ def _cmd_change_speed(v: VehicleState, cmd: Command) -> int:
 
 
 def _cmd_set_mission_current(v: VehicleState, cmd: Command) -> int:
-    ok = set_mission_current(v, int(cmd.params[0]))
+    seq = whole(cmd.params[0])
+    ok = seq is not None and set_mission_current(v, seq)
     return mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
 
 
@@ -203,14 +220,18 @@ def _cmd_set_home(v: VehicleState, cmd: Command) -> int:
     if cmd.params[0] >= 0.5:
         v.home = v.frame.to_geo(v.body.east_m, v.body.north_m, v.body.up_m)
     else:
-        v.home = GeoPoint(lat_deg=cmd.params[4], lon_deg=cmd.params[5], alt_amsl_m=cmd.params[6])
+        lat, lon, alt = cmd.params[4], cmd.params[5], cmd.params[6]
+        if not (all(math.isfinite(x) for x in (lat, lon, alt))
+                and abs(lat) <= 90.0 and abs(lon) <= 180.0):
+            return mavlink.MAV_RESULT_DENIED  # no position (PX4 denies it too)
+        v.home = GeoPoint(lat_deg=lat, lon_deg=lon, alt_amsl_m=alt)
     v.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
     return mavlink.MAV_RESULT_ACCEPTED
 
 
 def _cmd_request_message(v: VehicleState, cmd: Command) -> int:
-    msg_id = int(cmd.params[0])
-    if not v.telemetry.knows(msg_id):
+    msg_id = whole(cmd.params[0])
+    if msg_id is None or not v.telemetry.knows(msg_id):
         return mavlink.MAV_RESULT_UNSUPPORTED
     if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION and v.home is None:
         return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
@@ -218,12 +239,15 @@ def _cmd_request_message(v: VehicleState, cmd: Command) -> int:
 
 
 def _cmd_set_message_interval(v: VehicleState, cmd: Command) -> int:
-    return v.telemetry.set_interval(int(cmd.params[0]), cmd.params[1], v.t_sim_s)
+    msg_id, interval_us = whole(cmd.params[0]), cmd.params[1]
+    if msg_id is None or not math.isfinite(interval_us):
+        return mavlink.MAV_RESULT_DENIED
+    return v.telemetry.set_interval(msg_id, interval_us, v.t_sim_s)
 
 
 def _cmd_get_message_interval(v: VehicleState, cmd: Command) -> int:
-    msg_id = int(cmd.params[0])
-    if not v.telemetry.knows(msg_id):
+    msg_id = whole(cmd.params[0])
+    if msg_id is None or not v.telemetry.knows(msg_id):
         return mavlink.MAV_RESULT_UNSUPPORTED
     v.send(v.mav.message_interval_encode(msg_id, v.telemetry.interval_us(msg_id)))
     return mavlink.MAV_RESULT_ACCEPTED

@@ -2,8 +2,10 @@
 and MAVLink 2 signing (sitl_stub.signing).
 
 pymavlink is used only to encode and decode; this module owns the socket so that faults can be
-applied per datagram in both directions. In ``udpin`` mode the link replies to the last sender
-of a frame it accepted, so a sender whose frames signing drops cannot take the link over.
+applied per datagram in both directions. Each datagram is parsed alone, and damaged frames and
+frames of unknown message ids are dropped before signing or the vehicle sees them. In ``udpin``
+mode the link replies to the last sender of a frame it accepted, so a sender whose frames
+signing drops cannot take the link over.
 """
 
 from __future__ import annotations
@@ -90,6 +92,16 @@ class LinkStats:
     rx_dropped: int = 0
 
 
+def parse_datagram(data: bytes) -> list[mavlink.MAVLink_message]:
+    """The frames of one UDP datagram, parsed on their own: a datagram carries whole frames, so
+    a truncated one is dropped with its datagram instead of swallowing the start of the next
+    (one parser across datagrams would). Damaged frames come back as MAVLink_bad_data and
+    frames of ids the dialect lacks as MAVLink_unknown."""
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    return parser.parse_buffer(data) or []
+
+
 class _Protocol(asyncio.DatagramProtocol):
     def __init__(self, link: MavlinkLink) -> None:
         self._link = link
@@ -142,8 +154,6 @@ class MavlinkLink:
         self.stats = LinkStats()
         self.mav = mavlink.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
-        self._parser = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self._parser.robust_parsing = True
         self.signing = LinkSigning(mav=self.mav, key=signing_key, require_signed=require_signed,
                                    status_text=self._status_text)
         self._system_id = system_id
@@ -226,10 +236,9 @@ class MavlinkLink:
         self._after_delay(lambda d: self._decode(d, addr), data)
 
     def _decode(self, data: bytes, addr: tuple[str, int]) -> None:
-        msgs = self._parser.parse_buffer(data) or []
-        for msg in msgs:
-            if isinstance(msg, mavlink.MAVLink_bad_data):
-                logger.debug("bad data on %s", self.endpoint)
+        for msg in parse_datagram(data):
+            if isinstance(msg, mavlink.MAVLink_bad_data | mavlink.MAVLink_unknown):
+                logger.debug("bad data or unknown message on %s", self.endpoint)
                 continue
             if not self.signing.accept(msg):
                 continue

@@ -3,20 +3,22 @@
 Upload (MISSION_COUNT -> MISSION_REQUEST_INT/MISSION_REQUEST -> MISSION_ITEM_INT/MISSION_ITEM ->
 MISSION_ACK) with item timeouts and re-requests on the wall clock, download (MISSION_REQUEST_LIST
 -> MISSION_COUNT -> requests answered in the item type they ask for), clear, and set current.
-Errors are answered with the spec's MISSION_ACK codes. Only plan type MISSION is stored; a fence
-or rally upload is refused with MAV_MISSION_UNSUPPORTED and downloads as empty.
+Errors are answered with the spec's MISSION_ACK codes; during an upload, items from anyone but
+its partner are ignored (the transfer is between two parties). Only plan type MISSION is
+stored; a fence or rally upload is refused with MAV_MISSION_UNSUPPORTED and downloads as empty.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from .mission_items import MissionItem, check_item
+from .mission_items import POSITION_COMMANDS, MissionItem, check_item
 
 logger = logging.getLogger(__name__)
 
@@ -28,6 +30,8 @@ ITEM_RETRIES = 5  # re-requests of one item before the upload is cancelled
 FINAL_ACK_REPEATS = 2
 FINAL_ACK_SPACING_S = 0.05
 DEFAULT_MAX_ITEMS = 1000
+_NOT_A_NUMBER = {"x": mavlink.MAV_MISSION_INVALID_PARAM5_X,
+                 "y": mavlink.MAV_MISSION_INVALID_PARAM6_Y, "z": mavlink.MAV_MISSION_INVALID_PARAM7}
 
 @dataclass
 class _Upload:
@@ -172,6 +176,10 @@ class MissionServer:
             else:
                 logger.info("mission item %d outside an upload ignored", msg.seq)
             return
+        if partner != upload.partner:
+            logger.info("mission item %d from %d/%d, not the upload's partner, ignored",
+                        msg.seq, *partner)
+            return
         expected = len(upload.items)
         if msg.seq < expected:
             logger.debug("duplicate mission item %d ignored", msg.seq)
@@ -179,6 +187,13 @@ class MissionServer:
         if msg.seq > expected:
             logger.warning("mission item %d out of sequence (expected %d)", msg.seq, expected)
             self._fail(mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            return
+        unset = [name for name, value in (("x", msg.x), ("y", msg.y), ("z", msg.z))
+                 if not math.isfinite(value)]
+        if {"x", "y"} & set(unset) or (unset and msg.command in POSITION_COMMANDS):
+            # a position must be one; x and y are stored as integers (degE7)
+            logger.warning("mission item %d refused: %s not a number", msg.seq, ", ".join(unset))
+            self._fail(_NOT_A_NUMBER[unset[0]])
             return
         item = MissionItem.from_message(msg)
         result = check_item(item)

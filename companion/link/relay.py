@@ -48,8 +48,21 @@ from companion.link.signing import SigningClock, Verifier, read_key_file, sign_f
 from companion.link.transport import LinkUrl, Peer, Transport, open_transport
 
 REPORT_INTERVAL_S = 1.0
+MAX_REPORT_KEYS = 256
+"""Distinct (reason, source, message) keys reported one by one; past them a flood of new ones
+(say unsigned frames from every system id) is summed per reason under OTHER_*."""
+OTHER_SOURCE, OTHER_MESSAGE = -1, "*"
 SELECT_TIMEOUT_S = 0.25
 ACCEPT_UNSIGNED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS, mavlink.MAVLINK_MSG_ID_RADIO})
+
+
+def parse_datagram(data: bytes) -> list[mavlink.MAVLink_message]:
+    """The frames of one UDP datagram, parsed on their own: a datagram carries whole frames,
+    so a truncated one is dropped with it instead of swallowing the start of the next datagram
+    (as one parser across datagrams would)."""
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    return parser.parse_buffer(data) or []
 
 
 @dataclass
@@ -68,12 +81,16 @@ class RelayStats:
 
 class RejectionReport:
     """Turns drops into ``link_rejected`` records: the first of each (reason, source, message)
-    at once, the rest summed per key every ``interval_s`` (seconds of ``clock``)."""
+    at once, the rest summed per key every ``interval_s`` (seconds of ``clock``). Past
+    ``max_keys`` distinct keys, new ones count under (reason, OTHER_SOURCE, OTHER_SOURCE,
+    OTHER_MESSAGE), so neither the relay's memory nor the records grow with a flood."""
 
     def __init__(self, emit: Callable[[dict[str, Any]], None],
                  interval_s: float = REPORT_INTERVAL_S,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 max_keys: int = MAX_REPORT_KEYS) -> None:
         self._emit, self._interval_s, self._clock = emit, interval_s, clock
+        self._max_keys = max_keys
         self._seen: set[tuple[str, int, int, str]] = set()
         self._pending: dict[tuple[str, int, int, str], int] = {}
         self._flushed_s = clock()
@@ -83,6 +100,8 @@ class RejectionReport:
         """One dropped frame."""
         self.total += 1
         key = (reason, src_system, src_component, message)
+        if key not in self._seen and len(self._seen) >= self._max_keys:
+            key = (reason, OTHER_SOURCE, OTHER_SOURCE, OTHER_MESSAGE)
         if key not in self._seen:
             self._seen.add(key)
             self._send(key, 1)
@@ -123,10 +142,8 @@ class Relay:
         self.verifier = Verifier(key, self.clock)
         self.stats = RelayStats()
         self.report = RejectionReport(emit)
-        self._from_gcs = mavlink.MAVLink(None)
         self._from_vehicle = mavlink.MAVLink(None)
-        for parser in (self._from_gcs, self._from_vehicle):
-            parser.robust_parsing = True
+        self._from_vehicle.robust_parsing = True
 
     def run(self, running: Callable[[], bool]) -> None:
         """Relay until ``running()`` is False (checked at least every SELECT_TIMEOUT_S) or the
@@ -157,7 +174,7 @@ class Relay:
             self.stats.foreign += 1
             return
         out = bytearray()
-        for msg in self._from_gcs.parse_buffer(data) or []:
+        for msg in parse_datagram(data):
             if isinstance(msg, mavlink.MAVLink_bad_data):
                 self.stats.bad_frames += 1
                 continue
@@ -172,9 +189,12 @@ class Relay:
             self.vehicle.send(bytes(out))
 
     def from_vehicle(self, data: bytes, peer: Peer) -> None:
-        """The vehicle's bytes: accepted frames to MAVSDK (one datagram), drops reported."""
+        """The vehicle's bytes: accepted frames to MAVSDK (one datagram), drops reported. A UDP
+        datagram (``peer`` given) is parsed on its own; a stream (TCP, serial) goes on."""
         out = bytearray()
-        for msg in self._from_vehicle.parse_buffer(data) or []:
+        msgs = (parse_datagram(data) if peer is not None
+                else self._from_vehicle.parse_buffer(data) or [])
+        for msg in msgs:
             if isinstance(msg, mavlink.MAVLink_bad_data):
                 self.stats.bad_frames += 1
                 continue
