@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.cli import main
 from companion.config import parse_mission
 from companion.errors import ConfigError
+from companion.link.relay import MAX_REPORT_KEYS, RejectionReport
 from companion.link.signing import (
     KEY_BYTES,
     NEW_STREAM_WINDOW_S,
@@ -216,3 +217,22 @@ def test_serial_url_opens_a_pty_raw_and_carries_frames() -> None:
 def test_relay_urls_are_refused_with_the_forms_it_takes(url: str) -> None:
     with pytest.raises(ConfigError, match=r"^--connect: "):
         LinkUrl.parse(url)
+
+
+def test_rejection_report_keys_are_capped_under_a_flood() -> None:
+    """A flood of frames from every source and of every unknown id: the first MAX_REPORT_KEYS
+    keys are reported one by one, the rest summed under OTHER, all counted."""
+    records: list[dict] = []
+    now = [0.0]
+    report = RejectionReport(records.append, interval_s=1.0, clock=lambda: now[0])
+    n = 10_000
+    for i in range(n):
+        report.add("unsigned", i % 256, i // 256, f"UNKNOWN_{i}")
+    assert len(records) == MAX_REPORT_KEYS + 1
+    assert records[-1] == {"kind": "link_rejected", "reason": "unsigned", "src_system": -1,
+                           "src_component": -1, "message": "*", "count": 1,
+                           "total": MAX_REPORT_KEYS + 1}
+    now[0] = 1.0
+    report.flush_due()
+    assert records[-1]["count"] == n - MAX_REPORT_KEYS - 1
+    assert sum(r["count"] for r in records) == report.total == n
