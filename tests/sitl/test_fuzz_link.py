@@ -221,10 +221,13 @@ async def test_signed_flight_flies_on_through_hostile_frames_at_the_relay(
     assert stats["bad_frames"] > 0
     assert stats["unsignable"] > 0
     assert {"unsigned", "bad_signature", "replay"} <= set(stats["rejected"]), stats
-    assert sum(stats["rejected"].values()) >= from_vehicle.counts["flood:random_sources"] // 2
+    # the steady stream arrives whole; of the flood, what the relay's socket buffer held
+    steady = sum(from_vehicle.counts[name] for name in ("unsigned", "bad_signature", "replay"))
+    assert sum(stats["rejected"].values()) >= steady
     for name, rss in (("relay", relay_rss), ("stub", stub_rss)):
         assert rss.growth_mib < MAX_RSS_GROWTH_MIB, f"{name} RSS grew {rss.growth_mib:.1f} MiB"
     rejected = [e for e in log.events if e.name == "link_rejected"]
     assert 0 < len(rejected) < 2000, len(rejected)
+    assert any(e.detail["message"] == "*" for e in rejected)  # the flood passed the key cap
     assert_no_crash(stub_log)
 
