@@ -211,6 +211,21 @@ def stub_process(log_path: Path, *args: str) -> Iterator[subprocess.Popen[bytes]
                     proc.wait(timeout=10)
 
 
+def messages_within(sock: socket.socket, mav: mavlink.MAVLink,
+                    timeout_s: float) -> list[mavlink.MAVLink_message]:
+    """Every MAVLink message ``sock`` receives within ``timeout_s`` seconds, parsed by ``mav``."""
+    got: list[mavlink.MAVLink_message] = []
+    deadline = time.monotonic() + timeout_s
+    while (remaining := deadline - time.monotonic()) > 0:
+        sock.settimeout(remaining)
+        try:
+            data, _ = sock.recvfrom(65535)
+        except TimeoutError:
+            break
+        got += mav.parse_buffer(data) or []
+    return got
+
+
 class MavClient:
     """A minimal blocking MAVLink 2 ground station on a UDP port (pymavlink, not MAVSDK).
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from sitl_helpers import HOME
+from sitl_helpers import HOME, messages_within
 from test_companion_fly import fly_stub, paper_mission
 
 from companion.config import Mission
@@ -40,16 +40,8 @@ def test_px4_rates_stream_on_simulated_time(start_cli_stub) -> None:
     stub = start_cli_stub("--stream-rates", "px4", "--speedup", f"{SPEEDUP:g}")
     client = stub.client
     client.recv(mavlink.MAVLink_global_position_int_message, timeout_s=5.0)  # GPS has a fix
-    counts: collections.Counter[int] = collections.Counter()
-    deadline = time.monotonic() + COUNT_S
-    while (remaining := deadline - time.monotonic()) > 0:
-        client.sock.settimeout(remaining)
-        try:
-            data, _ = client.sock.recvfrom(65535)
-        except TimeoutError:
-            break
-        for msg in client.mav.parse_buffer(data) or []:
-            counts[msg.get_msgId()] += 1
+    counts = collections.Counter(msg.get_msgId() for msg in messages_within(
+        client.sock, client.mav, COUNT_S))
     for msg_id, rate_hz in PX4_RATES_HZ.items():
         expected = rate_hz * SPEEDUP * COUNT_S
         name = mavlink.mavlink_map[msg_id].msgname
@@ -116,7 +108,7 @@ async def test_fly_at_px4_rates_measures_every_waypoint_without_drops(tmp_path: 
     assert summary.measurements == 121
     ended = [e for e in log.events if e.name == "mission_ended"]
     assert len(ended) == 1
-    assert names[-2:] == ["survey_complete", "return_to_launch"]
+    assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
 
 
 class HangsNearTheEnd:

@@ -9,13 +9,12 @@ import os
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from sitl_helpers import REPO_ROOT, free_udp_port, stub_process
+from sitl_helpers import REPO_ROOT, free_udp_port, messages_within, stub_process
 
 from companion.config import load_mission, with_overrides
 from companion.fieldlog import read_field_log
@@ -70,16 +69,7 @@ class Sender:
 
     def replies(self, timeout_s: float) -> list[mavlink.MAVLink_message]:
         """Every message that comes back within ``timeout_s``."""
-        got: list[mavlink.MAVLink_message] = []
-        deadline = time.monotonic() + timeout_s
-        while (remaining := deadline - time.monotonic()) > 0:
-            self.sock.settimeout(remaining)
-            try:
-                data, _ = self.sock.recvfrom(65535)
-            except TimeoutError:
-                break
-            got += self.mav.parse_buffer(data) or []
-        return got
+        return messages_within(self.sock, self.mav, timeout_s)
 
     def close(self) -> None:
         self.sock.close()
