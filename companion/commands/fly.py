@@ -33,6 +33,8 @@ def add_arguments(fly: argparse.ArgumentParser) -> None:
                      help="MAVSDK connection URL (default suits PX4 SITL)")
     fly.add_argument("--sitl-stub", action="store_true",
                      help="start sitl_stub at the mission origin and fly it")
+    fly.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                     help="seconds to wait for an autopilot on --connect (default 30)")
     fly.add_argument("--speedup", type=float,
                      help=f"simulated time factor of --sitl-stub ({MIN_SPEEDUP:g} to "
                           f"{MAX_SPEEDUP:g}, default {DEFAULT_SPEEDUP:g})")
@@ -100,10 +102,13 @@ def run(args: argparse.Namespace) -> int:
     from companion.flight.stub_process import StubProcess
     from companion.flight.summary import FlightSummary, format_flight_summary
     from companion.link.process import SigningRelay
-    from companion.view.live import live_views
+    from companion.live_views import live_views
     from companion.view.server import parse_serve
 
     speedup = _speedup(args)
+    if not args.connect_timeout > 0:
+        raise ConfigError("--connect-timeout", f"must be > 0 seconds, got "
+                                               f"{args.connect_timeout:g}")
     serve_at = parse_serve(args.serve) if args.serve else None
     cot = parse_cot_url(args.cot) if args.cot else None
     if not args.sitl_stub:
@@ -134,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
                              reference="SRL" if reference == "SRL" else "DRL",
                              control=args.control,
                              time_scale=speedup if args.sitl_stub else 1.0,
+                             connect_timeout_s=args.connect_timeout,
                              link_events=relay.report if relay else None)
 
     async def fly_via(url: str) -> FlightSummary:

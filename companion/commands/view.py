@@ -19,7 +19,7 @@ def add_arguments(view: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.view.live import live_views
+    from companion.live_views import live_views
     from companion.view.server import parse_serve
 
     serve_at = parse_serve(args.serve)

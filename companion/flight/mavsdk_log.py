@@ -18,6 +18,12 @@ DROPPED_CALLBACKS = re.compile(r"Dropping subscription callbacks \((\d+) so far\
 _LEVELS = {0: logging.DEBUG, 1: logging.DEBUG, 2: logging.WARNING, 3: logging.ERROR}
 _log = logging.getLogger("mavsdk")
 _listeners: set[Callable[[int], None]] = set()
+_repeats: dict[str, int] = {}
+"""MAVSDK's error lines seen so far by text: each is logged once, then counted (a refused
+connection repeats its line every second)."""
+_connecting = [False]
+"""While a connection is being made its errors are only counted: the one-line VehicleError
+that follows, or nothing if it connects, says them (:func:`connecting`)."""
 
 
 def route(level: int, message: str, file: str | None, line: int) -> bool:
@@ -27,12 +33,30 @@ def route(level: int, message: str, file: str | None, line: int) -> bool:
     if "MAVLink:" in message:
         _log.info("vehicle %s", message.split("MAVLink:", 1)[1].strip())
         return True
+    if int(level) >= 3:
+        _repeats[message] = _repeats.get(message, 0) + 1
+        if _repeats[message] > 1 or _connecting[0]:
+            return True
     _log.log(_LEVELS.get(int(level), logging.DEBUG), "%s (%s:%d)", message, file, line)
     dropped = DROPPED_CALLBACKS.search(message)
     if dropped is not None:
         for listener in tuple(_listeners):
             listener(int(dropped.group(1)))
     return True
+
+
+def connecting(active: bool) -> None:
+    """While ``active``, MAVSDK's error lines are counted, not logged (:func:`repeated_errors`
+    gives them)."""
+    _connecting[0] = active
+
+
+def repeated_errors() -> str:
+    """MAVSDK's error lines since the last call, with their counts (``Connect error:
+    Connection refused, 29 times``), and forget them; "" when there were none."""
+    said = "; ".join(f"{m}, {n} times" if n > 1 else m for m, n in _repeats.items())
+    _repeats.clear()
+    return said
 
 
 def listen(listener: Callable[[int], None]) -> Callable[[], None]:

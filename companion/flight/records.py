@@ -9,14 +9,17 @@ else None. Pure functions: the loop (:mod:`companion.flight.runner`) writes what
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from companion import __version__
+from companion.config import Mission
 from companion.fieldlog import Estimate, Measurement
 from companion.flight.localizer import LiveEstimate
 from companion.flight.sampler import SampledBin
-from companion.flight.types import Position
+from companion.flight.types import Home, Position
 from companion.geo import GeoOrigin, enu_to_wgs84
 from companion.radio import RadioReading
 
@@ -122,3 +125,31 @@ def progress_line(waypoint_index: int, planned_waypoints: int, distance_m: float
     return (f"wp {waypoint_index + 1:4d}/{planned_waypoints} {distance_m:7.0f} m  "
             f"RSSI {rssi_dbm:6.1f} dBm  {primary.strategy}/{primary.reference} "
             f"{est}{err}{bound}{outside}")
+
+
+PHASE_LINES = {"connected": "autopilot found: {autopilot} on {url}",
+               "uploaded": "mission uploaded and verified: {waypoints} waypoints",
+               "mission_started": "armed; taking off and flying the survey",
+               "took_off": "armed; took off to {alt_rel_m:g} m"}
+"""The console line of each step before the first waypoint, from its event's detail."""
+
+
+def phase_line(name: str, detail: dict[str, Any]) -> str | None:
+    """The console line of event ``name`` when it is a step before the first waypoint."""
+    template = PHASE_LINES.get(name)
+    return None if template is None else template.format(**detail)
+
+
+def flight_header(mission: Mission, origin: GeoOrigin, home: Home, autopilot: str,
+                  strategy: str, reference: str, control: str) -> dict[str, Any]:
+    """The field log's header of a flight (docs/fieldlog.md): the tool, the start (UTC), the
+    validated mission, the ENU origin and home (WGS84, metres AMSL), the autopilot, the
+    primary estimator and the control mode."""
+    return {"tool_version": __version__, "started_utc": utc_now(),
+            "mission": mission.model_dump(mode="json"),
+            "origin": {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg,
+                       "alt_m": origin.alt_m},
+            "home": {"lat_deg": home.lat_deg, "lon_deg": home.lon_deg,
+                     "alt_m": home.alt_amsl_m},
+            "autopilot": autopilot, "primary": {"strategy": strategy, "reference": reference},
+            "control": control}

@@ -35,7 +35,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from companion import __version__
 from companion.config import Mission
 from companion.errors import ConfigError, VehicleError
 from companion.fieldlog import Event, FieldLogWriter, Measurement
@@ -47,6 +46,8 @@ from companion.flight.localizer import LiveEstimate, LiveLocalizer
 from companion.flight.records import (
     bin_measurement,
     estimate_record,
+    flight_header,
+    phase_line,
     progress_line,
     threshold_error_m,
     utc_now,
@@ -63,7 +64,7 @@ from companion.flight.search import Change, SearchPlan, Segment
 from companion.flight.summary import FlightSummary, ResultFollower
 from companion.flight.track import PositionTrack
 from companion.flight.types import Home
-from companion.flight.vehicle import MavsdkVehicle
+from companion.flight.vehicle import CONNECT_TIMEOUT_S, MavsdkVehicle
 from companion.flight.watch import watch_link, watch_state
 from companion.flight.waypoints import plan_waypoints, position_enu_m, resolve_origin
 from companion.geo import GeoOrigin, wgs84_to_enu
@@ -107,6 +108,7 @@ class FlightOptions:
     reference: Reference
     control: Control = "mission"
     mission_timeout_s: float = 1800.0
+    connect_timeout_s: float = CONNECT_TIMEOUT_S
     time_scale: float = 1.0
     link_events: Callable[[Callable[..., None]], Coroutine[Any, Any, None]] | None = None
     """A task that logs the link's own events through the callback until cancelled (the
@@ -159,6 +161,7 @@ class _Flight:
         self._position_seen = asyncio.Event()
         self.radio_timed_out_s = -math.inf  # monotonic s of the last radio timeout
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
+        self._phases: set[str] = set()
         self.results = ResultFollower(origin, loc.threshold_m, self.truth)
         self.control = CONTROLS[options.control](
             vehicle=vehicle, plan=self.plan, flight=mission.flight, origin=origin, home=home,
@@ -170,6 +173,11 @@ class _Flight:
                                 detail=detail))
         self.summary.events.append(name)
         log.info("event %s %s", name, detail)
+        if self.summary.measurements == 0 and name not in self._phases:
+            line = phase_line(name, detail)  # the steps before the first waypoint, once each
+            if line is not None:
+                self._phases.add(name)
+                self.console(line)
 
     async def read_positions(self) -> None:
         """Keep the recent position track."""
@@ -357,20 +365,13 @@ async def fly(mission: Mission, options: FlightOptions,
     # the compiled ML solver is loaded before the vehicle streams, not at the first estimate
     await asyncio.to_thread(warmup.warm_up)
     try:
-        async with MavsdkVehicle(options.url) as vehicle:
+        console(f"connecting to {options.url} (up to {options.connect_timeout_s:g} s)")
+        async with MavsdkVehicle(options.url, options.connect_timeout_s) as vehicle:
             home = await vehicle.wait_ready()
             origin = resolve_origin(mission, home)
             enu, waypoints = plan_waypoints(mission, origin, home)
-            header = {"tool_version": __version__, "started_utc": utc_now(),
-                      "mission": mission.model_dump(mode="json"),
-                      "origin": {"lat_deg": origin.lat_deg, "lon_deg": origin.lon_deg,
-                                 "alt_m": origin.alt_m},
-                      "home": {"lat_deg": home.lat_deg, "lon_deg": home.lon_deg,
-                               "alt_m": home.alt_amsl_m},
-                      "autopilot": vehicle.autopilot.value,
-                      "primary": {"strategy": options.strategy,
-                                  "reference": options.reference}}
-            header["control"] = options.control
+            header = flight_header(mission, origin, home, vehicle.autopilot.value,
+                                   options.strategy, options.reference, options.control)
             with FieldLogWriter(options.log_path, header) as writer:
                 flight = _Flight(mission, options, vehicle, radio, writer, console, enu, home,
                                  origin)

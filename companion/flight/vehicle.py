@@ -73,8 +73,9 @@ them): positions 1 m apart at 10 m/s for the track, the rest for the watchers an
 class MavsdkVehicle:
     """One autopilot over MAVSDK; an async context manager (``async with``)."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
         self.url = url
+        self.connect_timeout_s = connect_timeout_s
         self.autopilot = Autopilot.OTHER
         self._stack = AsyncExitStack()
         self._system: object | None = None
@@ -94,16 +95,22 @@ class MavsdkVehicle:
         self._stack.callback(mavsdk_log.listen(on_drops))
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         mavsdk = await self._stack.enter_async_context(Mavsdk(config))
+        mavsdk_log.repeated_errors()  # this connection's errors only
+        mavsdk_log.connecting(True)
         try:
             await mavsdk.add_any_connection(self.url)
-            system = await mavsdk.first_autopilot(timeout_s=CONNECT_TIMEOUT_S)
+            system = await mavsdk.first_autopilot(timeout_s=self.connect_timeout_s)
         except MavsdkError as e:
+            mavsdk_log.connecting(False)
             await self._stack.aclose()
             raise VehicleError(f"cannot connect to {self.url}: {e}") from e
+        mavsdk_log.connecting(False)
         if system is None:
             await self._stack.aclose()
+            said = mavsdk_log.repeated_errors()
             raise VehicleError(f"no autopilot answered on {self.url} within "
-                               f"{CONNECT_TIMEOUT_S:g} s (check the URL and that it is running)")
+                               f"{self.connect_timeout_s:g} s (check the URL and that it is "
+                               f"running{'; MAVSDK: ' + said if said else ''})")
         self._system = system
         kind = str(getattr(await system.autopilot_type(), "name", "")).upper()
         self.autopilot = {"PX4": Autopilot.PX4, "ARDUPILOT": Autopilot.ARDUPILOT}.get(
