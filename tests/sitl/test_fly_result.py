@@ -29,6 +29,12 @@ def test_fly_ends_with_the_result(tmp_path: Path) -> None:
         cwd=REPO, capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
+    # the steps before the first waypoint, in order, each once
+    assert re.match(r"connecting to udpin://127\.0\.0\.1:\d+ \(up to 30 s\)$", lines[0])
+    assert re.match(r"autopilot found: px4 on udpin://127\.0\.0\.1:\d+$", lines[1])
+    assert lines[2:4] == ["mission uploaded and verified: 121 waypoints",
+                          "armed; taking off and flying the survey"]
+    assert lines[4].startswith("wp    1/121")
     match = HEAD.match(lines[-3])
     assert match, lines[-3:]
     lat = float(match[1]) * (1 if match[2] == "N" else -1)

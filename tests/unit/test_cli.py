@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from companion.flight.connection_url import check_connection_url
+from companion.flight.stub_process import free_udp_port
 from companion.localization import STRATEGIES
 from companion.localization.strategies import PAPER_STRATEGIES
 
@@ -149,3 +150,18 @@ def test_fly_refuses_bad_flags_at_once_in_one_line(args: list[str], expected: st
                                  "serial:///dev/ttyACM0:57600", "serialflow:///dev/ttyS1:921600"])
 def test_the_usual_connection_urls_are_accepted(url: str) -> None:
     assert check_connection_url(url) == url
+
+
+def test_a_refused_connection_is_one_line_within_the_connect_timeout() -> None:
+    """Nothing listens on the port: MAVSDK's repeated 'Connection refused' lines are said once,
+    counted, in the one VehicleError line, after --connect-timeout."""
+    port = free_udp_port()  # a TCP port nothing listens on either
+    r = companion("fly", "missions/paper.yaml", "--connect", f"tcpout://127.0.0.1:{port}",
+                  "--connect-timeout", "2")
+    assert r.returncode == 3
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"VehicleError: no autopilot answered on tcpout://127.0.0.1:"
+                               f"{port} within 2 s")
+    assert "Connection refused" in lines[0]
+    assert r.stdout.splitlines()[0] == f"connecting to tcpout://127.0.0.1:{port} (up to 2 s)"
