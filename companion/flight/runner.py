@@ -62,7 +62,7 @@ from companion.flight.sampler import (
 )
 from companion.flight.search import Change, SearchPlan, Segment
 from companion.flight.summary import FlightSummary, ResultFollower
-from companion.flight.track import PositionTrack
+from companion.flight.track import PositionTrack, nearest_at_altitude
 from companion.flight.types import Home
 from companion.flight.vehicle import CONNECT_TIMEOUT_S, MavsdkVehicle
 from companion.flight.watch import watch_link, watch_state
@@ -242,7 +242,8 @@ class _Flight:
         autopilot has ended the segment, the readings left are taken until one times out;
         the waypoints after it are logged missed unread (no waiting on a silent radio)."""
         index = seg.indices[position]
-        closest = self.positions.nearest(tuple(seg.enu_m[position]), seg.since_s)
+        closest = await nearest_at_altitude(self.positions, tuple(seg.enu_m[position]),
+                                            seg.since_s)
         if closest is None:
             self.event("no_position", waypoint_index=index)
             return False

@@ -8,11 +8,19 @@ measurement consumer may lag behind the vehicle without losing where a waypoint 
 
 from __future__ import annotations
 
+import asyncio
+import time
+
 import numpy as np
 
 from companion.flight.types import Position
 
 CAPACITY = 65_536
+CLIMB_TOLERANCE_M = 0.5
+"""A waypoint's position must be this close to its altitude (metres): the survey starts above
+home, and the climb enters the first waypoint's acceptance radius below its altitude."""
+CLIMB_WAIT_S = 10.0
+"""At most this many (wall) seconds are waited for the vehicle to reach that altitude."""
 
 
 class PositionTrack:
@@ -37,16 +45,36 @@ class PositionTrack:
         self._count = min(self._count + 1, len(self._reports))
 
     def nearest(self, point_enu_m: tuple[float, float, float], since_s: float = -np.inf,
-                ) -> tuple[Position, tuple[float, float, float]] | None:
+                min_up_m: float = -np.inf) -> tuple[Position, tuple[float, float, float]] | None:
         """The report nearest (3D) to ``point_enu_m`` among those received at or after
-        ``since_s`` (monotonic seconds), and its ENU position; None if there is none."""
+        ``since_s`` (monotonic seconds) at least ``min_up_m`` up, and its ENU position; None
+        if there is none."""
         n = self._count
         enu, t = self._enu[:n], self._t_mono_s[:n]
-        gap = np.where(t >= since_s, np.sum((enu - np.asarray(point_enu_m)) ** 2, axis=1),
-                       np.inf)
+        gap = np.where((t >= since_s) & (enu[:, 2] >= min_up_m),
+                       np.sum((enu - np.asarray(point_enu_m)) ** 2, axis=1), np.inf)
         if not np.isfinite(np.min(gap, initial=np.inf)):
             return None
         i = int(np.argmin(gap))
         report = self._reports[i]
         assert report is not None
         return report, (float(enu[i, 0]), float(enu[i, 1]), float(enu[i, 2]))
+
+
+async def nearest_at_altitude(track: PositionTrack, point_enu_m: tuple[float, float, float],
+                              since_s: float) -> tuple[Position, tuple[float, float, float]] | None:
+    """:meth:`PositionTrack.nearest` to ``point_enu_m`` (ENU metres), but once that is below
+    the point's altitude by more than ``CLIMB_TOLERANCE_M`` (still climbing), the nearest of
+    the reports at the altitude as soon as there is one (waiting up to ``CLIMB_WAIT_S``; then
+    the nearest there is)."""
+    closest = track.nearest(point_enu_m, since_s)
+    floor_m = point_enu_m[2] - CLIMB_TOLERANCE_M
+    if closest is None or closest[1][2] >= floor_m:
+        return closest
+    deadline = time.monotonic() + CLIMB_WAIT_S
+    while time.monotonic() < deadline:
+        there = track.nearest(point_enu_m, since_s, floor_m)
+        if there is not None:
+            return there
+        await asyncio.sleep(0.02)
+    return closest
