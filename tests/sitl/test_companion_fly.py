@@ -98,7 +98,12 @@ async def test_fly_the_paper_survey(tmp_path: Path, autopilot: str) -> None:
     assert len(threshold) == 1
     assert threshold[0].detail["waypoint_index"] == predicted_threshold_waypoint(mission)
     assert summary.measurements == 121
-    assert len(lines) == 121
+    # the steps before the first waypoint, then one line per waypoint
+    assert lines[0].startswith("connecting to ")
+    assert lines[1] == f"autopilot found: {autopilot} on {lines[0].split()[2]}"
+    assert lines[2:4] == ["mission uploaded and verified: 121 waypoints",
+                          "armed; taking off and flying the survey"]
+    assert len(lines) == 4 + 121
     assert lines[-1].startswith("wp  121/121")
 
 
