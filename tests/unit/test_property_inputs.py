@@ -183,7 +183,9 @@ def test_byte_damage_loses_only_the_damaged_records(tmp_path: Path, data: st.Dat
     path.write_bytes(bytes(buf[:cut]))
     starts = [0] + [i + 1 for i, b in enumerate(raw) if b == ord("\n")][:-1]
     ends = [i + 1 for i, b in enumerate(raw) if b == ord("\n")]  # the newline included
-    intact = [not touched[s:e].any() for s, e in zip(starts, ends, strict=True)]
+    # a line survives when its bytes, its newline and the newline before it (which makes it a
+    # line of its own) are untouched
+    intact = [not touched[max(s - 1, 0):e].any() for s, e in zip(starts, ends, strict=True)]
     log, error = outcome(lambda: read_field_log(path), FieldLogError)
     if log is None:
         assert not intact[0], f"the header was intact: {error}"
