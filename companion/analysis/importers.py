@@ -184,8 +184,13 @@ def ulog_track(path: Path) -> Track:
             if missing:
                 raise FieldLogError(f"{path}: {topic} has no {', '.join(missing)} field "
                                     f"(a damaged or unusual ULog)")
-            lat, lon, alt = (np.asarray(d[f], dtype=np.float64) for f in fields)
-            return np.asarray(d["timestamp"], dtype=np.float64) / 1e6, lat, lon, alt
+            with np.errstate(invalid="ignore", over="ignore"):  # a damaged field's type
+                t = np.asarray(d["timestamp"], dtype=np.float64) / 1e6
+                lat, lon, alt = (np.asarray(d[f], dtype=np.float64) for f in fields)
+            good = np.isfinite(t) & np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt)
+            if not good.any():
+                raise FieldLogError(f"{path}: {topic} has no finite position (a damaged ULog)")
+            return t[good], lat[good], lon[good], alt[good]
     raise FieldLogError(f"{path}: no vehicle_global_position or sensor_gps messages")
 
 

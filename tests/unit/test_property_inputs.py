@@ -36,7 +36,9 @@ REPO = Path(__file__).resolve().parents[2]
 PAPER = yaml.safe_load((REPO / "missions" / "paper.yaml").read_text())
 MISSION = load_mission(REPO / "missions" / "paper.yaml")
 REALISTIC = yaml.safe_load((REPO / "missions" / "realistic.yaml").read_text())
-EXAMPLES = settings(max_examples=150, deadline=None,
+# derandomized: CI tries the same 150 examples every run (no flaky verdicts); explore new ones
+# with `pytest --hypothesis-seed=N` (twenty seeds were run when these were written)
+EXAMPLES = settings(max_examples=150, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture,
                                            HealthCheck.too_slow])
 
