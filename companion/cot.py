@@ -1,12 +1,13 @@
 """Cursor-on-Target: the vehicle and the emitter estimate on the team's TAK map (ATAK, WinTAK).
 
 Fed, as the web view is, by following the field log (companion.view.follower), never by the
-flight loop: each ``measurement`` sends the vehicle as a friendly air track at the logged
-position (its course and speed from the measurement before), each primary ``estimate`` with a
-position sends the emitter as a marker whose circular error ``ce`` is the estimate's 95 %
-radius (``radius95_m``: the result's radius, the posterior of every reading or ML-CH's own
-covariance; never the CRLB, a floor). Every event carries a stale time, after which TAK greys
-it out.
+flight loop: each ``vehicle`` record sends the vehicle as a friendly air track at its position,
+with its heading and ground speed as the track's course and speed (in a log without vehicle
+records, one from before them, each ``measurement`` does, its course and speed from the
+measurement before); each primary ``estimate`` with a position sends the emitter as a marker
+whose circular error ``ce`` is the estimate's 95 % radius (``radius95_m``: the result's radius,
+the posterior of every reading or ML-CH's own covariance; never the CRLB, a floor). Every event
+carries a stale time, after which TAK greys it out.
 
 The XML is written with the standard library: two event types with a handful of attributes
 need no framework (pytak brings its own queue workers and configuration), and the sender must
@@ -123,36 +124,45 @@ class CotFeed:
         self._home_alt_m = 0.0
         self._origin_alt_m = 0.0
         self._last: dict[str, Any] | None = None
+        self._vehicle_records = False
 
     def events(self, line: Line) -> list[bytes]:
-        """The events of one line: the vehicle for a measurement, the emitter for a primary
-        estimate with a position; none for the rest."""
+        """The events of one line: the vehicle for a vehicle record (for a measurement in a log
+        without them), the emitter for a primary estimate with a position; none for the rest."""
         d = line.data
         if line.kind == "header":
             self._home_alt_m = float((d.get("home") or {}).get("alt_m") or 0.0)
             self._origin_alt_m = float((d.get("origin") or {}).get("alt_m") or 0.0)
             return []
+        if line.kind == "vehicle":
+            self._vehicle_records = True
+            return [self._vehicle(d, d.get("heading_deg"), d.get("ground_speed_m_s"),
+                                  _status_remarks(d))]
         if line.kind == "measurement":
-            return [self._vehicle(d)]
+            course, speed = self._course_from_last(d)
+            return ([] if self._vehicle_records else
+                    [self._vehicle(d, course, speed, f"RSSI {d['rssi_dbm']:.1f} dBm")])
         if line.kind == "estimate" and d.get("primary") and d.get("lat_deg") is not None:
             return [self._emitter(d)]
         return []
 
-    def _vehicle(self, m: dict[str, Any]) -> bytes:
-        course = speed = None
+    def _course_from_last(self, m: dict[str, Any]) -> tuple[float | None, float | None]:
+        """Course (degrees from north) and speed (m/s) from the measurement before."""
         last, self._last = self._last, m
         if last is not None:
             de, dn = m["east_m"] - last["east_m"], m["north_m"] - last["north_m"]
             dt = m["t_mono_s"] - last["t_mono_s"]
             if math.hypot(de, dn) > 0 and dt > 0:
-                course = math.degrees(math.atan2(de, dn)) % 360.0
-                speed = math.hypot(de, dn) / dt
+                return math.degrees(math.atan2(de, dn)) % 360.0, math.hypot(de, dn) / dt
+        return None, None
+
+    def _vehicle(self, m: dict[str, Any], course: float | None, speed: float | None,
+                 remarks: str) -> bytes:
         return cot_event(uid=f"{self.uid}-vehicle", cot_type=VEHICLE_TYPE,
                          lat_deg=m["lat_deg"], lon_deg=m["lon_deg"],
                          hae_m=self._home_alt_m + m["alt_rel_m"], ce_m=None,
                          stale_s=VEHICLE_STALE_S, callsign=f"{self.uid} UAV",
-                         remarks=f"RSSI {m['rssi_dbm']:.1f} dBm", course_deg=course,
-                         speed_m_s=speed)
+                         remarks=remarks, course_deg=course, speed_m_s=speed)
 
     def _emitter(self, e: dict[str, Any]) -> bytes:
         radius = e.get("radius95_m")
@@ -163,6 +173,13 @@ class CotFeed:
                          remarks=(f"{e['strategy']}/{e['reference']} estimate after "
                                   f"{e['measurement_index'] + 1} measurements; ce = 95 % "
                                   "radius" + ("" if radius is not None else " (not known)")))
+
+
+def _status_remarks(v: dict[str, Any]) -> str:
+    """The vehicle record's battery, link and flight mode, as TAK's remarks."""
+    parts = [f"battery {v['battery_pct']:.0f} %" if v.get("battery_pct") is not None else "",
+             f"link {v.get('link', 'ok')}", v.get("flight_mode") or ""]
+    return ", ".join(p for p in parts if p)
 
 
 class CotSender:

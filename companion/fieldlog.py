@@ -12,6 +12,9 @@ Schema (version 1; docs/fieldlog.md describes every field). Each line is a JSON 
   skips these lines and reads the rest).
 - ``estimate``: one strategy x reference estimate after a measurement.
 - ``event``: something that happened (connected, uploaded, armed, threshold_reached, ...).
+- ``vehicle``: the vehicle's status, twice a second of vehicle time (at most ten a second) while
+  telemetry comes (position, heading, ground speed, battery, link, flight mode), for the live
+  view and CoT (a reader that predates it counts these lines as damaged and reads the rest).
 
 The writer flushes every record, so a process killed at any moment leaves a log that is valid up
 to its last complete line. It fsyncs every record but readings, which come at up to hundreds a
@@ -128,9 +131,33 @@ class Event:
     detail: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass(frozen=True, kw_only=True)
+class VehicleStatus:
+    """The vehicle as telemetry last reported it. Position in WGS84 and mission ENU metres at
+    ``t_mono_s`` (the companion's monotonic clock, when the position arrived); ``heading_deg``
+    the vehicle's heading (degrees clockwise from true north), ``ground_speed_m_s`` its
+    horizontal speed over the last positions (metres per second of vehicle time), battery
+    remaining in percent; each null when the vehicle has not said. ``link`` is ``ok`` or
+    ``lost`` (no position for ``companion.flight.watch.LINK_TIMEOUT_S``)."""
+
+    t_mono_s: float
+    t_utc: str
+    lat_deg: float
+    lon_deg: float
+    alt_rel_m: float
+    east_m: float
+    north_m: float
+    up_m: float
+    heading_deg: float | None = None
+    ground_speed_m_s: float | None = None
+    battery_pct: float | None = None
+    link: str = "ok"
+    flight_mode: str | None = None
+
+
 _KINDS: dict[str, type] = {"measurement": Measurement, "reading": Reading, "estimate": Estimate,
-                           "event": Event}
-Record = Measurement | Reading | Estimate | Event
+                           "event": Event, "vehicle": VehicleStatus}
+Record = Measurement | Reading | Estimate | Event | VehicleStatus
 
 
 def _kind(record: Record) -> str:
@@ -228,6 +255,7 @@ class FieldLog:
     damaged_lines: int
     damaged_line_numbers: tuple[int, ...]
     readings: list[Reading] = field(default_factory=list)
+    vehicle: list[VehicleStatus] = field(default_factory=list)
 
 
 def parse_line(line: str) -> tuple[str, Any]:
@@ -293,4 +321,5 @@ def read_field_log(path: str | Path) -> FieldLog:
         raise FieldLogError(f"{p}: schema_version {version!r} is not supported "
                             f"(this companion reads version {SCHEMA_VERSION})")
     return FieldLog(p, header, records["measurement"], records["estimate"], records["event"],
-                    len(damaged), tuple(sorted(damaged)), records["reading"])
+                    len(damaged), tuple(sorted(damaged)), records["reading"],
+                    records["vehicle"])

@@ -61,6 +61,7 @@ from companion.flight.sampler import (
     SamplingSettings,
 )
 from companion.flight.search import Change, SearchPlan, Segment
+from companion.flight.status import LiveStatus, follow_headings, log_status
 from companion.flight.summary import FlightSummary, ResultFollower
 from companion.flight.track import PositionTrack, nearest_at_altitude
 from companion.flight.types import Home
@@ -159,6 +160,7 @@ class _Flight:
                 channel=channel, truth_enu_m=self.truth, write=writer.write,
                 emit=self.work.put_nowait, event=self.event)
         self._position_seen = asyncio.Event()
+        self.status = LiveStatus(options.time_scale)
         self.radio_timed_out_s = -math.inf  # monotonic s of the last radio timeout
         self.summary = FlightSummary(log_path=options.log_path, waypoints=len(enu))
         self._phases: set[str] = set()
@@ -184,6 +186,7 @@ class _Flight:
         async for p in self.vehicle.positions():
             enu = position_enu_m(p, self.origin, self.home)
             self.positions.append(p, enu)
+            self.status.update_position(p, enu)
             if self.sampler is not None:
                 self.sampler.buffer.append(p.t_mono_s, enu, p.lat_deg, p.lon_deg, p.alt_rel_m)
             self._position_seen.set()
@@ -329,8 +332,11 @@ class _Flight:
             async with asyncio.timeout(self.options.mission_timeout_s), \
                     asyncio.TaskGroup() as tg:
                 readers = [tg.create_task(self.read_positions()),
-                           tg.create_task(watch_link(self._position_seen, self.event)),
-                           tg.create_task(watch_state(self.vehicle, self.event))]
+                           tg.create_task(follow_headings(self.status, self.vehicle.headings())),
+                           tg.create_task(log_status(self.status, self.writer.write)),
+                           tg.create_task(watch_link(self._position_seen, self.event,
+                                                     self.status)),
+                           tg.create_task(watch_state(self.vehicle, self.event, self.status))]
                 readers += [tg.create_task(task) for task in self.control.tasks()]
                 if self.sampler is not None:
                     readers.append(tg.create_task(self.sampler.run()))

@@ -341,6 +341,12 @@ class MavsdkVehicle:
         async for state in self.telemetry.subscribe_landed_state():
             yield str(state.name)
 
+    async def headings(self) -> AsyncIterator[float]:
+        """The vehicle's heading, degrees clockwise from true north (GLOBAL_POSITION_INT's
+        ``hdg``; NaN when the vehicle does not say)."""
+        async for heading in self.telemetry.subscribe_heading():
+            yield float(heading.heading_deg)
+
     async def battery_percentages(self) -> AsyncIterator[float]:
         """Remaining battery, percent (NaN when the vehicle does not say)."""
         async for battery in self.telemetry.subscribe_battery():

@@ -2,6 +2,8 @@
 
 Link loss and recovery (from the position reports), flight mode, armed and landed state, a
 low battery, and MAVSDK dropping subscription callbacks (telemetry lost before it reached us).
+The link, the flight mode and the battery also go into the flight's
+:class:`~companion.flight.status.LiveStatus`, which the ``vehicle`` records carry.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import asyncio
 from collections.abc import AsyncIterator
 from typing import Any
 
+from companion.flight.status import LiveStatus
 from companion.flight.types import EventLog
 from companion.flight.vehicle import MavsdkVehicle
 
@@ -17,7 +20,7 @@ LINK_TIMEOUT_S = 3.0
 LOW_BATTERY_PCT = 20.0
 
 
-async def watch_link(position_seen: asyncio.Event, event: EventLog) -> None:
+async def watch_link(position_seen: asyncio.Event, event: EventLog, status: LiveStatus) -> None:
     """Log link loss after LINK_TIMEOUT_S without a position, and its recovery. (A timeout
     around the telemetry iterator itself would close it: waiting is on an Event.)"""
     lost = False
@@ -26,16 +29,16 @@ async def watch_link(position_seen: asyncio.Event, event: EventLog) -> None:
             async with asyncio.timeout(None if lost else LINK_TIMEOUT_S):
                 await position_seen.wait()
         except TimeoutError:
-            lost = True
+            lost, status.link_ok = True, False
             event("link_lost", silent_s=LINK_TIMEOUT_S)
             continue
         position_seen.clear()
         if lost:
-            lost = False
+            lost, status.link_ok = False, True
             event("link_regained")
 
 
-async def watch_state(vehicle: MavsdkVehicle, event: EventLog) -> None:
+async def watch_state(vehicle: MavsdkVehicle, event: EventLog, status: LiveStatus) -> None:
     """Log every change of flight mode, armed and landed state, a low battery, and each of
     MAVSDK's dropped-callback warnings (``callbacks_dropped``, ``so_far``: its running count)."""
     async def changes(name: str, stream: AsyncIterator[Any]) -> None:
@@ -44,10 +47,13 @@ async def watch_state(vehicle: MavsdkVehicle, event: EventLog) -> None:
             if value != last:
                 event(name, value=value)
                 last = value
+                if name == "flight_mode":
+                    status.flight_mode = value
 
     async def battery() -> None:
         warned = False
         async for pct in vehicle.battery_percentages():
+            status.update_battery(pct)
             if not warned and pct < LOW_BATTERY_PCT:
                 warned = True
                 event("battery_low", remaining_pct=pct)

@@ -1,18 +1,22 @@
 """`companion fly --sitl-stub` as a real process: its last line block is the result, the same
 point as the field log's final primary estimate, in degrees and MGRS, and the same block as
-the log's `result` event."""
+the log's `result` event; and the log's `vehicle` records follow the vehicle along the survey."""
 
 from __future__ import annotations
 
+import itertools
+import math
 import re
 import subprocess
 import sys
 from pathlib import Path
+from statistics import median
 
 import mgrs
 import pytest
 
-from companion.fieldlog import read_field_log
+from companion.fieldlog import FieldLog, read_field_log
+from companion.flight.status import status_period_s
 
 pytestmark = pytest.mark.sitl
 
@@ -21,14 +25,23 @@ HEAD = re.compile(r"^Emitter: (\d+\.\d{5}) ([NS]) (\d+\.\d{5}) ([EW]) \(([0-9A-Z
                   r"95 %: ([\d.,]+) m, (.+)$")
 
 
-def test_fly_ends_with_the_result(tmp_path: Path) -> None:
-    log_path = tmp_path / "flight.jsonl"
+SPEEDUP = 50
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[str], Path]:
+    """One paper.yaml flight at 50x: its console lines and its field log's path."""
+    log_path = tmp_path_factory.mktemp("result") / "flight.jsonl"
     done = subprocess.run(
         [sys.executable, "-m", "companion.cli", "fly", "missions/paper.yaml", "--sitl-stub",
-         "--speedup", "50", "--log", str(log_path)],
+         "--speedup", str(SPEEDUP), "--log", str(log_path)],
         cwd=REPO, capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr
-    lines = done.stdout.strip().splitlines()
+    return done.stdout.strip().splitlines(), log_path
+
+
+def test_fly_ends_with_the_result(flight: tuple[list[str], Path]) -> None:
+    lines, log_path = flight
     # the steps before the first waypoint, in order, each once
     assert re.match(r"connecting to udpin://127\.0\.0\.1:\d+ \(up to 30 s\)$", lines[0])
     assert re.match(r"autopilot found: px4 on udpin://127\.0\.0\.1:\d+$", lines[1])
@@ -62,3 +75,43 @@ def test_fly_ends_with_the_result(tmp_path: Path) -> None:
         assert event.detail["held_since_m"] >= threshold.detail["flight_distance_m"]
         assert match[7].startswith("held below 20 m since ")
     assert lines[-4].split()[0] == "HYBRID"  # the table stays, above the result
+
+
+def _on_the_legs(log: FieldLog) -> list[int]:
+    """Indices of the vehicle records between the first and the last measurement."""
+    t0, t1 = log.measurements[0].t_mono_s, log.measurements[-1].t_mono_s
+    return [i for i, v in enumerate(log.vehicle) if t0 <= v.t_mono_s <= t1]
+
+
+def test_vehicle_records_follow_the_vehicle(flight: tuple[list[str], Path]) -> None:
+    log = read_field_log(flight[1])
+    vehicle = log.vehicle
+    legs = _on_the_legs(log)
+    assert len(legs) >= 10
+    # one record per period of the companion's clock (a scheduling delay makes one later)
+    gaps = [b.t_mono_s - a.t_mono_s for a, b in itertools.pairwise(vehicle)]
+    assert median(gaps) == pytest.approx(status_period_s(SPEEDUP), rel=0.3)
+    assert all(v.link == "ok" and v.flight_mode == "MISSION" for i, v in enumerate(vehicle)
+               if i in legs)
+    # the stub's battery drains along the flight and is reported
+    battery = [v.battery_pct for v in vehicle if v.battery_pct is not None]
+    assert battery[0] > battery[-1]
+    # on the legs at the survey's height; along the middle of a leg (east-west; the records
+    # are 50 m apart at 50x, the turns and the speeding up after them are nearer the ends) the
+    # heading is the direction of travel and the speed the mission's
+    speed = log.header["mission"]["flight"]["speed_m_s"]
+    west = min(m.east_m for m in log.measurements) + 5 * speed
+    east = max(m.east_m for m in log.measurements) - 5 * speed
+    straight = 0
+    for i in legs[1:]:
+        a, b = vehicle[i - 1], vehicle[i]
+        assert abs(b.up_m - 20.0) < 1.0
+        if abs(b.north_m - a.north_m) > 0.5 or not all(west <= v.east_m <= east
+                                                       for v in (a, b)):
+            continue
+        straight += 1
+        course = math.degrees(math.atan2(b.east_m - a.east_m, b.north_m - a.north_m)) % 360
+        assert b.heading_deg is not None
+        assert abs((b.heading_deg - course + 180) % 360 - 180) < 5
+        assert b.ground_speed_m_s == pytest.approx(speed, rel=0.25)
+    assert straight >= 0.25 * (len(legs) - 1)

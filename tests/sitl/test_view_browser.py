@@ -6,7 +6,9 @@ up, and a screenshot is saved under out/ (a CI artifact; docs/images/view.png is
 from __future__ import annotations
 
 import asyncio
+import json
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -63,6 +65,23 @@ async def _marker(page: Page) -> tuple[float, float]:
             float(await marker.get_attribute("cy") or "nan"))
 
 
+async def _vehicle_agrees(page: Page, log: Path) -> None:
+    """The vehicle marker points along a heading the log's vehicle records gave, and the
+    facts show its flight mode, speed, battery and link."""
+    logged = {f"{r['heading_deg']:.1f}" for r in _vehicle_records(log)
+              if r["heading_deg"] is not None}
+    assert await page.get_attribute("#vehicle", "data-heading") in logged
+    state = await page.text_content("#vehicle-state") or ""
+    assert re.search(r"heading \d{3}, \d+\.\d m/s, MISSION$", state), state
+    assert re.fullmatch(r"\d+ %", await page.text_content("#battery") or "")
+    assert await page.text_content("#link") == "ok"
+
+
+def _vehicle_records(log: Path) -> list[dict[str, object]]:
+    lines = log.read_text(encoding="utf-8").split("\n")[:-1]
+    return [json.loads(line) for line in lines if '"kind":"vehicle"' in line]
+
+
 @needs_browser
 async def test_the_live_page_follows_a_stub_flight(tmp_path: Path) -> None:
     assert async_playwright is not None
@@ -106,6 +125,7 @@ async def test_the_live_page_follows_a_stub_flight(tmp_path: Path) -> None:
                 "[Number(document.getElementById('count-measurements').textContent),"
                 " document.querySelectorAll('circle.reading').length]")
             assert circles == count  # one circle per measurement, drawn together
+            await _vehicle_agrees(page, log)
             (REPO / "out").mkdir(exist_ok=True)
             await page.screenshot(path=str(REPO / "out" / "view.png"))
             assert errors == []

@@ -11,7 +11,7 @@ from datetime import datetime
 from pathlib import Path
 
 import pytest
-from view_logs import estimate, measurement, write_log
+from view_logs import estimate, measurement, vehicle, write_log
 
 from companion.cot import (
     ESTIMATE_TYPE,
@@ -77,6 +77,43 @@ async def test_udp_listener_receives_the_vehicle_and_the_estimate(tmp_path: Path
     last = got[4].find("point")
     assert last is not None
     assert float(last.get("ce", "")) == UNKNOWN_ERROR_M
+
+
+async def test_vehicle_records_send_the_vehicle_with_heading_and_battery(tmp_path: Path) -> None:
+    """With vehicle records in the log, the vehicle's track is theirs (heading, ground speed,
+    battery in the remarks) and the measurements no longer send it."""
+    path = tmp_path / "f.jsonl"
+    writer = write_log(path, 0)
+    writer.write(vehicle(0))
+    writer.write(measurement(0))
+    writer.write_all([estimate(0)])
+    writer.write(vehicle(1))
+    writer.close()
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.setblocking(False)
+    loop = asyncio.get_running_loop()
+    task = asyncio.create_task(run_cot(path, CotTarget("udp", "127.0.0.1",
+                                                       listener.getsockname()[1]), "p"))
+    try:
+        got = [_check(await asyncio.wait_for(loop.sock_recv(listener, 65536), 5))
+               for _ in range(3)]
+        with pytest.raises(TimeoutError):  # nothing for the measurement
+            await asyncio.wait_for(loop.sock_recv(listener, 65536), 0.3)
+    finally:
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        listener.close()
+    assert [e.get("uid") for e in got] == ["p-vehicle", "p-emitter", "p-vehicle"]
+    last = got[2]
+    point, track = last.find("point"), last.find("detail/track")
+    assert point is not None
+    assert track is not None
+    assert float(point.get("lat", "")) == pytest.approx(vehicle(1).lat_deg, abs=1e-7)
+    assert float(track.get("course", "")) == pytest.approx(10.0)
+    assert float(track.get("speed", "")) == pytest.approx(10.0)
+    assert last.findtext("detail/remarks") == "battery 86 %, link ok, MISSION"
 
 
 async def test_tcp_receiver_gets_the_events_as_a_stream(tmp_path: Path) -> None:

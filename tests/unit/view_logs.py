@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from companion.config import load_mission
-from companion.fieldlog import Estimate, Event, FieldLogWriter, Measurement
+from companion.fieldlog import Estimate, Event, FieldLogWriter, Measurement, VehicleStatus
 
 ROOT = Path(__file__).resolve().parents[2]
 ORIGIN = {"lat_deg": 35.7275, "lon_deg": -78.696, "alt_m": 100.0}
@@ -25,6 +25,15 @@ def measurement(i: int) -> Measurement:
                        lat_deg=35.7275, lon_deg=-78.696 + 3.3e-4 * i, alt_rel_m=20.0,
                        east_m=30.0 * i, north_m=0.0, up_m=20.0, rssi_dbm=-70.0 + i,
                        range_m=100.0, samples=4, flight_distance_m=30.0 * i)
+
+
+def vehicle(i: int) -> VehicleStatus:
+    """Vehicle record ``i``: half a second apart, 5 m north each, heading 010 at 10 m/s."""
+    return VehicleStatus(t_mono_s=10.0 + 0.5 * i, t_utc="2026-01-01T12:00:01.000Z",
+                         lat_deg=35.7275 + 4.5e-5 * i, lon_deg=-78.696, alt_rel_m=20.0,
+                         east_m=0.0, north_m=5.0 * i, up_m=20.0, heading_deg=10.0,
+                         ground_speed_m_s=10.0, battery_pct=87.0 - i, link="ok",
+                         flight_mode="MISSION")
 
 
 def estimate(i: int, *, primary: bool = True, strategy: str = "CUM",

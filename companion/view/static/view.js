@@ -8,8 +8,9 @@ const $ = (id) => document.getElementById(id);
 // Everything the page knows, rebuilt from the stream (a reconnect replays the whole log).
 let S;
 function reset() {
-  S = {header: null, plan: null, measurements: [], readings: [], primary: null, others: new Map(),
-       series: [], threshold: null, pattern: null, phase: "survey", link: "-", battery: null,
+  S = {header: null, plan: null, measurements: [], readings: [], vehicle: null, track: [],
+       primary: null, others: new Map(),
+       series: [], threshold: null, pattern: null, phase: "survey", link: "-", battery: null, batteryPct: null,
        result: null, status: null, extent: null, dirty: true};
   window.viewStats = {applied: [], messages: 0};
 }
@@ -26,6 +27,7 @@ function apply(m) {
       S.pendingApplied.push(m);
       break;
     case "reading": S.readings.push(m); break;
+    case "vehicle": vehicle(m); break;
     case "estimate": {
       const key = m.strategy + "/" + m.reference;
       if (m.primary) {
@@ -42,6 +44,16 @@ function apply(m) {
     case "status": S.status = m; break;
   }
   S.dirty = true;
+}
+
+// The vehicle's status records: the newest is the marker; the track keeps a point a metre or
+// more from the one before (a hovering vehicle adds nothing).
+function vehicle(m) {
+  S.vehicle = m;
+  const last = S.track[S.track.length - 1];
+  if (!last || Math.hypot(m.east_m - last[0], m.north_m - last[1]) >= 1) S.track.push([m.east_m, m.north_m]);
+  S.link = m.link;
+  if (m.battery_pct !== null && m.battery_pct !== undefined) S.batteryPct = m.battery_pct;
 }
 
 function event(m) {
@@ -119,9 +131,10 @@ function drawMap() {
   if (S.pattern) {
     el("polyline", {id: "search-pattern", points: pts(S.pattern.map((p) => [p[0], p[1]])), fill: "none", stroke: "#d9822b", "stroke-width": u * 0.6}, pattern);
   }
-  // the flown track: through every logged position (measurements, and readings when sampling)
+  // the flown track: through the vehicle's status records, or in a log without them through
+  // every logged position (measurements, and readings when sampling)
   const track = clear("layer-track");
-  const path = (S.readings.length ? S.readings : S.measurements).map((m) => [m.east_m, m.north_m]);
+  const path = S.track.length ? S.track : (S.readings.length ? S.readings : S.measurements).map((m) => [m.east_m, m.north_m]);
   if (path.length > 1) el("polyline", {id: "track", points: pts(path), fill: "none", stroke: "#2b6cb0", "stroke-width": u * 0.5}, track);
   const readings = clear("layer-readings");
   const values = S.measurements.map((m) => m.rssi_dbm);
@@ -130,16 +143,21 @@ function drawMap() {
     el("circle", {class: "reading", cx: m.east_m, cy: -m.north_m, r: u * 1.3, fill: rssiColour(m.rssi_dbm, lo, hi), stroke: "#333", "stroke-width": u * 0.15}, readings);
   }
   $("legend").textContent = values.length ? `RSSI ${lo.toFixed(1)} dBm (dark) to ${hi.toFixed(1)} dBm (yellow)` : "no readings yet";
-  // vehicle: the newest logged position, pointing along its course from the one before
+  // vehicle: its newest status, pointing along its heading; in a log without status records
+  // the newest logged position, pointing along its course from the one before
   const vehicle = clear("layer-vehicle");
   if (path.length) {
-    const [x, y] = path[path.length - 1];
+    let [x, y] = path[path.length - 1];
     let heading = 0;
-    for (let i = path.length - 2; i >= 0; i--) {
-      const dx = x - path[i][0], dy = y - path[i][1];
-      if (Math.hypot(dx, dy) > 0.5) { heading = Math.atan2(dx, dy) * 180 / Math.PI; break; }
+    const v = S.vehicle;
+    if (v) { [x, y] = [v.east_m, v.north_m]; }
+    if (v && v.heading_deg !== null) { heading = v.heading_deg; } else {
+      for (let i = path.length - 2; i >= 0; i--) {
+        const dx = x - path[i][0], dy = y - path[i][1];
+        if (Math.hypot(dx, dy) > 0.5) { heading = Math.atan2(dx, dy) * 180 / Math.PI; break; }
+      }
     }
-    el("path", {id: "vehicle", d: `M0,${-3 * u}L${2 * u},${2 * u}L0,${u}L${-2 * u},${2 * u}Z`, transform: `translate(${x},${-y}) rotate(${heading})`, fill: "#1a365d"}, vehicle);
+    el("path", {id: "vehicle", d: `M0,${-3 * u}L${2 * u},${2 * u}L0,${u}L${-2 * u},${2 * u}Z`, transform: `translate(${x},${-y}) rotate(${heading})`, "data-heading": heading.toFixed(1), fill: "#1a365d"}, vehicle);
   }
   const others = clear("layer-others");
   if ($("toggle-others").checked) {
@@ -221,8 +239,13 @@ function drawFacts() {
   $("phase").textContent = S.phase;
   $("link").textContent = S.link;
   $("link").className = S.link === "lost" ? "bad" : "";
-  $("battery").textContent = S.battery === null ? "no warning" : `low: ${Number(S.battery).toFixed(0)} %`;
+  const pct = S.batteryPct !== null ? S.batteryPct : S.battery;
+  $("battery").textContent = (pct === null ? "not reported" : `${Number(pct).toFixed(0)} %`) + (S.battery === null ? "" : " (low)");
   $("battery").className = S.battery === null ? "" : "bad";
+  const v = S.vehicle;
+  $("vehicle-state").textContent = !v ? "-" : `(${v.east_m.toFixed(0)}, ${v.north_m.toFixed(0)}) m, ${v.up_m.toFixed(0)} m up` +
+    (v.heading_deg === null ? "" : `, heading ${v.heading_deg.toFixed(0).padStart(3, "0")}`) +
+    (v.ground_speed_m_s === null ? "" : `, ${v.ground_speed_m_s.toFixed(1)} m/s`) + (v.flight_mode ? `, ${v.flight_mode}` : "");
   const st = S.status;
   if (st) {
     $("log-lines").textContent = `${st.lines} lines` + (st.exists ? "" : " (waiting for the log)") + (st.partial ? ", last line still being written" : "");

@@ -1,0 +1,40 @@
+"""The flight's live status and its ``vehicle`` records (companion.flight.status)."""
+
+from __future__ import annotations
+
+import pytest
+
+from companion.flight.status import LiveStatus, status_period_s
+from companion.flight.types import Position
+
+
+def _position(t_s: float) -> Position:
+    return Position(lat_deg=35.0, lon_deg=-78.0, alt_amsl_m=120.0, alt_rel_m=20.0, t_mono_s=t_s)
+
+
+def test_a_record_per_new_position_with_the_newest_values() -> None:
+    status = LiveStatus(time_scale=2.0)
+    assert status.record() is None  # no position yet
+    status.update_position(_position(1.0), (0.0, 0.0, 20.0))
+    status.update_heading(370.0)
+    status.update_battery(float("nan"))
+    first = status.record()
+    assert first is not None
+    assert first.heading_deg == pytest.approx(10.0)
+    assert first.battery_pct is None  # NaN: the vehicle did not say
+    assert first.ground_speed_m_s is None
+    assert status.record() is None  # nothing new: no stale repeat
+    status.link_ok, status.flight_mode = False, "HOLD"
+    status.update_battery(55.0)
+    status.update_position(_position(2.0), (6.0, 8.0, 20.0))
+    second = status.record()
+    assert second is not None
+    # 10 m in 1 s of the companion's clock is 2 s of the vehicle's at 2x
+    assert second.ground_speed_m_s == pytest.approx(5.0)
+    assert (second.link, second.flight_mode, second.battery_pct) == ("lost", "HOLD", 55.0)
+
+
+def test_the_period_is_vehicle_time_with_a_floor() -> None:
+    assert status_period_s(1.0) == pytest.approx(0.5)
+    assert status_period_s(4.0) == pytest.approx(0.125)
+    assert status_period_s(50.0) == pytest.approx(0.1)
