@@ -6,12 +6,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import socket
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from datetime import datetime
 from pathlib import Path
 
 import pytest
-from view_logs import estimate, measurement, vehicle, write_log
+from view_logs import ROOT, estimate, measurement, vehicle, write_log
 
 from companion.cot import (
     ESTIMATE_TYPE,
@@ -139,6 +141,30 @@ async def test_tcp_receiver_gets_the_events_as_a_stream(tmp_path: Path) -> None:
         server.close()
         await server.wait_closed()
     assert [first.get("uid"), second.get("uid")] == ["t-vehicle", "t-emitter"]
+
+
+def test_companion_view_sends_a_finished_log_to_tak(tmp_path: Path) -> None:
+    """``companion view LOG --cot URL``: the log's vehicle and estimates reach a UDP listener,
+    their uids prefixed with the header's mission name."""
+    path = tmp_path / "f.jsonl"
+    write_log(path, 2).close()
+    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.settimeout(30)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        page_port = s.getsockname()[1]
+    view = subprocess.Popen(
+        [sys.executable, "-m", "companion.cli", "view", str(path), "--serve",
+         f"127.0.0.1:{page_port}", "--cot", f"udp://127.0.0.1:{listener.getsockname()[1]}"],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        got = [_check(listener.recv(65536)) for _ in range(4)]
+    finally:
+        view.terminate()
+        view.communicate(timeout=10)
+        listener.close()
+    assert [e.get("uid") for e in got] == ["paper-vehicle", "paper-emitter"] * 2
 
 
 def test_cot_urls() -> None:
