@@ -38,3 +38,13 @@ def wgs84_to_enu(lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike, alt_m: npt.Arra
     e, n, u = pymap3d.geodetic2enu(lat_deg, lon_deg, alt_m, origin.lat_deg, origin.lon_deg,
                                    origin.alt_m)
     return np.stack([np.asarray(e), np.asarray(n), np.asarray(u)], axis=-1)
+
+
+def metres_per_degree(origin: GeoOrigin) -> tuple[float, float]:
+    """ENU metres per degree of longitude (east) and of latitude (north) at ``origin``: the
+    local linear map a page can use to place WGS84 map tiles in the ENU frame (within 0.1 m
+    over a few kilometres)."""
+    step = 1e-4
+    east = wgs84_to_enu(origin.lat_deg, origin.lon_deg + step, origin.alt_m, origin)[0]
+    north = wgs84_to_enu(origin.lat_deg + step, origin.lon_deg, origin.alt_m, origin)[1]
+    return float(east) / step, float(north) / step

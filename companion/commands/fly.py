@@ -61,6 +61,10 @@ def add_arguments(fly: argparse.ArgumentParser) -> None:
     fly.add_argument("--serve", nargs="?", const="127.0.0.1:8765", metavar="[HOST:]PORT",
                      help="serve the live web page of the flight (default 127.0.0.1:8765 "
                           "when given without a value; docs/view.md)")
+    fly.add_argument("--tiles", metavar="URL",
+                     help="with --serve: draw map tiles under the page's map from this tile "
+                          "URL template, e.g. http://127.0.0.1:8080/{z}/{x}/{y}.png (a local "
+                          "tile server in the field); never required")
     fly.add_argument("--cot", metavar="URL",
                      help="send the vehicle and the estimate as Cursor-on-Target to TAK: "
                           "udp://239.2.3.1:6969 (multicast), udp://HOST:PORT or "
@@ -103,13 +107,16 @@ def run(args: argparse.Namespace) -> int:
     from companion.flight.summary import FlightSummary, format_flight_summary
     from companion.link.process import SigningRelay
     from companion.live_views import live_views
-    from companion.view.server import parse_serve
+    from companion.view.server import parse_serve, parse_tiles
 
     speedup = _speedup(args)
     if not args.connect_timeout > 0:
         raise ConfigError("--connect-timeout", f"must be > 0 seconds, got "
                                                f"{args.connect_timeout:g}")
     serve_at = parse_serve(args.serve) if args.serve else None
+    if args.tiles and serve_at is None:
+        raise ConfigError("--tiles", "only with --serve (the tiles are drawn on the page)")
+    tiles = parse_tiles(args.tiles) if args.tiles else None
     cot = parse_cot_url(args.cot) if args.cot else None
     if not args.sitl_stub:
         check_connection_url(args.connect)
@@ -150,7 +157,8 @@ def run(args: argparse.Namespace) -> int:
             return await fly(mission, options(relay.url, relay), print, radio)
 
     async def main() -> int:
-        async with live_views(log_path, serve_at=serve_at, cot=cot, uid=mission.name):
+        async with live_views(log_path, serve_at=serve_at, cot=cot, uid=mission.name,
+                              tiles=tiles):
             return await fly_and_report()
 
     async def fly_and_report() -> int:

@@ -17,6 +17,9 @@ def add_arguments(view: argparse.ArgumentParser) -> None:
     view.add_argument("log", help="field log, e.g. out/flights/paper-20260101-120000.jsonl")
     view.add_argument("--serve", default="127.0.0.1:8765", metavar="[HOST:]PORT",
                       help="where to serve the page (default 127.0.0.1:8765, loopback only)")
+    view.add_argument("--tiles", metavar="URL",
+                      help="draw map tiles under the map from this tile URL template, e.g. "
+                           "http://127.0.0.1:8080/{z}/{x}/{y}.png; never required")
     view.add_argument("--cot", metavar="URL",
                       help="also send the log's vehicle and estimate as Cursor-on-Target to "
                            "TAK, as fly --cot does: udp://239.2.3.1:6969 (multicast), "
@@ -39,9 +42,10 @@ def _mission_name(log_path: Path) -> str:
 def run(args: argparse.Namespace) -> int:
     from companion.cot import parse_cot_url
     from companion.live_views import live_views
-    from companion.view.server import parse_serve
+    from companion.view.server import parse_serve, parse_tiles
 
     serve_at = parse_serve(args.serve)
+    tiles = parse_tiles(args.tiles) if args.tiles else None
     cot = parse_cot_url(args.cot) if args.cot else None
     log_path = Path(args.log)
     if not log_path.is_file():
@@ -50,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     uid = _mission_name(log_path)
 
     async def main() -> int:
-        async with live_views(log_path, serve_at=serve_at, cot=cot, uid=uid):
+        async with live_views(log_path, serve_at=serve_at, cot=cot, uid=uid, tiles=tiles):
             print("following the log; Ctrl-C stops")
             await asyncio.Event().wait()
         return 0

@@ -4,8 +4,10 @@ A message is the line's own fields (``kind`` included) with its ``line`` number,
 page would otherwise have to compute, computed here once with the code the analysis uses:
 
 - after the header, a ``plan`` message: the survey rectangle's corners and the planned survey
-  waypoints (ENU metres, :func:`companion.mission.parallel_track_enu_m`), theta (metres) and,
-  for the simulated radio, the emitter's true position (ENU metres);
+  waypoints (ENU metres, :func:`companion.mission.parallel_track_enu_m`), theta (metres), for
+  the simulated radio the emitter's true position (ENU metres), and the origin (WGS84 degrees)
+  with the ENU metres per degree of longitude and latitude there
+  (:func:`companion.geo.metres_per_degree`), with which the page places map tiles;
 - on an estimate with a covariance, ``ellipse_95``: the semi-axes (metres) and the major axis's
   bearing (degrees clockwise from north) of its 95 % ellipse
   (:func:`companion.localization.circular_error.ellipse`).
@@ -20,6 +22,7 @@ from typing import Any
 
 from companion.config import parse_mission
 from companion.errors import ConfigError
+from companion.geo import GeoOrigin, metres_per_degree
 from companion.localization.circular_error import ellipse
 from companion.mission import area_corners_enu_m, parallel_track_enu_m
 from companion.view.follower import FollowState, Line
@@ -44,7 +47,16 @@ def plan_message(header: dict[str, Any]) -> dict[str, Any]:
         return {"kind": "plan", "survey_enu_m": [], "waypoints_enu_m": [], "problem": str(e)}
     area = mission.survey.area()
     radio = mission.radio
-    return {"kind": "plan",
+    origin = header.get("origin") or {}
+    geo: dict[str, Any] = {}
+    try:
+        at = GeoOrigin(lat_deg=float(origin["lat_deg"]), lon_deg=float(origin["lon_deg"]),
+                       alt_m=float(origin.get("alt_m") or 0.0))
+        geo = {"origin_deg": [at.lat_deg, at.lon_deg],
+               "metres_per_deg": list(metres_per_degree(at))}
+    except (KeyError, TypeError, ValueError):
+        pass  # no map tiles for a header without an origin
+    return {"kind": "plan", **geo,
             "name": mission.name,
             "survey_enu_m": area_corners_enu_m(area).tolist(),
             "waypoints_enu_m": parallel_track_enu_m(area, mission.flight.altitude_m)[:, :2]

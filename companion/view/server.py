@@ -7,8 +7,10 @@ flight never waits on it. A page that connects mid-flight first receives every m
 (the catch-up), then the live ones, on the same stream. The history is kept in memory (a
 20,000-row log is a few MB).
 
-The server answers GET only: the page, its static assets (package data, no internet) and
-``/events``; nothing it serves can command the vehicle. aiohttp serves it: one library that is
+The server answers GET only: the page, its static assets (package data, no internet),
+``/config.json`` (the tile URL template, ``--tiles``, or null) and ``/events``; nothing it
+serves can command the vehicle. The page fetches map tiles itself, from the template's server,
+only when the user named one. aiohttp serves it: one library that is
 both the HTTP server and the event loop's citizen (no separate ASGI server to run), with
 streaming responses for SSE.
 """
@@ -100,13 +102,17 @@ class Hub:
         return len(self._clients)
 
 
-def make_app(hub: Hub) -> web.Application:
-    """The read-only application: ``/`` (the page), ``/static/...`` and ``/events`` (SSE)."""
+def make_app(hub: Hub, tiles: str | None = None) -> web.Application:
+    """The read-only application: ``/`` (the page), ``/static/...``, ``/config.json`` and
+    ``/events`` (SSE)."""
     app = web.Application()
     page = (STATIC / "index.html").read_text(encoding="utf-8")
 
     async def root(_request: web.Request) -> web.Response:
         return web.Response(text=page, content_type="text/html")
+
+    async def config(_request: web.Request) -> web.Response:
+        return web.json_response({"tiles": tiles})
 
     async def events(request: web.Request) -> web.StreamResponse:
         response = web.StreamResponse(headers={"Content-Type": "text/event-stream",
@@ -135,6 +141,7 @@ def make_app(hub: Hub) -> web.Application:
         return response
 
     app.router.add_get("/", root)
+    app.router.add_get("/config.json", config)
     app.router.add_get("/events", events)
     app.router.add_static("/static/", Path(str(STATIC)))
     return app
@@ -153,6 +160,20 @@ def parse_serve(text: str) -> tuple[str, int]:
     return host.strip("[]") or DEFAULT_HOST, port
 
 
+TILE_EXAMPLE = "https://tile.openstreetmap.org/{z}/{x}/{y}.png"
+
+
+def parse_tiles(text: str) -> str:
+    """A slippy-map tile URL template (http or https, with ``{z}``, ``{x}`` and ``{y}``:
+    Web Mercator XYZ tiles, as OpenStreetMap and most tile servers serve them)."""
+    missing = [k for k in ("{z}", "{x}", "{y}") if k not in text]
+    if not text.startswith(("http://", "https://")) or missing:
+        why = (f"lacks {', '.join(missing)}" if missing else "is not an http(s) URL")
+        raise ConfigError("--tiles", f"expected a tile URL template with {{z}}, {{x}} and {{y}}, "
+                                     f"e.g. {TILE_EXAMPLE}; {text!r} {why}")
+    return text
+
+
 def exposed(host: str) -> bool:
     """The page can be reached from other machines (any host but loopback)."""
     return host not in ("127.0.0.1", "localhost", "::1")
@@ -160,11 +181,12 @@ def exposed(host: str) -> bool:
 
 @contextlib.asynccontextmanager
 async def serve(log_path: str | Path, host: str = DEFAULT_HOST,
-                port: int = DEFAULT_PORT) -> AsyncIterator[Hub]:
+                port: int = DEFAULT_PORT, tiles: str | None = None) -> AsyncIterator[Hub]:
     """Serve the page of ``log_path`` on ``host:port`` while the block runs; the log may not
-    exist yet. A port that cannot be bound is one ConfigError, before the block starts."""
+    exist yet; ``tiles`` the page's tile URL template (:func:`parse_tiles`), or None for none.
+    A port that cannot be bound is one ConfigError, before the block starts."""
     hub = Hub(LogFollower(log_path))
-    runner = web.AppRunner(make_app(hub), handle_signals=False,
+    runner = web.AppRunner(make_app(hub, tiles), handle_signals=False,
                            shutdown_timeout=1.0)
     await runner.setup()
     try:

@@ -109,15 +109,62 @@ function niceLength(target) {
   return p;
 }
 
+// ---- map tiles (--tiles): Web Mercator XYZ tiles placed in the ENU frame by the plan's
+// linear map at the origin (metres per degree of longitude and latitude) ----
+let TILES = null;  // the tile URL template, or null: no tiles (the default)
+let tileKey = null, tileErrors = 0;
+const WORLD_M = 40075016.686;  // the equator, metres: a zoom-0 tile's width
+const MAX_TILES = 64;
+const tileX = (lon, z) => (lon + 180) / 360 * 2 ** z;
+const tileY = (lat, z) => { const r = lat * Math.PI / 180; return (1 - Math.log(Math.tan(r) + 1 / Math.cos(r)) / Math.PI) / 2 * 2 ** z; };
+const tileLon = (x, z) => x / 2 ** z * 360 - 180;
+const tileLat = (y, z) => Math.atan(Math.sinh(Math.PI * (1 - 2 * y / 2 ** z))) * 180 / Math.PI;
+
+function drawTiles(ex) {
+  const plan = S.plan;
+  if (!TILES || !plan || !plan.metres_per_deg) return;
+  const [lat0, lon0] = plan.origin_deg, [ke, kn] = plan.metres_per_deg;
+  const east = (lon) => (lon - lon0) * ke, north = (lat) => (lat - lat0) * kn;
+  const map = $("map");
+  const mPerPx = Math.max((ex.x1 - ex.x0) / (map.clientWidth || 800), (ex.y1 - ex.y0) / (map.clientHeight || 600));
+  const z = Math.max(0, Math.min(19, Math.round(Math.log2(WORLD_M * Math.cos(lat0 * Math.PI / 180) / (256 * mPerPx)))));
+  const xa = Math.floor(tileX(lon0 + ex.x0 / ke, z)), xb = Math.floor(tileX(lon0 + ex.x1 / ke, z));
+  const ya = Math.floor(tileY(lat0 + ex.y1 / kn, z)), yb = Math.floor(tileY(lat0 + ex.y0 / kn, z));
+  const key = [z, xa, xb, ya, yb].join("/");
+  if (key === tileKey) return;  // the same tiles: not fetched again
+  tileKey = key;
+  const g = clear("layer-tiles");
+  if ((xb - xa + 1) * (yb - ya + 1) > MAX_TILES) return;
+  for (let x = xa; x <= xb; x++) {
+    for (let y = ya; y <= yb; y++) {
+      const left = east(tileLon(x, z)), top = north(tileLat(y, z));
+      const url = TILES.replace("{z}", z).replace("{x}", x).replace("{y}", y);
+      const img = el("image", {class: "tile", "data-tile": `${z}/${x}/${y}`, href: url, x: left, y: -top,
+                               width: east(tileLon(x + 1, z)) - left, height: top - north(tileLat(y + 1, z)), preserveAspectRatio: "none"}, g);
+      img.addEventListener("error", () => { img.remove(); tileErrors += 1; drawCredit(); });
+    }
+  }
+  drawCredit();
+}
+
+function drawCredit() {
+  let host = TILES;
+  try { host = new URL(TILES.replace(/[{}]/g, "")).host; } catch (e) { /* shown whole */ }
+  $("tile-credit").textContent = "map tiles: " + host + (tileErrors ? ` (${tileErrors} failed to load)` : "");
+}
+
+fetch("/config.json").then((r) => r.json()).then((c) => { TILES = c.tiles || null; S.dirty = true; schedule(); }).catch(() => {});
+
 function drawMap() {
   const ex = extent();
   const map = $("map");
   if (!ex) return;
   map.setAttribute("viewBox", [ex.x0, -ex.y1, ex.x1 - ex.x0, ex.y1 - ex.y0].join(" "));
   const u = ex.size / 200;  // one drawing unit: marker sizes scale with the view
+  drawTiles(ex);
   if (S.plan) {
     const survey = clear("layer-survey");
-    if (S.plan.survey_enu_m.length) el("polygon", {points: pts(S.plan.survey_enu_m), fill: "#f2f6ee", stroke: "#8a9a7b", "stroke-width": u * 0.4}, survey);
+    if (S.plan.survey_enu_m.length) el("polygon", {points: pts(S.plan.survey_enu_m), fill: "#f2f6ee", "fill-opacity": TILES ? 0.25 : 1, stroke: "#8a9a7b", "stroke-width": u * 0.4}, survey);
     const plan = clear("layer-plan");
     el("polyline", {points: pts(S.plan.waypoints_enu_m), fill: "none", stroke: "#c9c9c9", "stroke-width": u * 0.3, "stroke-dasharray": u + "," + u}, plan);
     for (const [x, y] of S.plan.waypoints_enu_m) el("circle", {cx: x, cy: -y, r: u * 0.5, fill: "#b5b5b5"}, plan);

@@ -1,0 +1,148 @@
+"""``--tiles URL``: the page draws Web Mercator tiles from a tile server under its map, placed
+in the mission's ENU frame, and a tile that fails is dropped and counted. A real tile server
+(aiohttp on 127.0.0.1) and a real headless browser (Debian's chromium driven by Playwright)."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import shutil
+import struct
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import pytest
+from aiohttp import web
+from view_logs import ORIGIN, ROOT, write_log
+
+from companion.config import load_mission
+from companion.errors import ConfigError
+from companion.geo import GeoOrigin, enu_to_wgs84
+from companion.mission import area_corners_enu_m
+from companion.view.server import parse_tiles
+
+CHROMIUM = shutil.which("chromium")
+try:
+    from playwright.async_api import async_playwright
+except ImportError:  # the test extra installs it
+    async_playwright = None  # type: ignore[assignment]
+
+needs_browser = pytest.mark.skipif(
+    CHROMIUM is None or async_playwright is None,
+    reason="NO BROWSER: the tile layer's browser test needs Debian's chromium "
+           "(apt-get install chromium; .ci/run does) and playwright (the test extra)")
+
+
+def _png() -> bytes:
+    """A 1 x 1 grey PNG."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 1, 1, 8, 0, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(b"\x00\x80")) + chunk(b"IEND", b""))
+
+
+def _tile(lat_deg: float, lon_deg: float, z: int) -> tuple[int, int]:
+    """The Web Mercator tile (x, y) holding a WGS84 point at zoom z."""
+    n = 2 ** z
+    lat = math.radians(lat_deg)
+    return (int((lon_deg + 180) / 360 * n),
+            int((1 - math.log(math.tan(lat) + 1 / math.cos(lat)) / math.pi) / 2 * n))
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@needs_browser
+async def test_tiles_are_drawn_under_the_map_where_they_belong(tmp_path: Path) -> None:
+    assert async_playwright is not None
+    log = tmp_path / "f.jsonl"
+    write_log(log, 3).close()
+    requested: list[str] = []
+    png = _png()
+
+    async def tile(request: web.Request) -> web.Response:
+        z, x, y = (request.match_info[k] for k in ("z", "x", "y"))
+        requested.append(f"{z}/{x}/{y}")
+        if len(requested) == 1:
+            return web.Response(status=404)  # the first fails: dropped, counted, no harm
+        return web.Response(body=png, content_type="image/png")
+
+    app = web.Application()
+    app.router.add_get("/{z}/{x}/{y}.png", tile)
+    runner = web.AppRunner(app)
+    await runner.setup()
+    tile_port, page_port = _free_port(), _free_port()
+    await web.TCPSite(runner, "127.0.0.1", tile_port).start()
+    view = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "companion.cli", "view", str(log), "--serve",
+        f"127.0.0.1:{page_port}", "--tiles",
+        f"http://127.0.0.1:{tile_port}/{{z}}/{{x}}/{{y}}.png",
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        async with async_playwright() as p:
+            browser = await p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                              args=["--no-sandbox"])
+            page = await browser.new_page(viewport={"width": 1280, "height": 760})
+            for _ in range(150):
+                assert view.returncode is None, "companion view ended before serving"
+                try:
+                    await page.goto(f"http://127.0.0.1:{page_port}/")
+                    break
+                except Exception:  # playwright's net::ERR_CONNECTION_REFUSED
+                    await asyncio.sleep(0.2)
+            await page.wait_for_function(
+                "document.getElementById('tile-credit').textContent.includes('1 failed')",
+                timeout=30_000)
+            for _ in range(100):  # the other tiles may still be on their way
+                tiles = await page.evaluate(
+                    "[...document.querySelectorAll('image.tile')].map((t) => [t.dataset.tile,"
+                    " ...['x', 'y', 'width', 'height'].map((k) => Number(t.getAttribute(k)))])")
+                if len(tiles) == len(requested) - 1:
+                    break
+                await asyncio.sleep(0.1)
+            await browser.close()
+    finally:
+        view.terminate()
+        await asyncio.wait_for(view.communicate(), 10)
+        await runner.cleanup()
+    drawn = {t[0]: t[1:] for t in tiles}
+    assert len(drawn) == len(requested) - 1  # every tile asked for is drawn, but the failed one
+    assert requested[0] not in drawn
+    z = int(requested[0].split("/")[0])
+    assert 15 <= z <= 19  # about one tile pixel per screen pixel for a 300 m survey
+    origin = GeoOrigin(**ORIGIN)
+    corners = area_corners_enu_m(load_mission(ROOT / "missions" / "paper.yaml").survey.area())
+    for east, north in corners.tolist():
+        lat, lon, _ = enu_to_wgs84([east, north, 0.0], origin)
+        x, y = _tile(float(lat), float(lon), z)
+        key = f"{z}/{x}/{y}"
+        assert key in requested  # every survey corner's tile is fetched
+        if key in drawn:  # and drawn where the corner is, in the page's ENU metres
+            left, top, width, height = drawn[key]
+            assert left - 0.5 <= east <= left + width + 0.5
+            assert top - 0.5 <= -north <= top + height + 0.5
+
+
+def test_a_bad_tile_template_is_one_line() -> None:
+    assert parse_tiles("https://t.example/{z}/{x}/{y}.png") == "https://t.example/{z}/{x}/{y}.png"
+    with pytest.raises(ConfigError, match=r"--tiles: expected a tile URL template .* lacks \{y\}"):
+        parse_tiles("https://t.example/{z}/{x}.png")
+    with pytest.raises(ConfigError, match="is not an http"):
+        parse_tiles("tiles/{z}/{x}/{y}.png")
+
+
+def test_fly_tiles_need_serve(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "fly", "missions/paper.yaml",
+                           "--sitl-stub", "--tiles", "https://t.example/{z}/{x}/{y}.png",
+                           "--log", str(tmp_path / "f.jsonl")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == ("ConfigError: --tiles: only with --serve (the tiles are "
+                                   "drawn on the page)")
