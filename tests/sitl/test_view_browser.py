@@ -9,33 +9,16 @@ import asyncio
 import json
 import os
 import re
-import shutil
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from browser_page import Page, async_playwright, free_port, launch, needs_browser, open_page
 
 pytestmark = pytest.mark.sitl
 
 REPO = Path(__file__).resolve().parents[2]
-CHROMIUM = shutil.which("chromium")
-try:
-    from playwright.async_api import Page, async_playwright
-except ImportError:  # the test extra installs it
-    async_playwright = None  # type: ignore[assignment]
-
-needs_browser = pytest.mark.skipif(
-    CHROMIUM is None or async_playwright is None,
-    reason="NO BROWSER: the live page's browser tests need Debian's chromium "
-           "(apt-get install chromium; .ci/run does) and playwright (the test extra)")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _logged_measurements(log: Path) -> int:
@@ -85,7 +68,7 @@ def _vehicle_records(log: Path) -> list[dict[str, object]]:
 @needs_browser
 async def test_the_live_page_follows_a_stub_flight(tmp_path: Path) -> None:
     assert async_playwright is not None
-    port = _free_port()
+    port = free_port()
     log = tmp_path / "flight.jsonl"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     fly = await asyncio.create_subprocess_exec(
@@ -94,18 +77,10 @@ async def test_the_live_page_follows_a_stub_flight(tmp_path: Path) -> None:
         cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         async with async_playwright() as p:
-            browser = await p.chromium.launch(executable_path=CHROMIUM, headless=True,
-                                              args=["--no-sandbox"])
-            page = await browser.new_page(viewport={"width": 1280, "height": 760})
+            browser = await launch(p)
             errors: list[str] = []
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            for _ in range(300):  # the companion starts (numba warm-up) before it serves
-                assert fly.returncode is None, "the flight ended before serving"
-                try:
-                    await page.goto(f"http://127.0.0.1:{port}/")
-                    break
-                except Exception:  # playwright's net::ERR_CONNECTION_REFUSED
-                    await asyncio.sleep(0.2)
+            page = await open_page(browser, f"http://127.0.0.1:{port}/",
+                                   lambda: fly.returncode is None, errors)
             await page.wait_for_selector("#estimate-marker", state="attached", timeout=120_000)
             await page.wait_for_selector("#estimate-ellipse", state="attached", timeout=60_000)
             first = await _marker(page)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import shutil
 import struct
 import subprocess
 import sys
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import pytest
 from aiohttp import web
+from browser_page import async_playwright, free_port, launch, needs_browser, open_page
 from view_logs import ORIGIN, ROOT, write_log
 
 from companion.config import load_mission
@@ -22,17 +22,6 @@ from companion.errors import ConfigError
 from companion.geo import GeoOrigin, enu_to_wgs84
 from companion.mission import area_corners_enu_m
 from companion.view.server import parse_tiles
-
-CHROMIUM = shutil.which("chromium")
-try:
-    from playwright.async_api import async_playwright
-except ImportError:  # the test extra installs it
-    async_playwright = None  # type: ignore[assignment]
-
-needs_browser = pytest.mark.skipif(
-    CHROMIUM is None or async_playwright is None,
-    reason="NO BROWSER: the tile layer's browser test needs Debian's chromium "
-           "(apt-get install chromium; .ci/run does) and playwright (the test extra)")
 
 
 def _png() -> bytes:
@@ -50,13 +39,6 @@ def _tile(lat_deg: float, lon_deg: float, z: int) -> tuple[int, int]:
     lat = math.radians(lat_deg)
     return (int((lon_deg + 180) / 360 * n),
             int((1 - math.log(math.tan(lat) + 1 / math.cos(lat)) / math.pi) / 2 * n))
-
-
-def _free_port() -> int:
-    import socket
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @needs_browser
@@ -78,7 +60,7 @@ async def test_tiles_are_drawn_under_the_map_where_they_belong(tmp_path: Path) -
     app.router.add_get("/{z}/{x}/{y}.png", tile)
     runner = web.AppRunner(app)
     await runner.setup()
-    tile_port, page_port = _free_port(), _free_port()
+    tile_port, page_port = free_port(), free_port()
     await web.TCPSite(runner, "127.0.0.1", tile_port).start()
     view = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "companion.cli", "view", str(log), "--serve",
@@ -87,16 +69,10 @@ async def test_tiles_are_drawn_under_the_map_where_they_belong(tmp_path: Path) -
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         async with async_playwright() as p:
-            browser = await p.chromium.launch(executable_path=CHROMIUM, headless=True,
-                                              args=["--no-sandbox"])
-            page = await browser.new_page(viewport={"width": 1280, "height": 760})
-            for _ in range(150):
-                assert view.returncode is None, "companion view ended before serving"
-                try:
-                    await page.goto(f"http://127.0.0.1:{page_port}/")
-                    break
-                except Exception:  # playwright's net::ERR_CONNECTION_REFUSED
-                    await asyncio.sleep(0.2)
+            browser = await launch(p)
+            errors: list[str] = []
+            page = await open_page(browser, f"http://127.0.0.1:{page_port}/",
+                                   lambda: view.returncode is None, errors)
             await page.wait_for_function(
                 "document.getElementById('tile-credit').textContent.includes('1 failed')",
                 timeout=30_000)
@@ -108,6 +84,7 @@ async def test_tiles_are_drawn_under_the_map_where_they_belong(tmp_path: Path) -
                     break
                 await asyncio.sleep(0.1)
             await browser.close()
+        assert errors == []
     finally:
         view.terminate()
         await asyncio.wait_for(view.communicate(), 10)

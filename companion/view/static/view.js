@@ -8,7 +8,8 @@ const $ = (id) => document.getElementById(id);
 // Everything the page knows, rebuilt from the stream (a reconnect replays the whole log).
 let S;
 function reset() {
-  S = {header: null, plan: null, measurements: [], readings: [], vehicle: null, track: [],
+  S = {header: null, plan: null, measurements: [], readings: [], samples: [], rlo: Infinity,
+       rhi: -Infinity, vehicle: null, track: [],
        primary: null, others: new Map(),
        series: [], threshold: null, pattern: null, phase: "survey", link: "-", battery: null, batteryPct: null,
        result: null, status: null, extent: null, dirty: true};
@@ -26,7 +27,13 @@ function apply(m) {
       S.pendingApplied = S.pendingApplied || [];
       S.pendingApplied.push(m);
       break;
-    case "reading": S.readings.push(m); break;
+    case "reading":
+      S.readings.push(m);
+      if (m.kept && m.rssi_dbm !== null) {
+        S.samples.push(m);
+        S.rlo = Math.min(S.rlo, m.rssi_dbm); S.rhi = Math.max(S.rhi, m.rssi_dbm);
+      }
+      break;
     case "vehicle": vehicle(m); break;
     case "estimate": {
       const key = m.strategy + "/" + m.reference;
@@ -183,13 +190,15 @@ function drawMap() {
   const track = clear("layer-track");
   const path = S.track.length ? S.track : (S.readings.length ? S.readings : S.measurements).map((m) => [m.east_m, m.north_m]);
   if (path.length > 1) el("polyline", {id: "track", points: pts(path), fill: "none", stroke: "#2b6cb0", "stroke-width": u * 0.5}, track);
-  const readings = clear("layer-readings");
+  // one colour scale: over the readings when sampling continuously, else the measurements
   const values = S.measurements.map((m) => m.rssi_dbm);
-  const lo = Math.min(...values), hi = Math.max(...values);
+  const [lo, hi] = S.samples.length ? [S.rlo, S.rhi] : [Math.min(...values), Math.max(...values)];
+  drawSamples(u, lo, hi);
+  const readings = clear("layer-readings");
   for (const m of S.measurements) {
     el("circle", {class: "reading", cx: m.east_m, cy: -m.north_m, r: u * 1.3, fill: rssiColour(m.rssi_dbm, lo, hi), stroke: "#333", "stroke-width": u * 0.15}, readings);
   }
-  $("legend").textContent = values.length ? `RSSI ${lo.toFixed(1)} dBm (dark) to ${hi.toFixed(1)} dBm (yellow)` : "no readings yet";
+  $("legend").textContent = values.length || S.samples.length ? `RSSI ${lo.toFixed(1)} dBm (dark) to ${hi.toFixed(1)} dBm (yellow)` + (S.samples.length ? `: ${S.samples.length} readings (small), ${values.length} bins (large)` : "") : "no readings yet";
   // vehicle: its newest status, pointing along its heading; in a log without status records
   // the newest logged position, pointing along its course from the one before
   const vehicle = clear("layer-vehicle");
@@ -225,6 +234,29 @@ function drawMap() {
     el("circle", {id: "estimate-marker", cx: p.east_m, cy: -p.north_m, r: u * 1.6, fill: "#e53e3e", stroke: "#fff", "stroke-width": u * 0.4}, est);
   }
   drawFurniture(ex, u);
+}
+
+// Continuous sampling's readings, every kept one a small dot: drawn incrementally (a flight
+// has ~18,000), recoloured only when the colour scale or the drawing unit changes.
+let samplesDrawn = null;  // what the layer holds: {samples, n, lo, hi, u}
+function drawSamples(u, lo, hi) {
+  const g = $("layer-samples");
+  if (!samplesDrawn || samplesDrawn.samples !== S.samples) {  // a new stream: start again
+    clear("layer-samples");
+    samplesDrawn = {samples: S.samples, n: 0, lo: lo, hi: hi, u: u};
+  }
+  const d = samplesDrawn;
+  if (d.lo !== lo || d.hi !== hi || d.u !== u) {
+    for (let i = 0; i < d.n; i++) {
+      g.children[i].setAttribute("fill", rssiColour(S.samples[i].rssi_dbm, lo, hi));
+      g.children[i].setAttribute("r", u * 0.45);
+    }
+    Object.assign(d, {lo: lo, hi: hi, u: u});
+  }
+  for (; d.n < S.samples.length; d.n++) {
+    const m = S.samples[d.n];
+    el("circle", {class: "sample", cx: m.east_m.toFixed(2), cy: (-m.north_m).toFixed(2), r: u * 0.45, fill: rssiColour(m.rssi_dbm, lo, hi)}, g);
+  }
 }
 
 function drawFurniture(ex, u) {
