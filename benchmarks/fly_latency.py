@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from companion.config import load_mission
-from companion.flight.runner import FlightOptions, fly
+from companion.flight.options import FlightOptions
+from companion.flight.runner import fly
 from companion.flight.stub_process import StubProcess
 
 

@@ -29,7 +29,8 @@ import numpy as np
 
 from companion.config import load_mission
 from companion.fieldlog import read_field_log
-from companion.flight.runner import FlightOptions, fly
+from companion.flight.options import FlightOptions
+from companion.flight.runner import fly
 from companion.flight.stub_process import StubProcess
 
 REPO = Path(__file__).resolve().parents[1]

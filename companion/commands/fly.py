@@ -102,7 +102,8 @@ def signing_options(args: argparse.Namespace, mission: Mission) -> Link:
 
 def run(args: argparse.Namespace) -> int:
     from companion.cot import parse_cot_url
-    from companion.flight.runner import FlightOptions, fly
+    from companion.flight.options import FlightOptions
+    from companion.flight.runner import fly
     from companion.flight.stub_process import StubProcess
     from companion.flight.summary import FlightSummary, format_flight_summary
     from companion.link.process import SigningRelay

@@ -28,10 +28,9 @@ import asyncio
 import logging
 import math
 import time
-from collections.abc import Callable, Coroutine
+from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -43,6 +42,7 @@ from companion.flight.control.guided import GuidedControl
 from companion.flight.control.mission import MissionControl
 from companion.flight.control.observe import ObserveControl
 from companion.flight.localizer import LiveEstimate, LiveLocalizer
+from companion.flight.options import Control, FlightOptions
 from companion.flight.records import (
     bin_measurement,
     estimate_record,
@@ -65,11 +65,11 @@ from companion.flight.status import LiveStatus, follow_headings, log_status
 from companion.flight.summary import FlightSummary, ResultFollower
 from companion.flight.track import PositionTrack, nearest_at_altitude
 from companion.flight.types import Home
-from companion.flight.vehicle import CONNECT_TIMEOUT_S, MavsdkVehicle
+from companion.flight.vehicle import MavsdkVehicle
 from companion.flight.watch import watch_link, watch_state
 from companion.flight.waypoints import plan_waypoints, position_enu_m, resolve_origin
 from companion.geo import GeoOrigin, wgs84_to_enu
-from companion.localization import REFERENCES, STRATEGIES, Reference, warmup
+from companion.localization import REFERENCES, STRATEGIES, warmup
 from companion.localization.area import AreaBox
 from companion.mission import area_corners_enu_m
 from companion.radio import RadioDriver, make_driver
@@ -83,37 +83,8 @@ radius (at least MISSED_MIN_M) was passed without telemetry: reported, not measu
 MISSED_MIN_M = 10.0
 
 
-Control = Literal["mission", "guided", "observe"]
 CONTROLS: dict[Control, type[ControlMode]] = {
     "mission": MissionControl, "guided": GuidedControl, "observe": ObserveControl}
-
-
-@dataclass(frozen=True, kw_only=True)
-class FlightOptions:
-    """How to fly: vehicle URL, field log path, primary strategy, control mode and the timeout
-    of the whole survey (seconds).
-
-    ``control``: ``mission`` uploads the survey, arms, takes off and starts it; ``guided`` flies
-    the same waypoints as successive goto commands (for testbeds allowing only GUIDED and LAND);
-    ``observe`` never commands the vehicle: the pilot flies and the companion measures whenever
-    the vehicle comes within the acceptance radius of a waypoint not yet measured.
-
-    ``time_scale``: vehicle seconds per companion second (``--sitl-stub --speedup``; 1 for a
-    real vehicle); continuous sampling reads that much faster, for the field's readings per
-    metre (docs/sampling.md, "Pacing").
-    """
-
-    url: str
-    log_path: Path
-    strategy: str
-    reference: Reference
-    control: Control = "mission"
-    mission_timeout_s: float = 1800.0
-    connect_timeout_s: float = CONNECT_TIMEOUT_S
-    time_scale: float = 1.0
-    link_events: Callable[[Callable[..., None]], Coroutine[Any, Any, None]] | None = None
-    """A task that logs the link's own events through the callback until cancelled (the
-    signing relay's ``link_rejected``, companion.link.process); None on a direct link."""
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,8 @@ from companion.config import Mission, load_mission, with_overrides
 from companion.errors import ConfigError, VehicleError
 from companion.fieldlog import read_field_log
 from companion.flight.localizer import LiveLocalizer
-from companion.flight.runner import FlightOptions, fly, radio_for
+from companion.flight.options import FlightOptions
+from companion.flight.runner import fly, radio_for
 from companion.flight.stub_process import StubProcess
 from companion.flight.summary import FlightSummary
 from companion.localization import REFERENCES, STRATEGIES, History, Tracker, make_strategy

@@ -14,7 +14,8 @@ from sitl_helpers import HOME
 
 from companion.config import load_mission, with_overrides
 from companion.fieldlog import read_field_log
-from companion.flight.runner import FlightOptions, fly
+from companion.flight.options import FlightOptions
+from companion.flight.runner import fly
 from companion.flight.types import Home, Waypoint
 from companion.flight.waypoints import plan_waypoints, resolve_origin
 from sitl_stub import PX4

@@ -15,7 +15,8 @@ from companion.analysis.pipeline import analyze_logs
 from companion.config import Mission, with_overrides
 from companion.errors import ConfigError
 from companion.fieldlog import FieldLog, read_field_log
-from companion.flight.runner import FlightOptions, fly, radio_for
+from companion.flight.options import FlightOptions
+from companion.flight.runner import fly, radio_for
 from companion.flight.summary import format_flight_summary
 from companion.flight.waypoints import to_waypoints
 from companion.geo import GeoOrigin

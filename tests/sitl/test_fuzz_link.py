@@ -50,7 +50,8 @@ from udp_mitm import UdpMitm
 
 from companion.config import load_mission, with_overrides
 from companion.fieldlog import read_field_log
-from companion.flight.runner import FlightOptions, fly
+from companion.flight.options import FlightOptions
+from companion.flight.runner import fly
 from companion.link.process import SigningRelay
 from companion.link.signing import generate_key, write_key_file
 

@@ -18,7 +18,8 @@ from sitl_helpers import REPO_ROOT, free_udp_port, messages_within, stub_process
 
 from companion.config import load_mission, with_overrides
 from companion.fieldlog import read_field_log
-from companion.flight.runner import FlightOptions, fly
+from companion.flight.options import FlightOptions
+from companion.flight.runner import fly
 from companion.link.process import SigningRelay
 from companion.link.setup import install_key
 from companion.link.signing import generate_key, timestamp_now, write_key_file
