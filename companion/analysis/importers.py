@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from companion.analysis.csv_table import read_csv_table
+from companion.csv_table import read_csv_table
 from companion.analysis.readings_csv import read_readings_csv, track_mission
 from companion.config import Mission
 from companion.errors import ConfigError, FieldLogError
@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 FloatArray = npt.NDArray[np.float64]
 
 def _read_columns(path: Path, wanted: tuple[str, ...]) -> tuple[dict[str, FloatArray], str]:
-    """Numeric columns of a CSV by our name (:mod:`~companion.analysis.csv_table`), and what
+    """Numeric columns of a CSV by our name (:mod:`~companion.csv_table`), and what
     was read; rows with a cell that is not a number are skipped and logged."""
     table = read_csv_table(path)
     columns: dict[str, str] = {}

@@ -2,7 +2,7 @@
 when no mission file is given.
 
 Columns (names case-insensitive; aliases and delimiters in
-:mod:`~companion.analysis.csv_table`): ``time`` (seconds), ``lat``, ``lon`` (WGS84 degrees),
+:mod:`~companion.csv_table`): ``time`` (seconds), ``lat``, ``lon`` (WGS84 degrees),
 ``alt`` (metres, any datum: AMSL or above takeoff), one of ``rssi_dbm`` (calibrated, dBm) or
 ``rssi_db`` (uncalibrated dB: an unknown receiver offset), and optionally ``quality`` (the
 receiver's detection quality, higher is better). An empty RSSI cell is a lost reading; a row
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from companion.analysis.csv_table import read_csv_table
+from companion.csv_table import read_csv_table
 from companion.config import Mission, parse_mission
 from companion.errors import FieldLogError
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu

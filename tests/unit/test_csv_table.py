@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.analysis.csv_table import read_csv_table
+from companion.csv_table import read_csv_table
 from companion.analysis.importers import import_log
 from companion.analysis.readings_csv import read_readings_csv
 from companion.analysis.synthetic import SyntheticFlight, write_flight_csv
