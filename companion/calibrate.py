@@ -17,7 +17,6 @@ indicator column per gain), C_g = Ptx - PL0_ref - A_g, written as the drivers'
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ import numpy.typing as npt
 import yaml
 from scipy import stats
 
+from companion.csv_table import read_csv_table
 from companion.errors import ConfigError
 from companion.fieldlog import read_field_log
 
@@ -169,27 +169,32 @@ class Readings:
 def read_csv(path: str | Path, prefer_dbfs: bool = False) -> Readings:
     """A CSV with a header: ``distance_m`` and ``rssi_dbm`` or ``power_dbfs`` columns (with
     both, ``power_dbfs`` when ``prefer_dbfs``: a calibration's raw readings), and optionally
-    ``gain_db``: the bench file ``companion radio measure --append`` writes."""
-    p = Path(path)
-    try:
-        with p.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except OSError as e:
-        raise ConfigError(str(p), f"cannot read ({e.strerror})") from None
-    columns = set(rows[0]) if rows else set()
+    ``gain_db``: the bench file ``companion radio measure --append`` writes. Read as the
+    analysis reads CSVs (:mod:`companion.csv_table`: ``,``, ``;`` or tab, any case, decimal
+    commas with ``;``); an empty ``rssi_dbm``/``power_dbfs`` or ``gain_db`` cell is NaN."""
+    table = read_csv_table(Path(path))
+    index = {h.strip().lower(): i for i, h in enumerate(table.header)}
+
+    def cells(name: str) -> list[str]:
+        i = index[name]
+        return [row[i].strip() if i < len(row) else "" for row in table.rows]
+
     order = ("power_dbfs", "rssi_dbm") if prefer_dbfs else ("rssi_dbm", "power_dbfs")
-    value = next((c for c in order if c in columns and any(r[c] for r in rows)), None)
-    if "distance_m" not in columns or value is None:
-        raise ConfigError(str(p), "needs columns distance_m and rssi_dbm (or power_dbfs)")
+    value = next((c for c in order if c in index and any(cells(c))), None)
+    if "distance_m" not in index or value is None:
+        raise ConfigError(str(path), "needs columns distance_m and rssi_dbm (or power_dbfs)")
+
+    def numbers(name: str) -> npt.NDArray[np.float64]:
+        return np.array([table.number(c) if c else math.nan for c in cells(name)])
+
     try:
-        distance = np.array([float(r["distance_m"]) for r in rows])
-        rssi = np.array([float(r[value] or "nan") for r in rows])
-        gain = (np.array([float(r["gain_db"] or "nan") for r in rows])
-                if "gain_db" in columns else None)
+        distance = np.array([table.number(c) for c in cells("distance_m")])
+        rssi = numbers(value)
+        gain = numbers("gain_db") if "gain_db" in index else None
     except ValueError as e:
-        raise ConfigError(str(p), f"not a number: {e}") from None
-    return Readings(distance_m=distance, rssi=rssi, in_dbfs=value == "power_dbfs", source=str(p),
-                    gain_db=gain)
+        raise ConfigError(str(path), f"not a number: {e}") from None
+    return Readings(distance_m=distance, rssi=rssi, in_dbfs=value == "power_dbfs",
+                    source=str(path), gain_db=gain)
 
 
 def read_flight(path: str | Path,

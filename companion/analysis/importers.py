@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from companion.csv_table import read_csv_table
 from companion.analysis.readings_csv import read_readings_csv, track_mission
 from companion.config import Mission
+from companion.csv_table import read_csv_table
 from companion.errors import ConfigError, FieldLogError
 from companion.fieldlog import SCHEMA_VERSION, FieldLog, Measurement
 from companion.geo import GeoOrigin, wgs84_to_enu

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from companion.csv_table import read_csv_table
 from companion.config import Mission, parse_mission
+from companion.csv_table import read_csv_table
 from companion.errors import FieldLogError
 from companion.geo import GeoOrigin, enu_to_wgs84, wgs84_to_enu
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
-from companion.calibrate import fit_path_loss
+from companion.calibrate import fit_path_loss, read_csv
 from companion.channel import PathLossModel
 from companion.cli import main
 from companion.config import parse_mission
@@ -123,3 +123,33 @@ def test_missing_tx_power_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     assert stop.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].endswith("the following arguments are required: --tx-power")
+
+
+def test_a_spreadsheet_csv_reads_as_the_comma_one(tmp_path: Path) -> None:
+    """A bench file saved by a spreadsheet in a decimal-comma locale (``;`` between cells,
+    capitalised names, an empty gain cell) reads as the plain CSV does."""
+    distance, rssi = synthetic(n=40)
+    plain, sheet = tmp_path / "plain.csv", tmp_path / "sheet.csv"
+    plain.write_text("distance_m,rssi_dbm,gain_db\n" + "".join(
+        f"{d:.3f},{r:.3f},{'' if i == 3 else '30'}\n"
+        for i, (d, r) in enumerate(zip(distance, rssi, strict=True))))
+    sheet.write_text("Distance_m;RSSI_dBm;Gain_dB\n" + "".join(
+        f"{d:.3f};{r:.3f};{'' if i == 3 else '30'}\n".replace(".", ",")
+        for i, (d, r) in enumerate(zip(distance, rssi, strict=True))))
+    a, b = read_csv(plain), read_csv(sheet)
+    np.testing.assert_array_equal(a.distance_m, b.distance_m)
+    np.testing.assert_array_equal(a.rssi, b.rssi)
+    assert a.gain_db is not None
+    assert b.gain_db is not None
+    np.testing.assert_array_equal(a.gain_db, b.gain_db)
+    assert np.isnan(b.gain_db[3])
+
+
+def test_a_bench_file_without_the_columns_is_one_line(tmp_path: Path) -> None:
+    data = tmp_path / "bench.csv"
+    data.write_text("range,level\n10,-40\n")
+    with pytest.raises(ConfigError, match="needs columns distance_m and rssi_dbm"):
+        read_csv(data)
+    data.write_text("distance_m,rssi_dbm\n10,strong\n")
+    with pytest.raises(ConfigError, match="not a number"):
+        read_csv(data)

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from companion.csv_table import read_csv_table
 from companion.analysis.importers import import_log
 from companion.analysis.readings_csv import read_readings_csv
 from companion.analysis.synthetic import SyntheticFlight, write_flight_csv
 from companion.cli import main
+from companion.csv_table import read_csv_table
 from companion.errors import FieldLogError
 
 RENAMED = {"time": "Timestamp", "lat": "Latitude", "lon": "Longitude", "alt": "Altitude",
