@@ -87,18 +87,21 @@ def test_five_readings_per_bin_against_every_reading() -> None:
 
 def test_sample_rate_zero_is_unchanged() -> None:
     """radio.sample_rate_hz 0 reads at the waypoints: the numbers of the code before continuous
-    sampling (computed then, at commit 084b469), to the last bit."""
+    sampling (computed then, at commit 084b469), to 1e-12 relative (the last bits move with
+    the numpy or numba release: a 2026-12 numpy changed the third value's last two digits)."""
     mission = with_overrides(load_mission(REPO / "missions/paper.yaml"), {
         "simulation.trials": 8, "simulation.grid": 3, "simulation.targets": "grid"})
     spec = experiments(mission, ("CUM", "ML"), ("DRL",))["grid"]
     assert spec.sampling is None
     r = simulate(spec)
-    assert r.curves[("CUM", "DRL")].rmse_m[:, -1].tolist()[:3] == [
-        1.1144649147127854, 0.6356818799352525, 1.4501172925022465]
-    assert r.curves[("ML", "DRL")].rmse_m[:, -1].tolist()[:3] == [
-        0.24497610770333644, 0.20035632961602706, 0.10399490498886214]
-    assert float(r.curves[("CUM", "DRL")].rmse_m[4, 40]) == 1.2316363718155596
-    assert r.crlb_m[:, -1].tolist()[4] == 0.21314367964533157
+    same = {"rel": 1e-12, "abs": 0.0}
+    assert r.curves[("CUM", "DRL")].rmse_m[:, -1].tolist()[:3] == pytest.approx(
+        [1.1144649147127854, 0.6356818799352525, 1.4501172925022465], **same)
+    assert r.curves[("ML", "DRL")].rmse_m[:, -1].tolist()[:3] == pytest.approx(
+        [0.24497610770333644, 0.20035632961602706, 0.10399490498886214], **same)
+    assert float(r.curves[("CUM", "DRL")].rmse_m[4, 40]) == pytest.approx(1.2316363718155596,
+                                                                           **same)
+    assert r.crlb_m[:, -1].tolist()[4] == pytest.approx(0.21314367964533157, **same)
     assert {row.crlb_model for row in summarize(r, "grid", 20.0, 1.0)} == {"assumed"}
 
 
