@@ -21,11 +21,15 @@ from companion.localization import (
     make_strategy,
 )
 from companion.localization.bounds import horizontal_covariance_m2
-from companion.localization.circular_error import circle_radius_m
 from companion.localization.ml import misfit
 from companion.localization.strategies import line_spread_m
 from companion.localization.tracker import reference_matters
-from companion.localization.uncertainty import ErrorModel, error_model, shared_predicted_error
+from companion.localization.uncertainty import (
+    ErrorModel,
+    error_model,
+    own_error,
+    shared_predicted_error,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -39,13 +43,14 @@ class LiveEstimate:
     estimator's own covariance where it computes one that covers its real error (ML-CH's
     sandwich; the radius of the circle holding 95 % of its normal), else the posterior of
     every reading so far about the estimate (``localization.uncertainty``: its mean-square
-    error matrix and its 95 % quantile of distance; zeros without shadowing), recomputed for a
-    held estimate too (ML-CH's: of its last fix). ``crlb_m`` is the CRLB of the anchors its
-    last fix used, at that fix (metres): a floor, never the error bar. ``misfit``
-    is the mean squared dB residual (in sigma^2) of every reading so far at the primary's
-    reported estimate (``localization.ml.misfit``, the active search's trigger reads it; None
-    for the others, before the first estimate, and for an estimator that fits the channel
-    itself and predicts its own error, ML-CH), over ``readings`` readings."""
+    error matrix and its 95 % quantile of distance; zeros without shadowing; none while the
+    anchors lie on one line), recomputed for a held estimate too (ML-CH's: of its last
+    fix). ``crlb_m`` is the CRLB of the anchors its last fix used, at that fix (metres): a
+    floor, never the error bar. ``misfit`` is the mean squared dB residual (in sigma^2) of
+    every reading so far at the primary's reported estimate (``localization.ml.misfit``, the
+    active search's trigger reads it; None for the others, before the first estimate, and for
+    an estimator that fits the channel itself and predicts its own error, ML-CH), over
+    ``readings`` readings."""
 
     strategy: str
     reference: Reference
@@ -146,9 +151,9 @@ class LiveLocalizer:
             step = steps[tid]
             if tracker.strategy.predicts_own_error:
                 own = tracker.strategy.own_covariance_m2() if bool(step.fix.ok) else None
-                out[tid] = None if own is None else _Predicted(
-                    float(np.sqrt(np.abs(np.trace(own)))), own, float(circle_radius_m(own)),
-                    "fit")
+                stated = None if own is None else own_error(own)
+                out[tid] = None if stated is None else _Predicted(
+                    float(stated.rms_m), stated.covariance_m2, float(stated.radius95_m), "fit")
             elif np.isfinite(step.estimate_enu_m).all():
                 model = error_model(self._exponent, self._sigma_db, tracker.strategy)
                 groups.setdefault(model, []).append(tid)

@@ -60,7 +60,7 @@ class WeightedSums:
 
     def spread_m(self) -> float:
         """RMS distance of the anchors from their best-fit line (horizontal), metres."""
-        return float(_line_spread_m(self._scatter))
+        return float(line_spread_moments_m(self._scatter))
 
     def locate(self, options: SolverOptions) -> BatchFix:
         """The weighted fix (..., 3) at the known altitude, clipped into ``options.area``."""
@@ -69,7 +69,7 @@ class WeightedSums:
         if self._origin is None:
             return _void(batch, NoFix.TOO_FEW_ANCHORS, spread)
         # the anchors with a reading must spread off a line too (lost readings can leave a line)
-        read_off_line = _line_spread_m(self._read_scatter) >= options.min_anchor_spread_m
+        read_off_line = line_spread_moments_m(self._read_scatter) >= options.min_anchor_spread_m
         well_posed = (spread >= options.min_anchor_spread_m) & (self._count >= 3) & read_off_line
         safe = np.where(well_posed[..., None, None], self._normal, np.eye(3))
         solution = np.linalg.solve(safe, self._rhs[..., None])[..., 0]
@@ -132,9 +132,10 @@ def straight_row_fix(anchors_enu_m: FloatArray, ranges_m: FloatArray, target_up_
     return BatchFix(np.where(resolved[..., None], position, np.nan), no_fix, np.zeros(batch))
 
 
-def _line_spread_m(scatter: FloatArray) -> FloatArray:
+def line_spread_moments_m(scatter: FloatArray) -> FloatArray:
     """RMS distance from their best-fit line (...), metres, of anchors given by their moments
-    (..., 3, 3) [n, sum a; sum a, sum a a^T]; 0 for fewer than two."""
+    (..., 3, 3) [n, sum a; sum a, sum a a^T] (a horizontal, about any origin); 0 for fewer
+    than two."""
     n = scatter[..., 0, 0]
     safe_n = np.maximum(n, 1.0)
     mean = scatter[..., 0, 1:] / safe_n[..., None]
