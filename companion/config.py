@@ -227,8 +227,8 @@ class Simulation(_Section):
 
 class Search(_Section):
     """What the flight does once the survey has an estimate: ``lawnmower`` flies the whole
-    survey; ``active`` re-plans to a short pattern around the estimate when its predicted error
-    is below ``trigger_error_m`` (metres). The other keys size that pattern (metres; see
+    survey; ``active`` re-plans to a short pattern around the estimate when its stated 95 %
+    radius is below ``trigger_error_m`` (metres). The other keys size that pattern (metres; see
     docs/search.md); ``min_half_leg_m`` null means the flight altitude above the target."""
 
     mode: Literal["lawnmower", "active"] = "lawnmower"

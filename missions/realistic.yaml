@@ -67,7 +67,7 @@ search:                      # what to fly once the estimate is good (docs/searc
   mode: lawnmower            # the whole survey: with shadowing correlated over 30 m a short
                              # pattern reads nearly the same field (docs/realistic.md); fly
                              # --search active follows an emitter found outside (docs/search.md)
-  trigger_error_m: 25        # re-plan once the predicted error (CRLB) is below this
+  trigger_error_m: 25        # re-plan once the 95 % error radius is below this
   leg_points: 41             # waypoints per leg of the pattern (two legs)
   uncertainty_sigmas: 4      # half-leg in standard deviations of the estimate
   min_half_leg_m: null       # floor of a half-leg; null = flight altitude above the target

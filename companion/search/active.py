@@ -7,19 +7,20 @@ The rules (the same in ``companion fly`` and ``companion simulate``):
 
 1. **Survey.** Fly the lawnmower and measure at each of its waypoints. After each survey
    measurement, if no re-plan has happened yet and :func:`should_replan` holds for the primary
-   estimate's error (in ``companion fly`` its honest 95 % radius, ``LiveEstimate.radius95_m``
-   of ``localization.uncertainty``, with that posterior's matrix as the covariance; the
-   simulation, ``companion/simulate/active*.py``, still takes the CRLB of the anchors its fix
-   used, or ML-CH's own covariance, until it is brought in line) and the estimate lies
-   inside the survey area (or the estimator found it outside: then the pattern goes there,
-   bounded by the geofence alone), plan with :func:`plan_pattern` from that
-   measurement's waypoint (its planned position), around the primary estimate, with the CRLB
-   covariance of the same anchors at the estimate (``covariance_bound_m2(fisher_information(
-   anchors, estimate, exponent, sigma_db))``; zeros without shadowing). The estimate must also
-   explain every reading so far (:func:`explains_readings` of ``localization.ml.misfit``), and
-   the anchors so far must not lie on one line (spread about their best-fit line at least
-   ``localization.min_anchor_spread_m``). A held fix uses the predicted error and covariance
-   of the fix it holds. At most one re-plan per flight; lawnmower waypoints after the trigger
+   estimate's stated 95 % radius (``localization.uncertainty``: the posterior of every reading
+   about the fresh or held estimate, or ML-CH's own covariance; ``companion fly`` reads it as
+   ``LiveEstimate.radius95_m``, ``companion simulate`` from the same functions in
+   ``companion/simulate/active_primary.py``) and the estimate lies inside the survey area (or
+   the estimator found it outside: then the pattern goes there, bounded by the geofence
+   alone), plan with :func:`plan_pattern` from that measurement's waypoint (its planned
+   position), around the primary estimate, with the matrix behind that radius (the
+   posterior's mean-square error matrix about the estimate, or ML-CH's covariance; zeros
+   without shadowing). The estimate must also explain every reading so far
+   (:func:`explains_readings` of ``localization.ml.misfit``), and the anchors so far must not
+   lie on one line (spread about their best-fit line at least
+   ``localization.min_anchor_spread_m``; no radius is stated before). Where no new radius is
+   stated (ML-CH's held fix, a singular sandwich) the last one stands, with its matrix. At
+   most one re-plan per flight; lawnmower waypoints after the trigger
    are not measured (a flight drops arrivals the vehicle made while the new plan was sent).
 2. **Pattern.** Fly the pattern's ``2 * leg_points`` waypoints in order, measuring at each; the
    localizer keeps every anchor (lawnmower prefix + pattern). After each pattern measurement, if
@@ -61,8 +62,8 @@ _EAST_NORTH = np.eye(2)
 class ActiveSearch:
     """Parameters of the active search.
 
-    ``trigger_error_m``: re-plan once the primary estimate's error (the flight: its 95 %
-    radius) is below this (metres). ``leg_points``: waypoints per leg (two legs).
+    ``trigger_error_m``: re-plan once the primary estimate's stated 95 % radius is below
+    this (metres). ``leg_points``: waypoints per leg (two legs).
     ``uncertainty_sigmas``: half-leg in standard deviations of the estimate along the leg.
     ``min_half_leg_m``: the floor of a half-leg (metres); None means the flight altitude above
     the target. ``max_half_leg_m``: the ceiling (metres), also the half-leg along east and
@@ -130,19 +131,19 @@ def should_replan(predicted_error_m: npt.ArrayLike | None, params: ActiveSearch,
                   readings: npt.ArrayLike | None = None,
                   off_line: npt.ArrayLike | None = None,
                   outside: npt.ArrayLike | None = None) -> BoolArray:
-    """True (...) where the predicted error (metres) is below ``params.trigger_error_m``;
-    NaN, inf and None are False. With ``estimate_enu_m`` (..., 3) and ``area``, also requires
-    the estimate inside the area (rule 1: no pattern around an estimate outside the survey),
-    except where ``outside`` (...) is True: the estimator itself found the emitter outside
-    the survey (ML-CH's likelihood-ratio test), and the pattern goes there, within the
-    geofence (:func:`plan_pattern` with ``area`` None).
-    With ``misfit`` and ``readings``, also requires the estimate to explain the readings
-    (:func:`explains_readings`): the CRLB at a wrong estimate can be small (a fix clipped into
-    the far corner of the area sits close to the anchors), and a pattern there never finds
-    the emitter. With ``off_line``, also requires it True: the anchors flown so far do not lie
-    on one line. Along the first track a far target's position is an extrapolation the CRLB
-    does not capture (three anchors of a straight row put a target 300 m down the line 170 m
-    to its side, with a predicted error under a metre at 0.1 dB)."""
+    """True (...) where the stated error (metres; the flight and the Monte Carlo pass the 95 %
+    radius) is below ``params.trigger_error_m``; NaN, inf and None are False. With
+    ``estimate_enu_m`` (..., 3) and ``area``, also requires the estimate inside the area (rule
+    1: no pattern around an estimate outside the survey), except where ``outside`` (...) is
+    True: the estimator itself found the emitter outside the survey (ML-CH's likelihood-ratio
+    test), and the pattern goes there, within the geofence (:func:`plan_pattern` with
+    ``area`` None). With ``misfit`` and ``readings``, also requires the estimate to explain
+    the readings (:func:`explains_readings`): the CRLB at a wrong estimate can be small (a fix
+    clipped into the far corner of the area sits close to the anchors), and a pattern there
+    never finds the emitter. With ``off_line``, also requires it True: the anchors flown so
+    far do not lie on one line. Along the first track a far target's position is an
+    extrapolation the CRLB does not capture (three anchors of a straight row put a target
+    300 m down the line 170 m to its side, with a predicted error under a metre at 0.1 dB)."""
     err = np.asarray(predicted_error_m, dtype=np.float64)  # None -> NaN
     ok = np.isfinite(err) & (err < params.trigger_error_m)
     if estimate_enu_m is not None and area is not None:

@@ -1,11 +1,12 @@
 """Monte Carlo of the active search (``simulate --search active``) beside the fixed lawnmower.
 
 Every trial follows the rules of :mod:`companion.search.active`, as ``fly --search active`` does:
-fly the lawnmower with the primary estimator until its predicted error is below the trigger
-and the rules' other tests pass (:mod:`~companion.simulate.active_primary` reads them from the
-primary as the flight's localizer does: ML-CH's own covariance and outside flag, or the CRLB
-and misfit of ML and ML-PL0); plan the pattern from the last waypoint reached, inside the
-survey, or bounded by the geofence alone where ML-CH found the emitter outside; fly it,
+fly the lawnmower with the primary estimator until its stated 95 % radius is below the
+trigger and the rules' other tests pass (:mod:`~companion.simulate.active_primary` reads them
+from the primary as the flight's localizer does, with the same functions: ML-CH's own
+covariance and outside flag, or the posterior and misfit of ML and ML-PL0); plan the pattern
+around the estimate, with the matrix behind that radius, from the last waypoint reached, inside
+the survey, or bounded by the geofence alone where ML-CH found the emitter outside; fly it,
 re-estimating at each anchor; fall back to the rest of the lawnmower if the estimate leaves
 the pattern. Home (the geofence's centre) is the mission origin, as for ``fly --sitl-stub``.
 
@@ -226,11 +227,11 @@ def run_trials(spec: SimulationSpec, setup: ActiveSetup, targets: list[int]) -> 
         pending = trigger < 0
         if not pending.any():
             continue
-        predicted, found_outside, residual = watch.after(anchors[:n], ranges[..., :n], step,
-                                                         pending)
+        radius, found_outside, residual = watch.after(anchors[:n], ranges[..., :n], step,
+                                                      pending)
         seen = ranges[..., :n]
         now = pending & should_replan(
-            predicted, search, estimate_enu_m=step.estimate_enu_m, area=setup.area,
+            radius, search, estimate_enu_m=step.estimate_enu_m, area=setup.area,
             misfit=residual, readings=(~np.isnan(seen)).sum(axis=-1),
             off_line=n >= 2 and line_spread_m(anchors[:n, :2]) >= spec.solver.min_anchor_spread_m,
             outside=found_outside)

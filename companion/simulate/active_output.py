@@ -36,7 +36,7 @@ def format_active_table(results: dict[str, tuple[SimulationSpec, ActiveResult]],
     """The printed comparison, averaged over each experiment's targets."""
     s = setup.search
     lines = [f"active search: primary {setup.strategy}, re-plan below {s.trigger_error_m:g} m "
-             f"predicted error, 2 legs x {s.leg_points} waypoints",
+             f"95 % radius, 2 legs x {s.leg_points} waypoints",
              f"{'targets':8} {'replanned':>9} {'fell back':>9} {'flight dist (m)':>16} "
              f"{'lawnmower (m)':>14} {'final RMSE (m)':>15} {'lawnmower (m)':>14} "
              f"{'CRLB flown (m)':>15}"]

@@ -2,12 +2,15 @@
 
 During the survey the batched :class:`~companion.localization.Tracker` estimates; what the
 search's rules read from it is what ``companion fly``'s ``LiveLocalizer`` reports
-(:class:`SurveyWatch`): the predicted error and its covariance (ML-CH: its own sandwich
-covariance, which a batched tracker does not compute, so it is computed here on the tracker's
-own problem with dc estimated from the residuals when the flight's live ML-CH would estimate
-it (the anchors or the robust scale moved 10 % since), and the last estimate otherwise; ML
-and ML-PL0: the CRLB of the anchors at the fix), the misfit (not for ML-CH) and ML-CH's
-outside-the-survey flag (found by its test, or fitted without the area since).
+(:class:`SurveyWatch`): the stated 95 % radius and the matrix behind it, from the same
+functions of :mod:`~companion.localization.uncertainty` (ML and ML-PL0: the posterior of every
+reading about the fresh or held estimate, ``predicted_error``; ML-CH: its own sandwich
+covariance, ``own_error``, which a batched tracker does not compute, so it is computed here on
+the tracker's own problem with dc estimated from the residuals when the flight's live ML-CH
+would estimate it (the anchors or the robust scale moved 10 % since), and the last estimate
+otherwise), the last one kept where there is none (as the flight keeps it), the misfit (not for
+ML-CH) and ML-CH's outside-the-survey flag (found by its test, or fitted without the area
+since).
 
 After the re-plan every trial has its own anchors: :class:`TrialRefit` refits the primary on
 each trial's anchors at each new one, warm started from its previous estimate (ML-CH also
@@ -24,13 +27,18 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization import Tracker, TrackerStep
+from companion.localization import History, Tracker, TrackerStep
 from companion.localization.area import AreaBox
-from companion.localization.bounds import horizontal_covariance_m2
 from companion.localization.estimators import MaximumLikelihoodChannel
 from companion.localization.lls import SolverOptions
 from companion.localization.ml import misfit, refine_ml
 from companion.localization.ml_channel import ChannelProblem
+from companion.localization.uncertainty import (
+    PredictedError,
+    error_model,
+    own_error,
+    predicted_error,
+)
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -39,15 +47,20 @@ BoolArray = npt.NDArray[np.bool_]
 class SurveyWatch:
     """What the search reads from the primary after each survey anchor, per trial (batch).
 
-    ``channel``: the assumed eq. (1) (exponent, sigma dB) of the CRLB and the misfit."""
+    ``area`` the survey (ML-CH's outside flag); ``exponent`` and ``sigma_db`` the assumed
+    eq. (1) of the posterior and the misfit; the posterior's prior is the tracker's
+    ``options.area``, as the flight's."""
 
     def __init__(self, tracker: Tracker, area: AreaBox, exponent: float, sigma_db: float) -> None:
         self.tracker, self.area = tracker, area
         self.exponent, self.sigma_db = exponent, sigma_db
+        self.model = error_model(exponent, sigma_db, tracker.strategy)
         batch = tracker.batch_shape
         self.own = isinstance(tracker.strategy, MaximumLikelihoodChannel)
         self.covariance_m2 = np.full((*batch, 2, 2), np.nan)
-        """The covariance behind the predicted error (of the last fix while one is held)."""
+        """The matrix behind the stated radius (the last one's where there is no new one)."""
+        self.radius95_m = np.full(batch, np.nan)
+        """The stated 95 % radius (metres; NaN before the first)."""
         self.released = np.zeros(batch, dtype=bool)
         rows = math.prod(batch)
         self._dc = np.full(rows, np.nan)
@@ -58,21 +71,30 @@ class SurveyWatch:
     def after(self, anchors_enu_m: FloatArray, ranges_m: FloatArray, step: TrackerStep,
               pending: BoolArray) -> tuple[FloatArray, BoolArray, FloatArray | None]:
         """After the tracker's update on ``anchors_enu_m`` (n, 3) and ``ranges_m`` (..., n):
-        the predicted error (...) in metres, the outside flag (...) and the misfit (...; None
-        for ML-CH). Only ``pending`` rows (not re-planned yet) get a new covariance."""
-        fresh = step.fix.ok & pending
-        outside = np.zeros(fresh.shape, dtype=bool)
+        the stated 95 % radius (...) in metres (the flight's ``LiveEstimate.radius95_m``),
+        the outside flag (...) and the misfit (...; None for ML-CH). Only ``pending`` rows
+        (not re-planned yet) get a new radius."""
+        outside = np.zeros(pending.shape, dtype=bool)
         residual = None
         if self.own:
+            fresh = step.fix.ok & pending
             cov, outside = self._channel(anchors_enu_m, fresh)
+            stated = own_error(np.where(fresh[..., None, None], cov, np.nan))
         else:
-            cov = horizontal_covariance_m2(anchors_enu_m, np.nan_to_num(step.fix.position_enu_m),
-                                           self.exponent, self.sigma_db)
+            estimate = np.where(pending[..., None], step.estimate_enu_m, np.nan)
+            stated = predicted_error(History(anchors_enu_m, ranges_m), estimate,
+                                     self.tracker.options, self.model)
             residual = misfit(anchors_enu_m, ranges_m, step.estimate_enu_m, self.exponent,
                               self.sigma_db)
-        self.covariance_m2 = np.where(fresh[..., None, None], cov, self.covariance_m2)
-        predicted = np.sqrt(np.abs(np.trace(self.covariance_m2, axis1=-2, axis2=-1)))
-        return predicted, outside, residual
+        self._keep(stated)
+        return self.radius95_m, outside, residual
+
+    def _keep(self, stated: PredictedError) -> None:
+        """Take the rows of ``stated`` that have a radius; the others keep their last."""
+        new = np.isfinite(stated.radius95_m)
+        self.radius95_m = np.where(new, stated.radius95_m, self.radius95_m)
+        self.covariance_m2 = np.where(new[..., None, None], stated.covariance_m2,
+                                      self.covariance_m2)
 
     @property
     def scale_ln(self) -> FloatArray:
@@ -81,8 +103,8 @@ class SurveyWatch:
 
     def _channel(self, anchors_enu_m: FloatArray, fresh: BoolArray
                  ) -> tuple[FloatArray, BoolArray]:
-        """ML-CH's sandwich covariance of the ``fresh`` rows (the CRLB where it is singular, as
-        the flight's localizer falls back) and its outside flag."""
+        """ML-CH's sandwich covariance of the ``fresh`` rows (NaN where it is singular: the
+        flight then keeps the last) and its outside flag."""
         strategy = self.tracker.strategy
         assert isinstance(strategy, MaximumLikelihoodChannel)
         fit, batch, n = strategy.fit, fresh.shape, len(anchors_enu_m)
@@ -121,11 +143,7 @@ class SurveyWatch:
             full, _, _ = problem.sandwich(rows, one, float(self._dc[row]))
             cov[row] = full[row, :2, :2]
         self._scale = np.where(ok.reshape(-1), scale, self._scale)
-        cov = cov.reshape(*batch, 2, 2)
-        crlb = horizontal_covariance_m2(anchors_enu_m, np.nan_to_num(position),
-                                        self.exponent, self.sigma_db)
-        usable = np.asarray(np.isfinite(cov).all(axis=(-2, -1)))
-        return np.where(usable[..., None, None], cov, crlb), outside
+        return cov.reshape(*batch, 2, 2), outside
 
 
 class TrialRefit:
