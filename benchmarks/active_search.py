@@ -26,8 +26,11 @@ from companion.simulate.job import active_setup
 
 BASE = "missions/field.yaml"
 SETTINGS: tuple[tuple[float, int, float, float], ...] = (
-    (30.0, 5, 3.0, 2.0), (25.0, 21, 3.0, 2.0), (22.0, 41, 3.0, 2.0), (25.0, 41, 4.0, 1.0))
-"""(trigger_error_m, leg_points, uncertainty_sigmas, fallback_factor); the last is the default."""
+    (30.0, 5, 3.0, 2.0), (25.0, 21, 3.0, 2.0), (22.0, 41, 3.0, 2.0), (25.0, 41, 4.0, 1.0),
+    (35.0, 41, 4.0, 1.0), (45.0, 41, 4.0, 1.0))
+"""(trigger_error_m, leg_points, uncertainty_sigmas, fallback_factor); the last is the default.
+The trigger is compared with the 95 % radius (before issue 16, with the CRLB's RMS: 25 m then
+re-planned about where 45 m does now)."""
 HELD_OUT_GRID = 10
 HELD_OUT_SEED = 1001
 REALISTIC = "missions/realistic.yaml"

@@ -232,7 +232,7 @@ class Search(_Section):
     docs/search.md); ``min_half_leg_m`` null means the flight altitude above the target."""
 
     mode: Literal["lawnmower", "active"] = "lawnmower"
-    trigger_error_m: Positive = 25.0
+    trigger_error_m: Positive = 45.0
     leg_points: Annotated[int, Field(ge=2, le=100)] = 41
     uncertainty_sigmas: Positive = 4.0
     min_half_leg_m: NonNegative | None = None

@@ -55,7 +55,7 @@ simulation:
   seed: 1
 # search:                    # what to fly once the estimate is good (docs/search.md)
 #   mode: lawnmower          # or active: re-plan to a pattern around the estimate
-#   trigger_error_m: 25      # re-plan once the 95 % error radius is below this
+#   trigger_error_m: 45      # re-plan once the 95 % error radius is below this
 #   leg_points: 41           # waypoints per leg of the pattern (two legs)
 #   uncertainty_sigmas: 4    # half-leg in standard deviations of the estimate
 #   min_half_leg_m: null     # floor of a half-leg; null = flight altitude above the target

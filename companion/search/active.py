@@ -72,7 +72,7 @@ class ActiveSearch:
     the longer half-leg from the estimate the pattern was planned around.
     """
 
-    trigger_error_m: float = 25.0
+    trigger_error_m: float = 45.0
     leg_points: int = 41
     uncertainty_sigmas: float = 4.0
     min_half_leg_m: float | None = None
