@@ -46,6 +46,8 @@ from companion.simulate.monte_carlo import SimulationSpec, draw_ranges_m, target
 FloatArray = npt.NDArray[np.float64]
 MISSIONS = "missions/paper.yaml,missions/field.yaml"
 TENTHS = 10
+GOAL = (0.93, 0.97)
+"""The coverage the stated 95 % radius should reach at every anchor (issue 16)."""
 
 
 def first_radius(anchors_enu_m: FloatArray, min_spread_m: float) -> int:
@@ -150,6 +152,9 @@ def report(label: str, spec: SimulationSpec, tally: dict[str, FloatArray],
         print(f"  every anchor from the first radius (anchor {marks[0] + 1}): coverage min "
               f"{cov.min():.3f} (anchor {worst + 1}), max {cov.max():.3f}, mean "
               f"{cov.mean():.3f}; {len(tally['marks']) - len(marks)} anchors without a radius")
+        low, high = (" ".join(str(int(i) + 1) for i in marks[out]) or "none"
+                     for out in (cov < GOAL[0], cov > GOAL[1]))
+        print(f"  below {GOAL[0]}: anchors {low}; above {GOAL[1]}: anchors {high}")
         print(f"  before it (anchors 3-{marks[0]}): {int(tally['unstated'].sum())} estimates "
               f"(trials x anchors) without a radius")
 

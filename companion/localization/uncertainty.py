@@ -29,11 +29,10 @@ it lies. An update costs at most two grids, O(anchors x POSTERIOR_GRID^2).
 No radius while the anchors with a reading lie on one line (their spread about their
 best-fit line below ``SolverOptions.min_anchor_spread_m``, the rule of the LLS and of ML-PL0's
 fixes): the readings are then mirror-symmetric about the line, so which side the emitter is
-on, and with it the posterior's whole shape, comes from the prior alone. The posterior is
-right for emitters drawn from the prior (95 % coverage there), but a team cannot check the
-prior: on the paper's survey its first track runs along the area's edge, and over the target
-grid the radius held the emitter in 0.90-0.93 of the flights along it, its corner targets in
-0.4-0.7 (docs/localization.md, "every anchor").
+on, and with it the posterior's shape across the line, comes from the prior alone. The
+posterior is right for emitters drawn from the prior, but a team cannot check the prior (on the
+missions' survey the first track runs along the area's edge, and the grid's corner and edge
+targets fell short: docs/localization.md, "No radius on one line").
 
 Outputs:
 
