@@ -86,7 +86,7 @@ def check_active_log(log_path: Path, mission: Mission) -> dict:
     assert len(replans) == 1
     detail = replans[0].detail
     trigger = detail["waypoint_index"]
-    assert detail["predicted_error_m"] < detail["trigger_error_m"] == 30.0
+    assert detail["radius95_m"] < detail["trigger_error_m"] == 30.0  # the trigger reads the radius
     assert detail["first_waypoint_index"] == LAWNMOWER
     # inside the survey area, WGS84 matching ENU
     area = AreaBox.from_corners(area_corners_enu_m(mission.survey.area()))
