@@ -38,25 +38,34 @@ def _check(xml: bytes) -> ET.Element:
     return event
 
 
-async def test_udp_listener_receives_the_vehicle_and_the_estimate(tmp_path: Path) -> None:
-    path = tmp_path / "f.jsonl"
-    writer = write_log(path, 2)
-    writer.write_all([estimate(2, radius_m=None)])  # no radius: ce says unknown
-    writer.close()
+async def _udp_events(path: Path, uid: str, count: int) -> list[ET.Element]:
+    """The first ``count`` CoT events of ``path`` as a UDP listener on 127.0.0.1 receives
+    them from :func:`run_cot`; then asserts that nothing more comes within 0.3 s."""
     listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     listener.bind(("127.0.0.1", 0))
     listener.setblocking(False)
     loop = asyncio.get_running_loop()
     task = asyncio.create_task(run_cot(path, CotTarget("udp", "127.0.0.1",
-                                                       listener.getsockname()[1]), "paper"))
+                                                       listener.getsockname()[1]), uid))
     try:
         got = [_check(await asyncio.wait_for(loop.sock_recv(listener, 65536), 5))
-               for _ in range(5)]  # vehicle, estimate, vehicle, estimate, estimate
+               for _ in range(count)]
+        with pytest.raises(TimeoutError):
+            await asyncio.wait_for(loop.sock_recv(listener, 65536), 0.3)
     finally:
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
         listener.close()
+    return got
+
+
+async def test_udp_listener_receives_the_vehicle_and_the_estimate(tmp_path: Path) -> None:
+    path = tmp_path / "f.jsonl"
+    writer = write_log(path, 2)
+    writer.write_all([estimate(2, radius_m=None)])  # no radius: ce says unknown
+    writer.close()
+    got = await _udp_events(path, "paper", 5)  # vehicle, estimate, vehicle, estimate, estimate
     uids = [e.get("uid") for e in got]
     assert uids == ["paper-vehicle", "paper-emitter", "paper-vehicle", "paper-emitter",
                     "paper-emitter"]  # the non-primary estimates send nothing
@@ -91,22 +100,7 @@ async def test_vehicle_records_send_the_vehicle_with_heading_and_battery(tmp_pat
     writer.write_all([estimate(0)])
     writer.write(vehicle(1))
     writer.close()
-    listener = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    listener.bind(("127.0.0.1", 0))
-    listener.setblocking(False)
-    loop = asyncio.get_running_loop()
-    task = asyncio.create_task(run_cot(path, CotTarget("udp", "127.0.0.1",
-                                                       listener.getsockname()[1]), "p"))
-    try:
-        got = [_check(await asyncio.wait_for(loop.sock_recv(listener, 65536), 5))
-               for _ in range(3)]
-        with pytest.raises(TimeoutError):  # nothing for the measurement
-            await asyncio.wait_for(loop.sock_recv(listener, 65536), 0.3)
-    finally:
-        task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
-        listener.close()
+    got = await _udp_events(path, "p", 3)  # and nothing for the measurement
     assert [e.get("uid") for e in got] == ["p-vehicle", "p-emitter", "p-vehicle"]
     last = got[2]
     point, track = last.find("point"), last.find("detail/track")
