@@ -38,8 +38,12 @@ given, or estimated from the residual scores' correlogram over pairwise distance
 absorption of the shadowing accounted for:
 ``ml_channel_correlogram.correlogram_decorrelation_m``). It
 covers the error under mismatch (the exponent is fitted), outliers (psi bounded) and
-correlation, where the i.i.d. CRLB at the assumed exponent does not. The fit is O(anchors) per
-pass; the covariance O(anchors^2) pairs (compiled), computed only where asked.
+correlation, where the i.i.d. CRLB at the assumed exponent does not. Where the cost is not
+quadratic over the sandwich's 95 % ellipse (early in a flight: the estimate pulled towards the
+anchors flown, the cost far flatter beyond them), the covariance is grown along rays to the
+region the profile likelihood gives (:mod:`~companion.localization.ml_channel_region`; the
+sandwich's own where the cost is quadratic). The fit is O(anchors) per pass; the covariance
+O(anchors^2) pairs (compiled), computed only where asked; its growth O(anchors) per ray step.
 
 Outside the survey. With an ``area`` the fit is constrained to it (projected steps, as ML). A
 constrained estimate on the area's edge is fitted again without the area; when that estimate
@@ -66,6 +70,7 @@ from companion.localization import ml_channel_kernel as kernel
 from companion.localization.anchor_arrays import AnchorArrays, kernel_array
 from companion.localization.area import AreaBox
 from companion.localization.fix import NoFix
+from companion.localization.ml_channel_region import grow_rows
 from companion.localization.ml_channel_sandwich import sandwich_rows
 
 FloatArray = npt.NDArray[np.float64]
@@ -94,7 +99,8 @@ class ChannelFit:
     unconstrained one where ``outside``), NaN where ``no_fix`` != 0; ``log_offset`` a and
     ``exponent_ratio`` b of ln rho = a + b ln d; ``scale_ln`` the robust scale of the ln
     residuals; ``cost`` the Huber cost at it; ``covariance_m2`` (..., 2, 2) the sandwich
-    covariance of (east, north) (NaN where not computed); ``decorrelation_m`` the dc it used.
+    covariance of (east, north), metres^2, grown to the profile likelihood's 95 % region (NaN
+    where not computed); ``decorrelation_m`` the dc it used.
     ``outside`` (...) marks an emitter found outside the area, ``unconstrained_enu_m`` (..., 3)
     the fit without the area where it was tried (NaN elsewhere), ``outside_statistic`` its
     adjusted likelihood ratio and ``bearing_deg`` the compass bearing (0 = north, 90 = east)
@@ -148,7 +154,7 @@ class ChannelProblem(AnchorArrays):
     def solve(self, starts_enu_m: Sequence[FloatArray], *, area: AreaBox | None = None,
               scale_starts_ln: FloatArray | None = None, covariance: bool = True,
               decorrelation_m: float | None = None,
-              only: npt.NDArray[np.bool_] | None = None) -> ChannelFit:
+              only: npt.NDArray[np.bool_] | None = None, region: bool = True) -> ChannelFit:
         """Fits from the likeliest of ``starts_enu_m`` (each (..., 3); NaN = no start) and the
         anchor of the smallest measured range.
 
@@ -156,7 +162,9 @@ class ChannelProblem(AnchorArrays):
         scale); ``covariance`` computes the sandwich covariance (O(anchors^2) a row);
         ``decorrelation_m`` is Gudmundson's dc (metres; 0 = independent readings, None =
         estimated from the residuals); ``only`` (batch; None = all) fits only the rows where
-        it is True, the others left unfitted (no fix, ``NoFix.TOO_FEW_ANCHORS``, NaN)."""
+        it is True, the others left unfitted (no fix, ``NoFix.TOO_FEW_ANCHORS``, NaN);
+        ``region`` grows each covariance to the profile likelihood's 95 % region
+        (:mod:`~companion.localization.ml_channel_region`; False: the sandwich alone)."""
         rows = len(self.z_t)
         starts = np.stack([*(np.broadcast_to(s[..., :2], (*self.batch, 2)).reshape(-1, 2)
                              for s in starts_enu_m), self._strongest()])
@@ -198,6 +206,8 @@ class ChannelProblem(AnchorArrays):
                 full, _, used = self.sandwich(out, todo, decorrelation_m)
                 cov = np.where(todo[:, None, None], full[:, :2, :2], cov)
                 dc = np.where(todo, used, dc)
+        if region:
+            cov = self._grown(out, cov, ~outside, box)
         position = np.column_stack([np.where(ok[:, None], out[:, :2], np.nan),
                                     np.where(ok, self.z_t, np.nan)])
         b = self.batch
@@ -236,6 +246,16 @@ class ChannelProblem(AnchorArrays):
         sandwich_rows(self._anchors, self._spans, self._log_range, self._weight, self.z_t,
                       self.count, kernel_array(fit), dc, _flags(active), cov, info, used)
         return cov, info, used
+
+    def _grown(self, fit: FloatArray, cov: FloatArray, bounded: npt.NDArray[np.bool_],
+               box: FloatArray) -> FloatArray:
+        """The covariances (B, 2, 2) grown to the profile likelihood's region at the kernel's
+        ``fit`` rows, the rays of the rows ``bounded`` stopping at the area ``box``."""
+        grown = kernel_array(cov)
+        grow_rows(self._anchors, self._log_range, self._weight, self.z_t, self.count,
+                  kernel_array(fit), _flags(np.isfinite(cov).all(axis=(1, 2))), _flags(bounded),
+                  box, grown)
+        return grown
 
     def _fit(self, starts: FloatArray, scale0: FloatArray, active: npt.NDArray[np.bool_],
              box: FloatArray) -> FloatArray:
@@ -278,13 +298,13 @@ def fit_channel(anchors_enu_m: FloatArray, ranges_m: FloatArray,
                 starts_enu_m: Sequence[FloatArray], target_up_m: npt.ArrayLike, *,
                 area: AreaBox | None = None, weights: FloatArray | None = None,
                 covariance: bool = True, decorrelation_m: float | None = None,
-                spans_m: FloatArray | None = None) -> ChannelFit:
+                spans_m: FloatArray | None = None, region: bool = True) -> ChannelFit:
     """ML-CH fits of anchors (S, 3) or (..., S, 3) with ranges (..., S) (NaN = missing) from
     the likeliest of ``starts_enu_m``, the anchors averaging ``spans_m`` (S,) or (..., S)
     metres of travel each (bins; None = point readings); see :meth:`ChannelProblem.solve`."""
     problem = ChannelProblem.of(anchors_enu_m, ranges_m, target_up_m, weights, spans_m)
     return problem.solve(starts_enu_m, area=area, covariance=covariance,
-                         decorrelation_m=decorrelation_m)
+                         decorrelation_m=decorrelation_m, region=region)
 
 
 def warm_up() -> None:

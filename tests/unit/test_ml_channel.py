@@ -19,6 +19,7 @@ from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, crlb_m
 from companion.localization.ml_channel import ChannelProblem, fit_channel
 from companion.localization.ml_channel_correlogram import DC_SAFETY_FACTOR
+from companion.localization.ml_channel_region import grow_rows
 from companion.localization.ml_channel_sandwich import sandwich_rows
 from companion.localization.shadowing_correlation import segment_covariance
 from companion.localization.warmup import warm_up
@@ -304,7 +305,7 @@ def test_channel_crlb_reduces_to_crlb_m_and_grows_with_correlation(
 
 def test_the_warmed_up_solver_compiles_nothing_more(lawnmower: np.ndarray) -> None:
     warm_up()
-    kernels = (kernel.solve_rows, sandwich_rows, kernel.profile_costs)
+    kernels = (kernel.solve_rows, sandwich_rows, kernel.profile_costs, grow_rows)
     compiled = [len(k.signatures) for k in kernels]
     ranges = _world(lawnmower[:30], TARGET, 3, sigma_db=3.0)
     tracker = Tracker(make_strategy("ML-CH"), "DRL", SolverOptions(area=AREA))
