@@ -17,22 +17,26 @@ offset 0):
 * RMSE of ML (PL0 and exponent assumed), ML-PL0 and ML-CH (dc given, and estimated from
   the residuals); ML-CH's predicted RMS error (sqrt trace of its sandwich covariance);
 * coverage: the fraction of trials whose error lies inside the 95 % ellipse of the predicted
-  covariance (ML-CH's, and the i.i.d. CRLB's at the assumed exponent, the old claim);
+  covariance (ML-CH's, grown to the profile likelihood's region, and its sandwich alone; the
+  i.i.d. CRLB's at the assumed exponent, the old claim);
 * RMSE against the CRLB at the assumed exponent, i.i.d. (the old claim) and against the CRLB
   with PL0 and the exponent unknown and correlated shadowing (``bounds.channel_crlb_m``);
 * the fitted exponent, PL0 correction, sigma and dc.
 
 Then the information of dense readings along the path (iid against correlated), the outside
 test (emitters 0-200 m south of the survey: the called-outside rate; 0 m is the edge, a false
-call) for waypoints and bins, and the cost of ML-CH's covariance at 400 bins.
+call) for waypoints and bins, and the cost of ML-CH's covariance at 400 bins (the sandwich
+alone and the region grown, the same run).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import math
 import time
+from unittest import mock
 
 import numpy as np
 import numpy.typing as npt
@@ -153,12 +157,15 @@ def run_case(targets: FloatArray, area: AreaBox, trials: int, seed: int, *,
         fit = fit_channel(anchors, ranges, start, 0.0, area=area, decorrelation_m=dc,
                           spans_m=spans)
         took = time.perf_counter() - t0
+        alone = fit_channel(anchors, ranges, start, 0.0, area=area, decorrelation_m=dc,
+                            spans_m=spans, region=False)
         error = (fit.position_enu_m - truth)[..., :2].reshape(-1, 2)
         predicted = float(np.sqrt(np.nanmean(fit.predicted_error_m() ** 2)))
         rmse = _rmse(error)
         print(f"{name:>16}: RMSE {rmse:6.2f} m, predicted {predicted:6.2f} m (median "
               f"{np.nanmedian(fit.predicted_error_m()):.2f}), 95 % coverage "
-              f"{_coverage(error, fit.covariance_m2.reshape(-1, 2, 2)):.3f}; "
+              f"{_coverage(error, fit.covariance_m2.reshape(-1, 2, 2)):.3f} (the sandwich "
+              f"alone {_coverage(error, alone.covariance_m2.reshape(-1, 2, 2)):.3f}); "
               f"RMSE/claimed CRLB {rmse / naive_rms:.1f}x, RMSE/channel CRLB "
               f"{rmse / bound:.2f}x ({bound:.2f} m); no fix {np.mean(~fit.ok):.3f}; "
               f"{1e6 * took / fit.ok.size:.0f} us a fit")
@@ -223,31 +230,45 @@ def covariance_cost(area: AreaBox) -> None:
     for label, covariance, dc in (("no covariance", False, None),
                                   ("covariance, dc given", True, DECORRELATION_M),
                                   ("covariance, dc fitted", True, None)):
-        best = math.inf
-        for _ in range(20):
-            t0 = time.perf_counter()
-            problem.solve(start, area=area, covariance=covariance, decorrelation_m=dc)
-            best = min(best, time.perf_counter() - t0)
-        print(f"  {label:>22}: {1e3 * best:.2f} ms")
+        best = {}
+        for region in (False, True):
+            best[region] = math.inf
+            for _ in range(20):
+                t0 = time.perf_counter()
+                problem.solve(start, area=area, covariance=covariance, decorrelation_m=dc,
+                              region=region)
+                best[region] = min(best[region], time.perf_counter() - t0)
+        grown = (f"; with the region grown {1e3 * best[True]:.2f} ms "
+                 f"({best[True] / best[False]:.2f}x)" if covariance else "")
+        print(f"  {label:>22}: {1e3 * best[False]:.2f} ms{grown}")
     live_update_cost(more, rho, span, area)
 
 
 def live_update_cost(anchors: FloatArray, ranges: FloatArray, spans: FloatArray,
                      area: AreaBox) -> None:
     """Wall time of the live ML-CH estimator's update (the Tracker, covariance on, dc
-    estimated: again only when anchors or scale move 10 %) at each of bins 361-400."""
+    estimated: again only when anchors or scale move 10 %) at each of bins 361-400, with the
+    region grown (as flown) and with the sandwich alone (``solve(region=False)`` patched in)."""
     options = SolverOptions(area=area, anchor_span_m=float(np.median(spans)))
-    tracker = Tracker(make_strategy("ML-CH"), "DRL", options)
-    took = []
-    for n in range(1, len(anchors) + 1):
-        t0 = time.perf_counter()
-        tracker.update(History(anchors[:n], ranges[:n]))
-        if n > len(anchors) - 40:
-            took.append(time.perf_counter() - t0)
-    ms = 1e3 * np.array(took)
-    print(f"  live update, dc estimated, bins {len(anchors) - 39}-{len(anchors)}: median "
-          f"{np.median(ms):.2f} ms, mean {np.mean(ms):.2f} ms, max {np.max(ms):.2f} ms "
-          f"({int(np.sum(ms > 2.0 * np.median(ms)))} of {len(ms)} re-estimated dc)")
+    median = {}
+    for region in (True, False):
+        tracker = Tracker(make_strategy("ML-CH"), "DRL", options)
+        took = []
+        with mock.patch.object(ChannelProblem, "solve",
+                               functools.partialmethod(ChannelProblem.solve, region=region)):
+            for n in range(1, len(anchors) + 1):
+                t0 = time.perf_counter()
+                tracker.update(History(anchors[:n], ranges[:n]))
+                if n > len(anchors) - 40:
+                    took.append(time.perf_counter() - t0)
+        ms = 1e3 * np.array(took)
+        median[region] = float(np.median(ms))
+        print(f"  live update, dc estimated, {'region grown' if region else 'sandwich alone'}, "
+              f"bins {len(anchors) - 39}-{len(anchors)}: median {np.median(ms):.2f} ms, mean "
+              f"{np.mean(ms):.2f} ms, max {np.max(ms):.2f} ms "
+              f"({int(np.sum(ms > 2.0 * np.median(ms)))} of {len(ms)} re-estimated dc)")
+    print(f"  the region's cost in the live update: {median[True] / median[False]:.2f}x the "
+          f"median")
 
 
 def main() -> None:

@@ -16,11 +16,12 @@ boundary targets apart (the estimators use the area constraint, the bound does n
    Beside it the same world with an isotropic receiving antenna (the bound has no antenna
    pattern, nor has ML-CH's model): ML-PL0 and ML-CH against the same bound.
 2. ML-CH's predicted error: the share of trials whose true error lies inside the 95 % ellipse of
-   its sandwich covariance, at a few flight distances and the last bin (in a batch the tracker
-   computes no covariance, so ``ml_channel.fit_channel(..., covariance=True)`` is fitted again on
-   the same anchors from the tracker's estimate, the bins' span and the dc as the tracker has
-   them: estimated from the residuals), with its predicted RMS error beside the true one. Goal:
-   about 95 %.
+   its covariance (the sandwich grown to the profile likelihood's region), and of the sandwich
+   alone, at a few flight distances and the last bin (in a batch the tracker computes no
+   covariance, so ``ml_channel.fit_channel(..., covariance=True)`` is fitted again on the same
+   anchors from the tracker's estimate, the bins' span and the dc as the tracker has them:
+   estimated from the residuals), with its predicted RMS error beside the true one; the same
+   in the isotropic world. Goal: about 95 %.
 3. Waypoint readings against continuous sampling on the same flight and the same worlds (the
    waypoint readings are the shadowing field at the waypoints): ML, ML-PL0, ML-CH.
 The active search against the lawnmower on this mission: benchmarks/active_search.py
@@ -59,12 +60,14 @@ CHI2_2_95 = 5.991
 class ChannelRun:
     """ML-CH per target (T,): the final RMSE of the tracker; per target and checkpoint (T, C):
     the refit's RMSE, its predicted RMS error and the share of its trials inside the 95 %
-    ellipse (over the trials with a fix)."""
+    ellipse (over the trials with a fix), and that share with the sandwich alone (the region
+    not grown, ``fit_channel(..., region=False)``)."""
 
     final_rmse_m: FloatArray
     rmse_m: FloatArray
     predicted_m: FloatArray
     coverage: FloatArray
+    sandwich_coverage: FloatArray
 
 
 class _ChannelChunk:
@@ -79,27 +82,26 @@ class _ChannelChunk:
         truth = spec.targets_enu_m[targets][:, None, :]
         z = np.broadcast_to(truth[..., 2], ranges.shape[:2])
         shape = (len(targets), len(self.checkpoints))
-        rmse, predicted, coverage = (np.full(shape, np.nan) for _ in range(3))
+        rmse, predicted, coverage, sandwich = (np.full(shape, np.nan) for _ in range(4))
         tracker = Tracker(make_strategy("ML-CH"), "DRL", spec.solver, ranges.shape[:2], z)
         for n in range(1, len(anchors) + 1):
             step = tracker.update(History(anchors[:n], ranges[..., :n]))
             if n - 1 not in self.checkpoints:
                 continue
             c = self.checkpoints.index(n - 1)
-            fit = fit_channel(anchors[:n], ranges[..., :n], (step.estimate_enu_m,), z,
-                              area=spec.solver.area, covariance=True,
-                              decorrelation_m=spec.solver.decorrelation_m,
-                              spans_m=np.full(n, spec.solver.anchor_span_m))
+            fit, alone = (fit_channel(anchors[:n], ranges[..., :n], (step.estimate_enu_m,), z,
+                                      area=spec.solver.area, covariance=True,
+                                      decorrelation_m=spec.solver.decorrelation_m,
+                                      spans_m=np.full(n, spec.solver.anchor_span_m),
+                                      region=grown) for grown in (True, False))
             error = fit.position_enu_m[..., :2] - truth[..., :2]
             cov = np.where(fit.ok[..., None, None], fit.covariance_m2, np.nan)
             ok = np.isfinite(cov).all(axis=(-2, -1))
-            inverse = np.linalg.inv(np.where(ok[..., None, None], cov, np.eye(2)))
-            distance = np.einsum("...i,...ij,...j->...", np.nan_to_num(error), inverse,
-                                 np.nan_to_num(error))
             count = np.maximum(ok.sum(axis=1), 1)
             with np.errstate(invalid="ignore"):
-                coverage[:, c] = np.where(ok.any(axis=1), (ok & (distance <= CHI2_2_95)).sum(
-                    axis=1) / count, np.nan)
+                coverage[:, c], sandwich[:, c] = (np.where(ok.any(axis=1), (ok & _inside(
+                    error, covariance, ok)).sum(axis=1) / count, np.nan)
+                    for covariance in (cov, alone.covariance_m2))
                 rmse[:, c] = np.sqrt(np.where(ok, np.nan_to_num(error**2).sum(axis=-1), 0.0)
                                      .sum(axis=1) / count)
                 predicted[:, c] = np.sqrt(np.where(ok, np.trace(np.nan_to_num(cov), axis1=-2,
@@ -109,7 +111,17 @@ class _ChannelChunk:
         has = np.isfinite(error).all(axis=-1)
         final = np.sqrt(np.where(has, np.nan_to_num(error**2).sum(axis=-1), 0.0).sum(axis=1)
                         / np.maximum(has.sum(axis=1), 1))
-        return final, rmse, predicted, coverage
+        return final, rmse, predicted, coverage, sandwich
+
+
+def _inside(error: FloatArray, cov: FloatArray, ok: npt.NDArray[np.bool_]
+            ) -> npt.NDArray[np.bool_]:
+    """True (...) where ``error`` (..., 2) lies inside the 95 % ellipse of ``cov`` (..., 2, 2)
+    (False where not ``ok``)."""
+    inverse = np.linalg.inv(np.where(ok[..., None, None], cov, np.eye(2)))
+    distance = np.einsum("...i,...ij,...j->...", np.nan_to_num(error), inverse,
+                         np.nan_to_num(error))
+    return ok & (distance <= CHI2_2_95)
 
 
 def run_channel(spec: SimulationSpec, checkpoints: tuple[int, ...], workers: int) -> ChannelRun:
@@ -121,7 +133,7 @@ def run_channel(spec: SimulationSpec, checkpoints: tuple[int, ...], workers: int
         parts[i] = part
 
     run_chunks(_ChannelChunk(checkpoints), [(spec, c) for c in chunks], workers, merge)
-    return ChannelRun(*(np.concatenate([p[k] for p in parts]) for k in range(4)))
+    return ChannelRun(*(np.concatenate([p[k] for p in parts]) for k in range(5)))
 
 
 def checkpoint_indices(spec: SimulationSpec) -> tuple[int, ...]:
@@ -161,13 +173,15 @@ def report_accuracy(final: dict[str, FloatArray], bound: FloatArray,
           f"{'PASS' if ratio <= GOAL_RATIO else 'FAIL'}")
 
 
-def report_without_dipole(mission: Mission, workers: int,
-                          boundary: npt.NDArray[np.bool_]) -> None:
-    """ML-PL0 and ML-CH against the channel CRLB in the world with an isotropic antenna."""
+def report_without_dipole(mission: Mission, workers: int, boundary: npt.NDArray[np.bool_]
+                          ) -> tuple[ChannelRun, SimulationSpec, tuple[int, ...]]:
+    """ML-PL0 and ML-CH against the channel CRLB in the world with an isotropic antenna; the
+    ML-CH run (its coverage at the checkpoints), the spec and the checkpoints."""
     isotropic = with_overrides(mission, {"radio.truth.antenna": "isotropic"})
     spec = experiments(isotropic, ("ML-PL0",), ("DRL",))["grid"]
     result = simulate(spec, workers)
-    channel = run_channel(spec, (len(spec.anchors_enu_m) - 1,), workers)
+    checkpoints = checkpoint_indices(spec)
+    channel = run_channel(spec, checkpoints, workers)
     bound = result.crlb_m[:, -1]
     groups = {"interior": ~boundary, "boundary": boundary}
     for name, values in (("ML-PL0", result.curves[("ML-PL0", "DRL")].rmse_m[:, -1]),
@@ -177,22 +191,26 @@ def report_without_dipole(mission: Mission, workers: int,
                                       for rows in groups.values()))
     print(f"(the same channel CRLB as above: interior {_mean(bound, ~boundary):.1f} m, "
           f"boundary {_mean(bound, boundary):.1f} m)")
+    return channel, spec, checkpoints
 
 
 def report_coverage(run: ChannelRun, spec: SimulationSpec, checkpoints: tuple[int, ...],
                     boundary: npt.NDArray[np.bool_]) -> None:
     """ML-CH's 95 % coverage and predicted against true RMS error at each checkpoint."""
     print(f"{'flight (m)':>10} {'bins':>5} " + " ".join(
-        f"{g + ' cover':>15} {'RMSE':>7} {'pred':>7}" for g in ("interior", "boundary")))
+        f"{g + ' cover':>15} {'sandwich':>8} {'RMSE':>7} {'pred':>7}"
+        for g in ("interior", "boundary")))
     for c, index in enumerate(checkpoints):
         cells = []
         for rows in (~boundary, boundary):
             cells.append(f"{_mean(run.coverage[:, c], rows):>15.1%} "
+                         f"{_mean(run.sandwich_coverage[:, c], rows):>8.1%} "
                          f"{_cell(_mean(run.rmse_m[:, c], rows), 7)} "
                          f"{_cell(_mean(run.predicted_m[:, c], rows), 7)}")
         print(f"{spec.distance_m[index]:>10,.0f} {index + 1:>5} " + " ".join(cells))
-    print("cover: share of trials inside the 95 % ellipse of ML-CH's sandwich covariance (goal "
-          "about 95 %); RMSE and pred: true and predicted RMS error (m), target-averaged")
+    print("cover: share of trials inside the 95 % ellipse of ML-CH's covariance (goal about "
+          "95 %); sandwich: the same with the sandwich alone (region not grown); RMSE and pred: "
+          "true and predicted RMS error (m), target-averaged")
 
 
 def compare_sampling(mission: Mission, continuous: dict[str, FloatArray],
@@ -251,9 +269,11 @@ def main() -> None:
     print("\n1. final RMSE against the channel CRLB (continuous sampling)")
     report_accuracy(final, result.crlb_m[:, -1], boundary)
     print("the same world with an isotropic receiving antenna instead of the dipole:")
-    report_without_dipole(mission, args.workers, boundary)
+    isotropic = report_without_dipole(mission, args.workers, boundary)
     print("\n2. ML-CH's predicted error")
     report_coverage(channel, spec, checkpoints, boundary)
+    print("the same with an isotropic receiving antenna:")
+    report_coverage(*isotropic, boundary)
     print("\n3. waypoint readings against continuous sampling, the same flight and worlds")
     compare_sampling(mission, final, result.crlb_m[:, -1], len(spec.anchors_enu_m), args.workers,
                      boundary)

@@ -30,11 +30,8 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization.ml_channel_kernel import (
-    LOCAL_SIZE,
-    _huber_weights,
-    row_local,
-)
+from companion.localization.ml_channel_kernel import _huber_weights, _ln_distance
+from companion.localization.ml_kernel import _row_anchors
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -63,7 +60,6 @@ def grow_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
     ``bounded`` stop at the ``area`` (corner e, n, along e, n, width, height; empty: none)."""
     size = log_range.shape[1]
     v = np.empty(size)
-    local = np.empty(LOCAL_SIZE)
     reach = np.empty(RAYS)
     for b in range(log_range.shape[0]):
         if not active[b]:
@@ -74,8 +70,13 @@ def grow_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
         x, y, scale = fit[b, 0], fit[b, 1], fit[b, 4]
         _huber_weights(anchors, b, log_range, weight[b], z_t[b], x, y, fit[b, 2], fit[b, 3],
                        scale, count, v)
-        row_local(anchors, b, log_range, v, z_t[b], x, y, count, local)
-        base = local[0]
+        s0 = t0 = tyy = 0.0
+        for i in range(count):
+            s0 += v[i]
+            t0 += v[i] * log_range[b, i]
+            tyy += v[i] * log_range[b, i] * log_range[b, i]
+        sums = np.array([s0, t0, tyy - t0 * t0 / s0])
+        base = _profile_cost(anchors, b, log_range, v, z_t[b], count, x, y, sums)
         # L = sqrt(5.991) chol(V): the ellipse is L applied to the unit circle
         l00 = math.sqrt(CHI2_2_95 * c00)
         l10 = CHI2_2_95 * c01 / l00
@@ -88,37 +89,58 @@ def grow_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
             rx, ry = l00 * ca, l10 * ca + l11 * sa
             cap = _area_reach(area, x, y, rx, ry) if bounded[b] else math.inf
             reach[k] = _ray_reach(anchors, b, log_range, v, z_t[b], count, x, y, rx, ry, cap,
-                                  base, norm, local)
+                                  base, norm, sums)
             grew |= reach[k] > 1.0
         if grew:
             _enclose(reach, l00, l10, l11, cov[b])
 
 
 @_jit
+def _profile_cost(anchors: FloatArray, b: int, log_range: FloatArray, v: FloatArray,
+                  z_t: float, count: int, x: float, y: float, sums: FloatArray) -> float:
+    """Q at (x, y): sum_i v_i (y_i - a - b L_i)^2 with (a, b) the weighted regression of y on
+    [1, L], L_i = ln d_i(x, y); ``sums`` = (sum v, sum v y, sum v (y - ybar)^2), which do not
+    depend on the position: one pass over the anchors."""
+    an = _row_anchors(anchors, b)
+    s1 = s2 = t1 = 0.0
+    for i in range(count):
+        if v[i] == 0.0:
+            continue
+        ln_d = _ln_distance(an, i, x, y, z_t)
+        s1 += v[i] * ln_d
+        s2 += v[i] * ln_d * ln_d
+        t1 += v[i] * log_range[b, i] * ln_d
+    s0, t0 = sums[0], sums[1]
+    sxx = s2 - s1 * s1 / s0
+    cross = t1 - s1 * t0 / s0
+    return sums[2] - (cross * cross / sxx if sxx > 1e-300 else 0.0)
+
+
+@_jit
 def _ray_cost(anchors: FloatArray, b: int, log_range: FloatArray, v: FloatArray, z_t: float,
               count: int, x: float, y: float, rx: float, ry: float, t: float, base: float,
-              norm: float, local: FloatArray) -> float:
+              norm: float, sums: FloatArray) -> float:
     """D(t) = [Q(x^ + t r) - Q(x^)] / s^2 along the ray r = (rx, ry)."""
-    row_local(anchors, b, log_range, v, z_t, x + t * rx, y + t * ry, count, local)
-    return (local[0] - base) / norm
+    return (_profile_cost(anchors, b, log_range, v, z_t, count, x + t * rx, y + t * ry, sums)
+            - base) / norm
 
 
 @_jit
 def _ray_reach(anchors: FloatArray, b: int, log_range: FloatArray, v: FloatArray,
                z_t: float, count: int, x: float, y: float, rx: float, ry: float, cap: float,
-               base: float, norm: float, local: FloatArray) -> float:
+               base: float, norm: float, sums: FloatArray) -> float:
     """t >= 1 where D(t) reaches D(PROBE) / PROBE^2 (the ray's end), at most ``cap``."""
     target = _ray_cost(anchors, b, log_range, v, z_t, count, x, y, rx, ry, PROBE, base, norm,
-                       local) / (PROBE * PROBE)
+                       sums) / (PROBE * PROBE)
     if cap <= 1.0 or _ray_cost(anchors, b, log_range, v, z_t, count, x, y, rx, ry, 1.0, base,
-                               norm, local) >= target:
+                               norm, sums) >= target:
         return 1.0
     low, high = 1.0, 1.0
     bracketed = False
     for _ in range(EXPANSIONS):
         high = min(2.0 * high, cap)
         if _ray_cost(anchors, b, log_range, v, z_t, count, x, y, rx, ry, high, base, norm,
-                     local) >= target:
+                     sums) >= target:
             bracketed = True
             break
         low = high
@@ -129,7 +151,7 @@ def _ray_reach(anchors: FloatArray, b: int, log_range: FloatArray, v: FloatArray
     for _ in range(BISECTIONS):
         middle = 0.5 * (low + high)
         if _ray_cost(anchors, b, log_range, v, z_t, count, x, y, rx, ry, middle, base, norm,
-                     local) >= target:
+                     sums) >= target:
             high = middle
         else:
             low = middle
