@@ -88,9 +88,10 @@ def test_vehicle_records_follow_the_vehicle(flight: tuple[list[str], Path]) -> N
     vehicle = log.vehicle
     legs = _on_the_legs(log)
     assert len(legs) >= 10
-    # one record per period of the companion's clock (a scheduling delay makes one later)
+    # one record per period of the companion's clock (a scheduling delay makes some later)
     gaps = [b.t_mono_s - a.t_mono_s for a, b in itertools.pairwise(vehicle)]
-    assert median(gaps) == pytest.approx(status_period_s(SPEEDUP), rel=0.3)
+    period = status_period_s(SPEEDUP)  # a loaded machine's event loop wakes late, never early
+    assert 0.95 * period <= median(gaps) <= 1.6 * period
     assert all(v.link == "ok" and v.flight_mode == "MISSION" for i, v in enumerate(vehicle)
                if i in legs)
     # the stub's battery drains along the flight and is reported
@@ -102,16 +103,20 @@ def test_vehicle_records_follow_the_vehicle(flight: tuple[list[str], Path]) -> N
     speed = log.header["mission"]["flight"]["speed_m_s"]
     west = min(m.east_m for m in log.measurements) + 5 * speed
     east = max(m.east_m for m in log.measurements) - 5 * speed
-    straight = 0
+    speeds = []
     for i in legs[1:]:
         a, b = vehicle[i - 1], vehicle[i]
         assert abs(b.up_m - 20.0) < 1.0
         if abs(b.north_m - a.north_m) > 0.5 or not all(west <= v.east_m <= east
                                                        for v in (a, b)):
             continue
-        straight += 1
         course = math.degrees(math.atan2(b.east_m - a.east_m, b.north_m - a.north_m)) % 360
         assert b.heading_deg is not None
         assert abs((b.heading_deg - course + 180) % 360 - 180) < 5
-        assert b.ground_speed_m_s == pytest.approx(speed, rel=0.25)
-    assert straight >= 0.25 * (len(legs) - 1)
+        assert b.ground_speed_m_s is not None
+        speeds.append(b.ground_speed_m_s)
+    assert len(speeds) >= 0.25 * (len(legs) - 1)
+    # the speed is from the positions' arrival times: a loaded companion's jitter shows in one
+    # record (7.3 m/s seen under stress-ng), not in their median
+    assert median(speeds) == pytest.approx(speed, rel=0.1)
+    assert all(0.5 * speed < v < 1.5 * speed for v in speeds)
