@@ -138,10 +138,9 @@ class CotFeed:
             self._vehicle_records = True
             return [self._vehicle(d, d.get("heading_deg"), d.get("ground_speed_m_s"),
                                   _status_remarks(d))]
-        if line.kind == "measurement":
+        if line.kind == "measurement" and not self._vehicle_records:
             course, speed = self._course_from_last(d)
-            return ([] if self._vehicle_records else
-                    [self._vehicle(d, course, speed, f"RSSI {d['rssi_dbm']:.1f} dBm")])
+            return [self._vehicle(d, course, speed, f"RSSI {d['rssi_dbm']:.1f} dBm")]
         if line.kind == "estimate" and d.get("primary") and d.get("lat_deg") is not None:
             return [self._emitter(d)]
         return []
