@@ -9,7 +9,7 @@ The link, the flight mode and the battery also go into the flight's
 from __future__ import annotations
 
 import asyncio
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 from companion.flight.status import LiveStatus
@@ -41,14 +41,18 @@ async def watch_link(position_seen: asyncio.Event, event: EventLog, status: Live
 async def watch_state(vehicle: MavsdkVehicle, event: EventLog, status: LiveStatus) -> None:
     """Log every change of flight mode, armed and landed state, a low battery, and each of
     MAVSDK's dropped-callback warnings (``callbacks_dropped``, ``so_far``: its running count)."""
-    async def changes(name: str, stream: AsyncIterator[Any]) -> None:
+    async def changes(name: str, stream: AsyncIterator[Any],
+                      keep: Callable[[Any], None] | None = None) -> None:
         last = None
         async for value in stream:
             if value != last:
                 event(name, value=value)
                 last = value
-                if name == "flight_mode":
-                    status.flight_mode = value
+                if keep is not None:
+                    keep(value)
+
+    def keep_mode(mode: str) -> None:
+        status.flight_mode = mode
 
     async def battery() -> None:
         warned = False
@@ -64,7 +68,7 @@ async def watch_state(vehicle: MavsdkVehicle, event: EventLog, status: LiveStatu
 
     async with asyncio.TaskGroup() as tg:
         tg.create_task(drops())
-        tg.create_task(changes("flight_mode", vehicle.flight_modes()))
+        tg.create_task(changes("flight_mode", vehicle.flight_modes(), keep_mode))
         tg.create_task(changes("armed", vehicle.armed_states()))
         tg.create_task(changes("landed_state", vehicle.landed_states()))
         tg.create_task(battery())
