@@ -207,7 +207,7 @@ class ChannelProblem(AnchorArrays):
                 cov = np.where(todo[:, None, None], full[:, :2, :2], cov)
                 dc = np.where(todo, used, dc)
         if region:
-            cov = self._grown(out, cov, ~outside, box)
+            cov = self.grown(out, cov, ~outside, area)
         position = np.column_stack([np.where(ok[:, None], out[:, :2], np.nan),
                                     np.where(ok, self.z_t, np.nan)])
         b = self.batch
@@ -247,14 +247,16 @@ class ChannelProblem(AnchorArrays):
                       self.count, kernel_array(fit), dc, _flags(active), cov, info, used)
         return cov, info, used
 
-    def _grown(self, fit: FloatArray, cov: FloatArray, bounded: npt.NDArray[np.bool_],
-               box: FloatArray) -> FloatArray:
-        """The covariances (B, 2, 2) grown to the profile likelihood's region at the kernel's
-        ``fit`` rows, the rays of the rows ``bounded`` stopping at the area ``box``."""
+    def grown(self, fit: FloatArray, cov: FloatArray, bounded: npt.NDArray[np.bool_],
+              area: AreaBox | None) -> FloatArray:
+        """The covariances ``cov`` (B, 2, 2), metres^2, grown to the profile likelihood's
+        95 % region at the kernel's ``fit`` rows (B, >= 5: x, y, a, b, scale;
+        :mod:`~companion.localization.ml_channel_region`), the rays of the rows ``bounded``
+        (B,) stopping at the ``area``; NaN rows stay NaN."""
         grown = kernel_array(cov)
         grow_rows(self._anchors, self._log_range, self._weight, self.z_t, self.count,
                   kernel_array(fit), _flags(np.isfinite(cov).all(axis=(1, 2))), _flags(bounded),
-                  box, grown)
+                  _box(area), grown)
         return grown
 
     def _fit(self, starts: FloatArray, scale0: FloatArray, active: npt.NDArray[np.bool_],

@@ -5,12 +5,12 @@ search's rules read from it is what ``companion fly``'s ``LiveLocalizer`` report
 (:class:`SurveyWatch`): the stated 95 % radius and the matrix behind it, from the same
 functions of :mod:`~companion.localization.uncertainty` (ML and ML-PL0: the posterior of every
 reading about the fresh or held estimate, ``predicted_error``; ML-CH: its own sandwich
-covariance, ``own_error``, which a batched tracker does not compute, so it is computed here on
-the tracker's own problem with dc estimated from the residuals when the flight's live ML-CH
-would estimate it (the anchors or the robust scale moved 10 % since), and the last estimate
-otherwise), the last one kept where there is none (as the flight keeps it), the misfit (not for
-ML-CH) and ML-CH's outside-the-survey flag (found by its test, or fitted without the area
-since).
+covariance grown to the profile likelihood's region, ``own_error``, which a batched tracker
+does not compute, so it is computed here on the tracker's own problem with dc estimated from
+the residuals when the flight's live ML-CH would estimate it (the anchors or the robust scale
+moved 10 % since), and the last estimate otherwise), the last one kept where there is none (as
+the flight keeps it), the misfit (not for ML-CH) and ML-CH's outside-the-survey flag (found by
+its test, or fitted without the area since).
 
 After the re-plan every trial has its own anchors: :class:`TrialRefit` refits the primary on
 each trial's anchors at each new one, warm started from its previous estimate (ML-CH also
@@ -103,8 +103,9 @@ class SurveyWatch:
 
     def _channel(self, anchors_enu_m: FloatArray, fresh: BoolArray
                  ) -> tuple[FloatArray, BoolArray]:
-        """ML-CH's sandwich covariance of the ``fresh`` rows (NaN where it is singular: the
-        flight then keeps the last) and its outside flag."""
+        """ML-CH's covariance of the ``fresh`` rows, the sandwich grown to the profile
+        likelihood's region (NaN where it is singular: the flight then keeps the last), and its
+        outside flag."""
         strategy = self.tracker.strategy
         assert isinstance(strategy, MaximumLikelihoodChannel)
         fit, batch, n = strategy.fit, fresh.shape, len(anchors_enu_m)
@@ -142,6 +143,11 @@ class SurveyWatch:
             one[row] = True
             full, _, _ = problem.sandwich(rows, one, float(self._dc[row]))
             cov[row] = full[row, :2, :2]
+        # grown where the cost is not quadratic, as the flight's fit grows it: the rays stop
+        # at the survey's edge unless the row fits without the area (released)
+        grown = problem.grown(rows, np.where(todo[:, None, None], cov, np.nan),
+                              ~self.released.reshape(-1), self.tracker.options.area)
+        cov = np.where(todo[:, None, None], grown, cov)
         self._scale = np.where(ok.reshape(-1), scale, self._scale)
         return cov.reshape(*batch, 2, 2), outside
 
