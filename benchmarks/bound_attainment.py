@@ -213,7 +213,8 @@ def main() -> None:
                   f"{r['exact ML'] / r['channel CRLB']:>8.2f} "
                   f"{r['exact ML'] / r['exact CRLB']:>8.2f} "
                   f"{r['ML-CH'] / r['exact ML']:>11.2f}", flush=True)
-    print(f"ch: the channel CRLB (no antenna), ex: the exact model's CRLB ({time.perf_counter() - started:.0f} s)")
+    print("ch: the channel CRLB (no antenna), ex: the exact model's CRLB "
+          f"({time.perf_counter() - started:.0f} s)")
 
 
 if __name__ == "__main__":

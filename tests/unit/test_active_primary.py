@@ -11,9 +11,9 @@ import numpy as np
 from companion.config import load_mission
 from companion.flight.localizer import LiveLocalizer
 from companion.localization import History, Tracker, make_strategy
-from companion.mission import area_corners_enu_m
 from companion.localization.area import AreaBox
 from companion.localization.ml_channel import fit_channel
+from companion.mission import area_corners_enu_m
 from companion.simulate.active_primary import SurveyWatch
 
 REPO = Path(__file__).resolve().parents[2]
