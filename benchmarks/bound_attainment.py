@@ -29,6 +29,7 @@ attained at this noise, the exact ML's ratio to its own bound falls towards 1 as
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import time
 from collections.abc import Callable
@@ -143,9 +144,24 @@ def exact_crlb_m(means: BinMeans, truth_xy: FloatArray, kept: npt.NDArray[np.boo
     return math.sqrt(float(np.trace(np.linalg.inv(info)[:2, :2])))
 
 
-def run_world(mission: Mission, antenna: str, sigma_db: float) -> dict[str, float]:
+def gaussian_bins_db(spec: SimulationSpec, target: int, correlation: FloatArray,
+                     sigma_db: float) -> FloatArray:
+    """Bins' dB means (trials, M) drawn exactly: each bin's mean over its read positions of the
+    world's mean RSSI (eq. 1 at the true exponent and PL0, the antenna) plus N(0, sigma^2 Rbar)
+    shadowing (Cholesky); no dropouts, no sensitivity. Seeded (seed, target)."""
+    assert spec.sampling is not None
+    s = spec.sampling
+    mean = spec.world.mean_rssi_dbm(s.readings_enu_m, spec.targets_enu_m[target])
+    bins = np.add.reduceat(mean, s.starts) / s.counts
+    factor = np.linalg.cholesky(sigma_db**2 * (correlation + JITTER * np.eye(len(bins))))
+    rng = np.random.default_rng([spec.seed, target])
+    return bins + rng.standard_normal((spec.trials, len(bins))) @ factor.T
+
+
+def run_world(mission: Mission, antenna: str, sigma_db: float, gaussian: bool
+              ) -> dict[str, float]:
     """The four figures (interior RMSE of ML-CH and exact ML, both bounds; metres) of one
-    world."""
+    world: its own draws, or ``gaussian`` bins (:func:`gaussian_bins_db`)."""
     world = with_overrides(mission, {"radio.truth.antenna": antenna,
                                      "radio.shadowing_sigma_db": sigma_db})
     spec = experiments(world, ("ML-PL0",), ("DRL",))["grid"]
@@ -166,7 +182,8 @@ def run_world(mission: Mission, antenna: str, sigma_db: float) -> dict[str, floa
     sums = {"ML-CH": [], "exact ML": [], "channel CRLB": [], "exact CRLB": []}
     for t in interior:
         truth = spec.targets_enu_m[t]
-        ranges = draw_ranges_m(spec, int(t))  # (trials, M)
+        ranges = (spec.channel.distance_m(gaussian_bins_db(spec, int(t), correlation, sigma_db))
+                  if gaussian else draw_ranges_m(spec, int(t)))  # (trials, M)
         fit = fit_channel(anchors, ranges, (np.full(3, np.nan),), truth[2], area=spec.solver.area,
                           covariance=False, spans_m=spans)
         ch_error = fit.position_enu_m[:, :2] - truth[:2]
@@ -188,6 +205,9 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=40)
     ap.add_argument("--sigmas", type=float, nargs="+", default=[7.0, 3.5, 1.75])
     ap.add_argument("--antennas", nargs="+", default=["dipole", "isotropic"])
+    ap.add_argument("--fields", nargs="+", default=["world"],
+                    help="world: the simulator's draws (its random-features field, dropouts, "
+                         "sensitivity); gaussian: the bins drawn exactly Gaussian")
     ap.add_argument("--smoke", action="store_true",
                     help="seconds: 2 trials, 30 m bins, one sigma (checks the script runs and "
                          "prints its figures; they mean nothing)")
@@ -201,18 +221,17 @@ def main() -> None:
         "search.mode": "lawnmower", **({"localization.bin_m": 30} if args.smoke else {})})
     print(f"== {MISSION}: {trials} trials x 9 interior targets of the 5 x 5 grid; interior "
           f"RMSE (m) and its ratio to each bound ==")
-    print(f"{'antenna':9} {'sigma':>5} {'ML-CH':>7} {'exact ML':>8} {'channel CRLB':>12} "
-          f"{'exact CRLB':>10} {'ML-CH/ch':>8} {'exact/ch':>8} {'exact/ex':>8} "
-          f"{'ML-CH/exact':>11}")
-    for antenna in args.antennas:
-        for sigma in sigmas:
-            r = run_world(mission, antenna, sigma)
-            print(f"{antenna:9} {sigma:>5.2f} {r['ML-CH']:>7.1f} {r['exact ML']:>8.1f} "
-                  f"{r['channel CRLB']:>12.1f} {r['exact CRLB']:>10.1f} "
-                  f"{r['ML-CH'] / r['channel CRLB']:>8.2f} "
-                  f"{r['exact ML'] / r['channel CRLB']:>8.2f} "
-                  f"{r['exact ML'] / r['exact CRLB']:>8.2f} "
-                  f"{r['ML-CH'] / r['exact ML']:>11.2f}", flush=True)
+    print(f"{'field':8} {'antenna':9} {'sigma':>5} {'ML-CH':>7} {'exact ML':>8} "
+          f"{'channel CRLB':>12} {'exact CRLB':>10} {'ML-CH/ch':>8} {'exact/ch':>8} "
+          f"{'exact/ex':>8} {'ML-CH/exact':>11}")
+    for field, antenna, sigma in itertools.product(args.fields, args.antennas, sigmas):
+        r = run_world(mission, antenna, sigma, field == "gaussian")
+        print(f"{field:8} {antenna:9} {sigma:>5.2f} {r['ML-CH']:>7.1f} {r['exact ML']:>8.1f} "
+              f"{r['channel CRLB']:>12.1f} {r['exact CRLB']:>10.1f} "
+              f"{r['ML-CH'] / r['channel CRLB']:>8.2f} "
+              f"{r['exact ML'] / r['channel CRLB']:>8.2f} "
+              f"{r['exact ML'] / r['exact CRLB']:>8.2f} "
+              f"{r['ML-CH'] / r['exact ML']:>11.2f}", flush=True)
     print("ch: the channel CRLB (no antenna), ex: the exact model's CRLB "
           f"({time.perf_counter() - started:.0f} s)")
 
