@@ -53,6 +53,7 @@ FloatArray = npt.NDArray[np.float64]
 MISSION = "missions/realistic.yaml"
 GRID_STEP_M = 5.0
 """The exact ML's coarse search: every 5 m over the survey."""
+GOAL_RATIO = 1.3
 DIFFERENCE_M = 0.01
 """The exact CRLB's central-difference step, metres."""
 
@@ -224,8 +225,10 @@ def main() -> None:
     print(f"{'field':8} {'antenna':9} {'sigma':>5} {'ML-CH':>7} {'exact ML':>8} "
           f"{'channel CRLB':>12} {'exact CRLB':>10} {'ML-CH/ch':>8} {'exact/ch':>8} "
           f"{'exact/ex':>8} {'ML-CH/exact':>11}")
+    results = {}
     for field, antenna, sigma in itertools.product(args.fields, args.antennas, sigmas):
-        r = run_world(mission, antenna, sigma, field == "gaussian")
+        r = results[field, antenna, sigma] = run_world(mission, antenna, sigma,
+                                                       field == "gaussian")
         print(f"{field:8} {antenna:9} {sigma:>5.2f} {r['ML-CH']:>7.1f} {r['exact ML']:>8.1f} "
               f"{r['channel CRLB']:>12.1f} {r['exact CRLB']:>10.1f} "
               f"{r['ML-CH'] / r['channel CRLB']:>8.2f} "
@@ -234,6 +237,23 @@ def main() -> None:
               f"{r['ML-CH'] / r['exact ML']:>11.2f}", flush=True)
     print("ch: the channel CRLB (no antenna), ex: the exact model's CRLB "
           f"({time.perf_counter() - started:.0f} s)")
+    report_goals(results, mission.radio.shadowing_sigma_db)
+
+
+def report_goals(results: dict[tuple[str, str, float], dict[str, float]],
+                 sigma_db: float) -> None:
+    """Issue 13's efficiency goal as amended (docs/realistic.md, section 1), at the mission's
+    sigma on the simulator's draws, where this run has them."""
+    pairs = (("dipole", "exact ML", "the exact-likelihood ML (the dipole world)"),
+             ("isotropic", "channel CRLB", "the channel CRLB (the isotropic world, where the "
+              "bound is attained)"))
+    for antenna, yardstick, label in pairs:
+        r = results.get(("world", antenna, sigma_db))
+        if r is None:
+            continue
+        ratio = r["ML-CH"] / r[yardstick]
+        print(f"goal: ML-CH over interior targets {ratio:.2f} x {label} (<= {GOAL_RATIO}): "
+              f"{'met' if ratio <= GOAL_RATIO else 'MISSED'}")
 
 
 if __name__ == "__main__":
