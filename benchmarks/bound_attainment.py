@@ -128,10 +128,10 @@ def exact_ml(y: FloatArray, kept: npt.NDArray[np.bool_], means: BinMeans, area: 
     return area.clip(refined.x[None])[0]
 
 
-def exact_crlb_m(means: BinMeans, truth_xy: FloatArray, kept: npt.NDArray[np.bool_],
-                 exponent: float, sigma_db: float, correlation: FloatArray) -> float:
-    """sqrt(trace) of the (east, north) block of J^-1 for the exact model at the truth over
-    the bins ``kept``, (east, north, A, n) unknown; metres."""
+def exact_bound_m2(means: BinMeans, truth_xy: FloatArray, kept: npt.NDArray[np.bool_],
+                   exponent: float, sigma_db: float, correlation: FloatArray) -> FloatArray:
+    """The (east, north) block (2, 2) of J^-1 for the exact model at the truth over the bins
+    ``kept``, (east, north, A, n) unknown; metres^2."""
     columns = []
     for axis in (0, 1):
         step = np.zeros(2)
@@ -142,7 +142,7 @@ def exact_crlb_m(means: BinMeans, truth_xy: FloatArray, kept: npt.NDArray[np.boo
     jac = np.column_stack([*columns, np.ones(log_term.shape[1]), log_term[0]])[kept]
     cov = sigma_db**2 * (correlation[np.ix_(kept, kept)] + JITTER * np.eye(int(kept.sum())))
     info = jac.T @ np.linalg.solve(cov, jac)
-    return math.sqrt(float(np.trace(np.linalg.inv(info)[:2, :2])))
+    return np.linalg.inv(info)[:2, :2]
 
 
 def gaussian_bins_db(spec: SimulationSpec, target: int, correlation: FloatArray,
@@ -180,7 +180,11 @@ def run_world(mission: Mission, antenna: str, sigma_db: float, gaussian: bool
     grid_terms = means(grid_xy)
     channel_bound = crlb_column_m(spec)[:, -1]
     anchors, spans = spec.anchors_enu_m, np.full(len(spec.anchors_enu_m), spec.solver.anchor_span_m)
-    sums = {"ML-CH": [], "exact ML": [], "channel CRLB": [], "exact CRLB": []}
+    sums: dict[str, list[float]] = {"ML-CH": [], "exact ML": [], "channel CRLB": [],
+                                    "exact CRLB": []}
+    middle = area.from_local(np.array([area.width_m / 2, area.height_m / 2]))
+    centre = int(np.argmin(np.linalg.norm(spec.targets_enu_m[:, :2] - middle, axis=1)))
+    spread: dict[str, float] = {}
     for t in interior:
         truth = spec.targets_enu_m[t]
         ranges = (spec.channel.distance_m(gaussian_bins_db(spec, int(t), correlation, sigma_db))
@@ -196,9 +200,15 @@ def run_world(mission: Mission, antenna: str, sigma_db: float, gaussian: bool
         sums["ML-CH"].append(math.sqrt(np.nanmean(np.sum(ch_error**2, axis=1))))
         sums["exact ML"].append(math.sqrt(np.mean(np.sum(exact_error**2, axis=1))))
         sums["channel CRLB"].append(float(channel_bound[t]))
-        sums["exact CRLB"].append(exact_crlb_m(means, truth[:2], kept_all.all(axis=0),
-                                               truth_channel.exponent, sigma_db, correlation))
-    return {k: float(np.mean(v)) for k, v in sums.items()}
+        bound = exact_bound_m2(means, truth[:2], np.asarray(kept_all.all(axis=0)),
+                               truth_channel.exponent, sigma_db, correlation)
+        sums["exact CRLB"].append(math.sqrt(float(np.trace(bound))))
+        if t == centre:
+            spread = {"centre error std e": float(exact_error[:, 0].std()),
+                      "centre error std n": float(exact_error[:, 1].std()),
+                      "centre bound std e": math.sqrt(bound[0, 0]),
+                      "centre bound std n": math.sqrt(bound[1, 1])}
+    return {**{k: float(np.mean(v)) for k, v in sums.items()}, **spread}
 
 
 def main() -> None:
@@ -235,6 +245,9 @@ def main() -> None:
               f"{r['exact ML'] / r['channel CRLB']:>8.2f} "
               f"{r['exact ML'] / r['exact CRLB']:>8.2f} "
               f"{r['ML-CH'] / r['exact ML']:>11.2f}", flush=True)
+        print(f"{'':24} the centre target: the exact ML's error std (east, north) "
+              f"{r['centre error std e']:.2f}, {r['centre error std n']:.2f} m; its bound's "
+              f"{r['centre bound std e']:.2f}, {r['centre bound std n']:.2f} m")
     print("ch: the channel CRLB (no antenna), ex: the exact model's CRLB "
           f"({time.perf_counter() - started:.0f} s)")
     report_goals(results, mission.radio.shadowing_sigma_db)
