@@ -40,9 +40,10 @@ def plain_fit(path: Path) -> tuple[np.ndarray, float, float, float]:
 
 
 def main(seed: int, smoke: bool) -> None:
-    size = {"width_m": 120.0, "height_m": 120.0} if smoke else {}
     with tempfile.TemporaryDirectory() as tmp:
-        flight = write_flight_csv(Path(tmp) / "flight.csv", seed=seed, **size)
+        csv = Path(tmp) / "flight.csv"
+        flight = (write_flight_csv(csv, seed=seed, width_m=120.0, height_m=120.0) if smoke
+                  else write_flight_csv(csv, seed=seed))
         truth = np.asarray(flight.target_enu_m[:2])
         t0 = time.perf_counter()
         result = analyze_logs([flight.path], Path(tmp) / "out",

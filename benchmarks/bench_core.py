@@ -93,7 +93,7 @@ def cum_update_cost(large: int = 10_000) -> None:
     track = np.cumsum(rng.normal(0, 5, (n_total, 3)), axis=0) + np.array([0.0, 0.0, 30.0])
     ranges = np.linalg.norm(track - [50, 80, 0], axis=1) * rng.uniform(0.9, 1.1, n_total)
     tracker = Tracker(make_strategy("CUM"), "DRL", SolverOptions(), (), 0.0)
-    cost = {}
+    cost: dict[int, float] = {}
     for n in range(1, n_total + 1):
         t0 = time.perf_counter()
         tracker.update(History(track[:n], ranges[:n]))

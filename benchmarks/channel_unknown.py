@@ -154,29 +154,31 @@ def run_case(targets: FloatArray, area: AreaBox, trials: int, seed: int, *,
               f"{_coverage(error, naive.reshape(-1, 2, 2)):.3f})")
     for name, dc in (("ML-CH, dc given", decorrelation_m), ("ML-CH, dc fitted", None)):
         t0 = time.perf_counter()
-        fit = fit_channel(anchors, ranges, start, 0.0, area=area, decorrelation_m=dc,
-                          spans_m=spans)
+        channel = fit_channel(anchors, ranges, start, 0.0, area=area, decorrelation_m=dc,
+                              spans_m=spans)
         took = time.perf_counter() - t0
         alone = fit_channel(anchors, ranges, start, 0.0, area=area, decorrelation_m=dc,
                             spans_m=spans, region=False)
-        error = (fit.position_enu_m - truth)[..., :2].reshape(-1, 2)
-        predicted = float(np.sqrt(np.nanmean(fit.predicted_error_m() ** 2)))
+        error = (channel.position_enu_m - truth)[..., :2].reshape(-1, 2)
+        predicted = float(np.sqrt(np.nanmean(channel.predicted_error_m() ** 2)))
         rmse = _rmse(error)
         print(f"{name:>16}: RMSE {rmse:6.2f} m, predicted {predicted:6.2f} m (median "
-              f"{np.nanmedian(fit.predicted_error_m()):.2f}), 95 % coverage "
-              f"{_coverage(error, fit.covariance_m2.reshape(-1, 2, 2)):.3f} (the sandwich "
+              f"{np.nanmedian(channel.predicted_error_m()):.2f}), 95 % coverage "
+              f"{_coverage(error, channel.covariance_m2.reshape(-1, 2, 2)):.3f} (the sandwich "
               f"alone {_coverage(error, alone.covariance_m2.reshape(-1, 2, 2)):.3f}); "
               f"RMSE/claimed CRLB {rmse / naive_rms:.1f}x, RMSE/channel CRLB "
-              f"{rmse / bound:.2f}x ({bound:.2f} m); no fix {np.mean(~fit.ok):.3f}; "
-              f"{1e6 * took / fit.ok.size:.0f} us a fit")
+              f"{rmse / bound:.2f}x ({bound:.2f} m); no fix {np.mean(~channel.ok):.3f}; "
+              f"{1e6 * took / channel.ok.size:.0f} us a fit")
         if dc is None:
-            fitted = fit.decorrelation_m[np.isfinite(fit.decorrelation_m)]
+            fitted = channel.decorrelation_m[np.isfinite(channel.decorrelation_m)]
             q25, q50, q75 = np.quantile(fitted, [0.25, 0.5, 0.75])
-            print(f"{'':>16}  exponent {np.nanmean(fit.exponent(ASSUMED_EXPONENT)):.2f} +- "
-                  f"{np.nanstd(fit.exponent(ASSUMED_EXPONENT)):.2f} (true {TRUE_EXPONENT}), PL0 "
-                  f"correction {np.nanmean(fit.pl0_correction_db(ASSUMED_EXPONENT)):.1f} +- "
-                  f"{np.nanstd(fit.pl0_correction_db(ASSUMED_EXPONENT)):.1f} dB (true "
-                  f"{PL0_ERROR_DB}), sigma {np.nanmean(fit.sigma_db(ASSUMED_EXPONENT)):.1f} dB "
+            exponent = channel.exponent(ASSUMED_EXPONENT)
+            correction = channel.pl0_correction_db(ASSUMED_EXPONENT)
+            print(f"{'':>16}  exponent {np.nanmean(exponent):.2f} +- "
+                  f"{np.nanstd(exponent):.2f} (true {TRUE_EXPONENT}), PL0 "
+                  f"correction {np.nanmean(correction):.1f} +- "
+                  f"{np.nanstd(correction):.1f} dB (true "
+                  f"{PL0_ERROR_DB}), sigma {np.nanmean(channel.sigma_db(ASSUMED_EXPONENT)):.1f} dB "
                   f"(true {SIGMA_DB}), dc used ({DC_SAFETY_FACTOR:g} x the correlogram's) "
                   f"median {q50:.1f} m, quartiles {q25:.1f}-{q75:.1f} m (true "
                   f"{decorrelation_m:g})")

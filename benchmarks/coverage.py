@@ -30,6 +30,7 @@ import argparse
 import dataclasses
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -86,7 +87,7 @@ def prior_targets(spec: SimulationSpec, count: int, seed: int) -> SimulationSpec
 
 
 def run(spec: SimulationSpec, strategy: str, reference: Reference,
-        every_anchor: bool) -> dict[str, FloatArray]:
+        every_anchor: bool) -> dict[str, npt.NDArray[Any]]:
     """Per anchor (N,): trials inside the posterior radius and the CRLB circle, trials with a
     radius, sums of squared error over them, and the trials with an estimate but no radius
     from the third anchor to the first radius; anchors without a tally are 0."""
@@ -133,7 +134,7 @@ def run(spec: SimulationSpec, strategy: str, reference: Reference,
     return out
 
 
-def report(label: str, spec: SimulationSpec, tally: dict[str, FloatArray],
+def report(label: str, spec: SimulationSpec, tally: dict[str, npt.NDArray[Any]],
            every_anchor: bool) -> None:
     """Print one mission x strategy's table."""
     count = np.maximum(tally["count"], 1)

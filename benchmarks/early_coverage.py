@@ -31,6 +31,7 @@ from companion.config import load_mission, with_overrides
 from companion.localization import History, Tracker, make_strategy
 from companion.localization import ml_channel_kernel as kernel
 from companion.localization.anchor_arrays import kernel_array
+from companion.localization.area import AreaBox
 from companion.localization.ml_channel import ChannelFit, ChannelProblem, fit_channel
 from companion.simulate import draw_ranges_m, experiments
 
@@ -41,7 +42,7 @@ WORLD_DC_M = 30.0
 
 def inside(error: FloatArray, cov: FloatArray) -> npt.NDArray[np.bool_]:
     """True (N,) where ``error`` (N, 2) lies in the 95 % ellipse of ``cov`` (N, 2, 2)."""
-    ok = np.isfinite(cov).all(axis=(1, 2))
+    ok = np.asarray(np.isfinite(cov).all(axis=(1, 2)))
     inverse = np.linalg.inv(np.where(ok[:, None, None], cov, np.eye(2)))
     return ok & (np.einsum("ni,nij,nj->n", error, inverse, error) <= CHI2_2_95)
 
@@ -67,16 +68,17 @@ def kernel_rows(fit: ChannelFit, xy: FloatArray) -> FloatArray:
 
 
 def checkpoint(anchors: FloatArray, ranges: FloatArray, start: FloatArray, truth: FloatArray,
-               area: object, span_m: float) -> dict[str, npt.NDArray[np.bool_] | FloatArray]:
+               area: AreaBox | None, span_m: float
+               ) -> dict[str, npt.NDArray[np.bool_] | FloatArray]:
     """Every share's per-trial outcome at one checkpoint (trials with a fix)."""
     n = len(anchors)
     spans = np.full(n, span_m)
-    common = {"area": area, "covariance": True, "spans_m": spans}
-    fit = fit_channel(anchors, ranges, (start,), 0.0, decorrelation_m=None, region=False,
-                      **common)
-    grown = fit_channel(anchors, ranges, (start,), 0.0, decorrelation_m=None, **common)
-    given = fit_channel(anchors, ranges, (start,), 0.0, decorrelation_m=WORLD_DC_M,
-                        region=False, **common)
+
+    def refit(decorrelation_m: float | None, region: bool) -> ChannelFit:
+        return fit_channel(anchors, ranges, (start,), 0.0, area=area, covariance=True,
+                           spans_m=spans, decorrelation_m=decorrelation_m, region=region)
+
+    fit, grown, given = refit(None, False), refit(None, True), refit(WORLD_DC_M, False)
     ok = fit.ok & given.ok
     problem = Problem.of(anchors, ranges, 0.0, spans_m=spans)
     at_truth, _, _ = problem.sandwich(kernel_rows(fit, np.broadcast_to(
@@ -135,7 +137,7 @@ def main() -> None:
         per_target = shares[c]
         cells = [f"{name} {np.mean([np.mean(t[name]) for t in per_target]):.3f}"
                  for name in per_target[0] if name != "predicted"]
-        predicted = np.concatenate([t["predicted"] for t in per_target])
+        predicted = np.concatenate([t["predicted"] for t in per_target]).astype(float)
         covered = np.concatenate([t["sandwich"] for t in per_target])
         edges = np.quantile(predicted, [0.25, 0.5, 0.75])
         quarter = np.searchsorted(edges, predicted)

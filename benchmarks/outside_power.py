@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -113,7 +114,7 @@ def oracle(binned: bool, trials: int, null_trials: int, seed: int) -> None:
     inside = AREA.contains(grid, 0.0)
 
     def ratios(emitter: tuple[float, float], count: int, key: tuple[int, ...]
-               ) -> dict[str, FloatArray]:
+               ) -> dict[str, npt.NDArray[Any]]:
         anchors, ranges, _ = readings(np.array([*emitter, 0.0]), count, key,
                                       decorrelation_m=DECORRELATION_M, binned=binned)
         out = {}
@@ -142,7 +143,7 @@ class InstrumentedProblem(ChannelProblem):
     """A ChannelProblem whose outside test is taken apart (the steps of
     ``ChannelProblem._outside``, its helpers and ``ml_channel._identified`` reused)."""
 
-    def test_parts(self, decorrelation_m: float | None) -> dict[str, FloatArray]:
+    def test_parts(self, decorrelation_m: float | None) -> dict[str, npt.NDArray[Any]]:
         """The pieces of the outside test of every row fitted from the survey's centre."""
         rows = len(self.z_t)
         starts = AREA.clip(np.stack([np.full((rows, 2), 150.0), self._strongest()]))

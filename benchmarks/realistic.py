@@ -96,7 +96,7 @@ class _ChannelChunk:
                                       region=grown) for grown in (True, False))
             error = fit.position_enu_m[..., :2] - truth[..., :2]
             cov = np.where(fit.ok[..., None, None], fit.covariance_m2, np.nan)
-            ok = np.isfinite(cov).all(axis=(-2, -1))
+            ok = np.asarray(np.isfinite(cov).all(axis=(-2, -1)))
             count = np.maximum(ok.sum(axis=1), 1)
             with np.errstate(invalid="ignore"):
                 coverage[:, c], sandwich[:, c] = (np.where(ok.any(axis=1), (ok & _inside(

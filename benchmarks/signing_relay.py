@@ -52,7 +52,8 @@ class Receiver(threading.Thread):
 
     def __init__(self, sock: socket.socket) -> None:
         super().__init__(daemon=True)
-        self.sock, self.arrivals = sock, {}
+        self.sock = sock
+        self.arrivals: dict[int, float] = {}
         self.parser = mavlink.MAVLink(None)
         self.parser.robust_parsing = True
         self.sock.settimeout(0.2)
