@@ -45,6 +45,7 @@ from companion.channel import PathLossModel
 from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, crlb_m, horizontal_covariance_m2
+from companion.localization.circular_error import inside_ellipse
 from companion.localization.fix import SolverOptions
 from companion.localization.ml import refine_ml
 from companion.localization.ml_channel import ChannelProblem, fit_channel
@@ -66,8 +67,6 @@ DECORRELATION_M = 30.0
 READING_STEP_M = 1.0
 """Continuous readings every metre of the path (10 Hz at 10 m/s)."""
 BIN_M = 10.0
-CHI2_2_95 = 5.991
-"""The 95 % point of chi^2 with 2 degrees of freedom: the ellipse of a 95 % region."""
 ASSUMED = PathLossModel(tx_power_dbm=20.0, pl0_db=40.0, exponent=ASSUMED_EXPONENT,
                         shadowing_sigma_db=SIGMA_DB)
 
@@ -117,8 +116,7 @@ def with_drops(ranges_m: FloatArray, rng: np.random.Generator) -> FloatArray:
 def _coverage(error: FloatArray, cov: FloatArray) -> float:
     """Fraction of errors (N, 2) inside the 95 % ellipse of their covariances (N, 2, 2)."""
     ok = np.isfinite(cov).all(axis=(1, 2)) & np.isfinite(error).all(axis=1)
-    m = np.einsum("ni,nij,nj->n", error[ok], np.linalg.inv(cov[ok]), error[ok])
-    return float(np.mean(m <= CHI2_2_95)) if ok.any() else math.nan
+    return float(np.mean(inside_ellipse(error[ok], cov[ok]))) if ok.any() else math.nan
 
 
 def _rmse(error: FloatArray) -> float:

@@ -25,26 +25,20 @@ import argparse
 import numpy as np
 import numpy.typing as npt
 from goals import on_boundary
-from realistic import CHECKPOINTS_M, CHI2_2_95, MISSION, checkpoint_indices
+from realistic import CHECKPOINTS_M, MISSION, checkpoint_indices
 
 from companion.config import load_mission, with_overrides
 from companion.localization import History, Tracker, make_strategy
 from companion.localization import ml_channel_kernel as kernel
 from companion.localization.anchor_arrays import kernel_array
 from companion.localization.area import AreaBox
+from companion.localization.circular_error import chi2_2_quantile, inside_ellipse
 from companion.localization.ml_channel import ChannelFit, ChannelProblem, fit_channel
 from companion.simulate import draw_ranges_m, experiments
 
 FloatArray = npt.NDArray[np.float64]
 WORLD_DC_M = 30.0
 """missions/realistic.yaml's radio.shadowing_decorrelation_m."""
-
-
-def inside(error: FloatArray, cov: FloatArray) -> npt.NDArray[np.bool_]:
-    """True (N,) where ``error`` (N, 2) lies in the 95 % ellipse of ``cov`` (N, 2, 2)."""
-    ok = np.asarray(np.isfinite(cov).all(axis=(1, 2)))
-    inverse = np.linalg.inv(np.where(ok[:, None, None], cov, np.eye(2)))
-    return ok & (np.einsum("ni,nij,nj->n", error, inverse, error) <= CHI2_2_95)
 
 
 class Problem(ChannelProblem):
@@ -91,11 +85,11 @@ def checkpoint(anchors: FloatArray, ranges: FloatArray, start: FloatArray, truth
                            np.nan_to_num(fit.scale_ln, nan=1.0), ok)
     error = np.nan_to_num(fit.position_enu_m[:, :2] - truth[:2])[ok]
     given_error = np.nan_to_num(given.position_enu_m[:, :2] - truth[:2])[ok]
-    return {"sandwich": inside(error, fit.covariance_m2[ok]),
-            "dc given": inside(given_error, given.covariance_m2[ok]),
-            "Jacobian at the truth": inside(error, at_truth[ok, :2, :2]),
-            "region grown": inside(error, grown.covariance_m2[ok]),
-            "likelihood's region": (2.0 * (cost - fit.cost) / divisor)[ok] <= CHI2_2_95,
+    return {"sandwich": inside_ellipse(error, fit.covariance_m2[ok]),
+            "dc given": inside_ellipse(given_error, given.covariance_m2[ok]),
+            "Jacobian at the truth": inside_ellipse(error, at_truth[ok, :2, :2]),
+            "region grown": inside_ellipse(error, grown.covariance_m2[ok]),
+            "likelihood's region": (2.0 * (cost - fit.cost) / divisor)[ok] <= chi2_2_quantile(),
             "predicted": fit.predicted_error_m()[ok]}
 
 

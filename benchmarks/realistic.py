@@ -41,6 +41,7 @@ from goals import on_boundary
 
 from companion.config import Mission, load_mission, with_overrides
 from companion.localization import History, Tracker, make_strategy
+from companion.localization.circular_error import inside_ellipse
 from companion.localization.ml_channel import fit_channel
 from companion.localization.strategies import PAPER_STRATEGIES
 from companion.simulate import SimulationSpec, draw_ranges_m, experiments, simulate
@@ -52,8 +53,6 @@ MISSION = "missions/realistic.yaml"
 GOAL_RATIO = 1.3
 CHECKPOINTS_M = (900.0, 1800.0, 2700.0)
 """Flight distances at which ML-CH's coverage is taken, besides the last anchor."""
-CHI2_2_95 = 5.991
-"""The 95 % point of chi^2 with 2 degrees of freedom: the ellipse of a 95 % region."""
 
 
 @dataclass(frozen=True)
@@ -99,8 +98,8 @@ class _ChannelChunk:
             ok = np.asarray(np.isfinite(cov).all(axis=(-2, -1)))
             count = np.maximum(ok.sum(axis=1), 1)
             with np.errstate(invalid="ignore"):
-                coverage[:, c], sandwich[:, c] = (np.where(ok.any(axis=1), (ok & _inside(
-                    error, covariance, ok)).sum(axis=1) / count, np.nan)
+                coverage[:, c], sandwich[:, c] = (np.where(ok.any(axis=1), (ok & inside_ellipse(
+                    error, covariance)).sum(axis=1) / count, np.nan)
                     for covariance in (cov, alone.covariance_m2))
                 rmse[:, c] = np.sqrt(np.where(ok, np.nan_to_num(error**2).sum(axis=-1), 0.0)
                                      .sum(axis=1) / count)
@@ -112,16 +111,6 @@ class _ChannelChunk:
         final = np.sqrt(np.where(has, np.nan_to_num(error**2).sum(axis=-1), 0.0).sum(axis=1)
                         / np.maximum(has.sum(axis=1), 1))
         return final, rmse, predicted, coverage, sandwich
-
-
-def _inside(error: FloatArray, cov: FloatArray, ok: npt.NDArray[np.bool_]
-            ) -> npt.NDArray[np.bool_]:
-    """True (...) where ``error`` (..., 2) lies inside the 95 % ellipse of ``cov`` (..., 2, 2)
-    (False where not ``ok``)."""
-    inverse = np.linalg.inv(np.where(ok[..., None, None], cov, np.eye(2)))
-    distance = np.einsum("...i,...ij,...j->...", np.nan_to_num(error), inverse,
-                         np.nan_to_num(error))
-    return ok & (distance <= CHI2_2_95)
 
 
 def run_channel(spec: SimulationSpec, checkpoints: tuple[int, ...], workers: int) -> ChannelRun:

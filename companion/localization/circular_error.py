@@ -90,6 +90,26 @@ class Ellipse:
         return ring
 
 
+def chi2_2_quantile(probability: float = PROBABILITY) -> float:
+    """The ``probability`` quantile of chi^2 with 2 degrees of freedom, -2 ln(1 - p) (5.991 at
+    95 %): the squared Mahalanobis radius of the ellipse."""
+    return -2.0 * math.log1p(-probability)
+
+
+def inside_ellipse(error_m: npt.ArrayLike, covariance_m2: npt.ArrayLike,
+                   probability: float = PROBABILITY) -> npt.NDArray[np.bool_]:
+    """True (...) where the (east, north) error (..., 2), metres, lies inside the
+    ``probability`` ellipse of its covariance (..., 2, 2), m^2 (the one :func:`ellipse`
+    gives); False where the error or the covariance is not finite."""
+    error = np.asarray(error_m, dtype=float)
+    cov = np.asarray(covariance_m2, dtype=float)
+    ok = np.isfinite(cov).all(axis=(-2, -1)) & np.isfinite(error).all(axis=-1)
+    inverse = np.linalg.inv(np.where(ok[..., None, None], cov, np.eye(2)))
+    e = np.where(ok[..., None], error, 0.0)
+    distance = np.einsum("...i,...ij,...j->...", e, inverse, e)
+    return np.asarray(ok & (distance <= chi2_2_quantile(probability)))
+
+
 def ellipse(covariance_m2: npt.ArrayLike, probability: float = PROBABILITY) -> Ellipse | None:
     """The ``probability`` ellipse of one 2 x 2 (east, north) covariance (m^2); None where it
     is not finite or not positive semi-definite."""
@@ -99,7 +119,7 @@ def ellipse(covariance_m2: npt.ArrayLike, probability: float = PROBABILITY) -> E
     values, vectors = np.linalg.eigh(0.5 * (cov + cov.T))
     if values[0] < -1e-9 * max(float(values[1]), 0.0) or values[1] < 0:
         return None
-    scale = -2.0 * math.log1p(-probability)  # chi2 quantile, 2 degrees of freedom
+    scale = chi2_2_quantile(probability)
     east, north = float(vectors[0, 1]), float(vectors[1, 1])
     bearing = math.degrees(math.atan2(east, north)) % 180.0
     return Ellipse(semi_major_m=math.sqrt(scale * max(float(values[1]), 0.0)),

@@ -81,6 +81,11 @@ def _starts(trials: int) -> tuple[np.ndarray]:
     return (np.tile(CENTRE, (trials, 1)),)
 
 
+def inside_95(error: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """True (N,) where the error (N, 2) lies inside the 95 % ellipse of its covariance."""
+    return np.einsum("ni,nij,nj->n", error, np.linalg.inv(cov), error) <= 5.991
+
+
 def test_recovers_the_exponent_and_pl0_under_mismatch(lawnmower: np.ndarray) -> None:
     ranges = _world(lawnmower, TARGET, 40, sigma_db=3.0)
     fit = fit_channel(lawnmower, ranges, _starts(40), 0.0, area=AREA, covariance=False)
@@ -210,8 +215,7 @@ def test_predicted_region_covers_the_error_under_correlated_shadowing(
     ranges = _real_world(lawnmower, TARGET, trials, sigma_db=6.0, decorrelation_m=30.0, key=21)
     fit = fit_channel(lawnmower, ranges, _starts(trials), 0.0, area=AREA, decorrelation_m=30.0)
     error = (fit.position_enu_m - TARGET)[:, :2]
-    inside = np.einsum("ni,nij,nj->n", error, np.linalg.inv(fit.covariance_m2), error) <= 5.991
-    assert 0.90 <= inside.mean() <= 0.99
+    assert 0.90 <= inside_95(error, fit.covariance_m2).mean() <= 0.99
     # the i.i.d. CRLB at the assumed exponent covers far less
     naive = float(crlb_m(lawnmower, TARGET, 2.0, 6.0))
     assert np.sqrt(np.mean(np.sum(error**2, axis=1))) > 0.5 * naive
@@ -224,8 +228,7 @@ def test_predicted_region_covers_the_error_with_dc_estimated(lawnmower: np.ndarr
     ranges = _real_world(lawnmower, TARGET, trials, sigma_db=6.0, decorrelation_m=30.0, key=21)
     fit = fit_channel(lawnmower, ranges, _starts(trials), 0.0, area=AREA, decorrelation_m=None)
     error = (fit.position_enu_m - TARGET)[:, :2]
-    inside = np.einsum("ni,nij,nj->n", error, np.linalg.inv(fit.covariance_m2), error) <= 5.991
-    assert 0.90 <= inside.mean() <= 0.99
+    assert 0.90 <= inside_95(error, fit.covariance_m2).mean() <= 0.99
 
 
 def test_decorrelation_estimated_on_a_long_binned_flight() -> None:
@@ -259,8 +262,7 @@ def test_predicted_region_covers_the_error_with_binned_readings(
                       _starts(trials), 0.0, area=AREA, decorrelation_m=decorrelation_m,
                       spans_m=bins[0].spans_m)
     error = (fit.position_enu_m - TARGET)[:, :2]
-    inside = np.einsum("ni,nij,nj->n", error, np.linalg.inv(fit.covariance_m2), error) <= 5.991
-    assert 0.90 <= inside.mean() <= 0.99
+    assert 0.90 <= inside_95(error, fit.covariance_m2).mean() <= 0.99
 
 
 def test_segment_covariance_is_the_double_average_of_the_correlation() -> None:

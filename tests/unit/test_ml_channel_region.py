@@ -5,14 +5,10 @@ ellipse, and covering the error early in a flight, where the sandwich alone does
 from __future__ import annotations
 
 import numpy as np
-from test_ml_channel import AREA, SURVEY, TARGET, _real_world, _starts
+from test_ml_channel import AREA, SURVEY, TARGET, _real_world, _starts, inside_95
 
 from companion.localization.ml_channel import fit_channel
 from companion.mission import parallel_track_enu_m
-
-
-def _inside(fit_error: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    return np.einsum("ni,nij,nj->n", fit_error, np.linalg.inv(cov), fit_error) <= 5.991
 
 
 def test_the_region_is_the_sandwich_where_the_cost_is_quadratic() -> None:
@@ -41,8 +37,8 @@ def test_the_region_covers_the_error_early_where_the_sandwich_does_not() -> None
     ok = sandwich.ok
     assert ok.mean() > 0.8
     error = (sandwich.position_enu_m - target)[ok, :2]
-    assert _inside(error, sandwich.covariance_m2[ok]).mean() < 0.75
-    assert _inside(error, region.covariance_m2[ok]).mean() > 0.9
+    assert inside_95(error, sandwich.covariance_m2[ok]).mean() < 0.75
+    assert inside_95(error, region.covariance_m2[ok]).mean() > 0.9
     # grown, never shrunk: the region holds the sandwich's ellipse
     grown = region.covariance_m2[ok] - sandwich.covariance_m2[ok]
     trace = np.trace(sandwich.covariance_m2[ok], axis1=1, axis2=2)

@@ -13,7 +13,7 @@ import pytest
 from scipy import integrate, stats
 
 from companion.geo import GeoOrigin, enu_to_wgs84
-from companion.localization.circular_error import circle_radius_m, ellipse
+from companion.localization.circular_error import circle_radius_m, ellipse, inside_ellipse
 from companion.result import make_result, mgrs_reference, result_text
 
 ORIGIN = GeoOrigin(lat_deg=35.7275, lon_deg=-78.696, alt_m=0.0)
@@ -39,6 +39,25 @@ def probability_inside(cov: np.ndarray, radius_m: float) -> float:
 @pytest.mark.parametrize("cov", COVARIANCES)
 def test_the_circle_holds_95_percent(cov: np.ndarray) -> None:
     assert probability_inside(cov, float(circle_radius_m(cov))) == pytest.approx(0.95, abs=1e-6)
+
+
+def test_inside_ellipse_holds_95_percent_and_refuses_what_is_not_finite() -> None:
+    rng = np.random.default_rng(3)
+    covs = np.stack([COVARIANCES[i % len(COVARIANCES)] for i in range(40_000)])
+    errors = np.einsum("nij,nj->ni", np.linalg.cholesky(covs), rng.standard_normal((40_000, 2)))
+    share = inside_ellipse(errors, covs).mean()
+    assert share == pytest.approx(0.95, abs=4 * math.sqrt(0.95 * 0.05 / 40_000))
+    # the boundary is the ellipse's own: a point on it is inside, a hair beyond is not
+    cov = COVARIANCES[0]
+    e = ellipse(cov)
+    assert e is not None
+    b = math.radians(e.major_bearing_deg)
+    major = e.semi_major_m * np.array([math.sin(b), math.cos(b)])
+    assert inside_ellipse(0.999999 * major, cov)
+    assert not inside_ellipse(1.000001 * major, cov)
+    nan_cov = np.full((2, 2), np.nan)
+    assert inside_ellipse(np.stack([[0.0, 0.0], [np.nan, 0.0]]),
+                          np.stack([nan_cov, cov])).tolist() == [False, False]
 
 
 def test_radius_limits_and_batches() -> None:
