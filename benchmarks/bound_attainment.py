@@ -56,6 +56,9 @@ GRID_STEP_M = 5.0
 GOAL_RATIO = 1.3
 DIFFERENCE_M = 0.01
 """The exact CRLB's central-difference step, metres."""
+CHUNK = 128
+"""Candidates whose bin means are computed at once (128 x 10,801 readings: about 30 MB a
+temporary)."""
 
 
 class BinMeans:
@@ -71,7 +74,13 @@ class BinMeans:
         self.antenna, self.z_m = antenna, z_m
 
     def __call__(self, xy: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(-10 log10 d, G) bin means (C, M) at candidates ``xy`` (C, 2)."""
+        """(-10 log10 d, G) bin means (C, M) at candidates ``xy`` (C, 2), computed
+        ``CHUNK`` candidates at a time (the grid's 3,721 x 10,801 readings would otherwise
+        take gigabytes of temporaries)."""
+        parts = [self._means(xy[i:i + CHUNK]) for i in range(0, len(xy), CHUNK)]
+        return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+
+    def _means(self, xy: FloatArray) -> tuple[FloatArray, FloatArray]:
         offset = self.readings[None, :, :] - np.column_stack([xy, np.full(len(xy), self.z_m)]
                                                              )[:, None, :]
         horizontal = np.hypot(offset[..., 0], offset[..., 1])
