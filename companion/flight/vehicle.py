@@ -16,6 +16,7 @@ import asyncio
 import enum
 import logging
 import math
+import sys
 import time
 from collections.abc import AsyncIterator, Sequence
 from contextlib import AsyncExitStack
@@ -31,6 +32,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from companion.errors import VehicleError
 from companion.flight import mavsdk_log
+from companion.flight.fanout import Fanout
 from companion.flight.types import Home, MissionState, Position, Waypoint
 
 log = logging.getLogger(__name__)
@@ -43,6 +45,13 @@ UPLOAD_ATTEMPTS = 3
 START_ATTEMPTS = 4
 START_BACKOFF_S = 1.0
 MISSION_MODE_WAIT_S = 5.0
+
+GIL_SWITCH_INTERVAL_S = 0.001
+"""Python's thread switch interval while a vehicle is open. MAVSDK calls Python back on its
+own thread, which must take the GIL from the event loop's thread: while that one runs Python
+(the estimators), it gets it once per interval. At Python's default 5 ms that is 200 callbacks
+a second, fewer than PX4's position stream alone at a 20x simulator, and MAVSDK drops what
+queues beyond about a hundred; at 1 ms a 3 s busy loop was seen to drop none."""
 
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
@@ -83,6 +92,7 @@ class MavsdkVehicle:
         self.dropped_callbacks = 0
         """MAVSDK's count of dropped subscription callbacks at its last warning (0: none)."""
         self._drops: asyncio.Queue[int] = asyncio.Queue()
+        self._positions = Fanout(self._subscribe_positions)
 
     async def __aenter__(self) -> MavsdkVehicle:
         log_subscribe(mavsdk_log.route)
@@ -93,6 +103,9 @@ class MavsdkVehicle:
             loop.call_soon_threadsafe(self._drops.put_nowait, so_far)
 
         self._stack.callback(mavsdk_log.listen(on_drops))
+        self._stack.push_async_callback(self._positions.close)
+        self._stack.callback(sys.setswitchinterval, sys.getswitchinterval())
+        sys.setswitchinterval(min(GIL_SWITCH_INTERVAL_S, sys.getswitchinterval()))
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         mavsdk = await self._stack.enter_async_context(Mavsdk(config))
         mavsdk_log.repeated_errors()  # this connection's errors only
@@ -291,8 +304,14 @@ class MavsdkVehicle:
         """Command RTL."""
         await self._call("return to launch", self.action.return_to_launch())
 
-    async def positions(self) -> AsyncIterator[Position]:
-        """Position reports as they arrive."""
+    def positions(self) -> AsyncIterator[Position]:
+        """Position reports as they arrive, stamped on arrival. Every reader shares one MAVSDK
+        subscription (:class:`~companion.flight.fanout.Fanout`): at a simulator's speed-up
+        the position stream is most of MAVSDK's callbacks, and each reader of its own would
+        add as many again."""
+        return self._positions.subscribe()
+
+    async def _subscribe_positions(self) -> AsyncIterator[Position]:
         async for p in self.telemetry.subscribe_position():
             yield Position(lat_deg=p.latitude_deg, lon_deg=p.longitude_deg,
                            alt_amsl_m=p.absolute_altitude_m, alt_rel_m=p.relative_altitude_m,
@@ -341,11 +360,16 @@ class MavsdkVehicle:
         async for state in self.telemetry.subscribe_landed_state():
             yield str(state.name)
 
-    async def headings(self) -> AsyncIterator[float]:
+    async def headings(self, period_s: float) -> AsyncIterator[float]:
         """The vehicle's heading, degrees clockwise from true north (GLOBAL_POSITION_INT's
-        ``hdg``; NaN when the vehicle does not say)."""
-        async for heading in self.telemetry.subscribe_heading():
-            yield float(heading.heading_deg)
+        ``hdg``; NaN when the vehicle does not say), every ``period_s`` companion seconds.
+        MAVSDK's newest value is read, not subscribed to: a subscription would add a
+        callback for every position report, for a value the status logs a few times a
+        second."""
+        while True:
+            heading = await self._call("heading", self.telemetry.heading())
+            yield float(heading.heading_deg)  # type: ignore[attr-defined]
+            await asyncio.sleep(period_s)
 
     async def battery_percentages(self) -> AsyncIterator[float]:
         """Remaining battery, percent (NaN when the vehicle does not say)."""

@@ -1,7 +1,8 @@
 """PX4's stream rates (``sitl_stub --stream-rates px4``, about 2,000 messages per wall second at
 20x) and a companion that keeps up with them: it lowers what it does not read, sees MAVSDK drop
-callbacks when something starves it, flies the survey without a drop, and ends the survey when
-the autopilot ends the mission, by its progress or by holding with the mission finished."""
+callbacks when something starves it, loses none through seconds of a busy event loop, flies
+the survey without a drop, and ends the survey when the autopilot ends the mission, by its
+progress or by holding with the mission finished."""
 
 from __future__ import annotations
 
@@ -24,7 +25,12 @@ from companion.fieldlog import read_field_log
 from companion.flight.control.mission import MissionControl
 from companion.flight.runner import CONTROLS, radio_for
 from companion.flight.stub_process import StubProcess
-from companion.flight.vehicle import NEEDED_RATES_HZ, NOT_NEEDED_RATE_HZ, MavsdkVehicle
+from companion.flight.vehicle import (
+    GIL_SWITCH_INTERVAL_S,
+    NEEDED_RATES_HZ,
+    NOT_NEEDED_RATE_HZ,
+    MavsdkVehicle,
+)
 from companion.simulate.job import experiments
 from sitl_stub import PX4
 from sitl_stub.telemetry import PX4_RATES_HZ, STREAM_RATES
@@ -92,6 +98,45 @@ async def test_dropped_callbacks_are_seen_when_telemetry_is_starved() -> None:
             await positions.aclose()
     assert so_far >= 1
     assert vehicle.dropped_callbacks >= so_far
+
+
+async def test_a_busy_event_loop_starves_no_telemetry() -> None:
+    # the flight's readers (two of the position track, the heading poll) while the event
+    # loop's thread runs pure Python for seconds at a time, as a slow estimator update would:
+    # MAVSDK's callbacks still reach Python, one position subscription and a 1 ms GIL switch
+    # interval between them (at Python's 5 ms, 3 s bursts were seen to drop hundreds)
+    switch_s = sys.getswitchinterval()
+    with StubProcess(HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m, speedup=SPEEDUP,
+                     extra_args=("--stream-rates", "px4")) as process:
+        async with MavsdkVehicle(process.url) as vehicle:
+            assert sys.getswitchinterval() == GIL_SWITCH_INTERVAL_S
+            await vehicle.wait_ready()
+            received = [0, 0]
+
+            async def follow(index: int) -> None:
+                async for _ in vehicle.positions():
+                    received[index] += 1
+
+            async def poll_headings() -> None:
+                async for _ in vehicle.headings(0.1):
+                    pass
+
+            readers = [asyncio.create_task(follow(0)), asyncio.create_task(follow(1)),
+                       asyncio.create_task(poll_headings())]
+            await asyncio.sleep(1.0)
+            for _ in range(3):
+                busy_until = time.monotonic() + 2.5
+                while time.monotonic() < busy_until:
+                    pass
+                await asyncio.sleep(0.5)
+            for task in readers:
+                task.cancel()
+            await asyncio.wait(readers)
+    assert sys.getswitchinterval() == switch_s  # given back when the vehicle closes
+    assert vehicle.dropped_callbacks == 0
+    # both readers saw every position: 10 Hz of vehicle time for about 10 s at 20x
+    assert received[0] == received[1]
+    assert received[0] >= 0.8 * NEEDED_RATES_HZ["position"] * SPEEDUP * 9.0
 
 
 async def test_fly_at_px4_rates_measures_every_waypoint_without_drops(tmp_path: Path) -> None:
