@@ -61,7 +61,7 @@ from companion.flight.sampler import (
     SamplingSettings,
 )
 from companion.flight.search import Change, SearchPlan, Segment
-from companion.flight.status import LiveStatus, follow_headings, log_status, status_period_s
+from companion.flight.status import LiveStatus, log_status
 from companion.flight.summary import FlightSummary, ResultFollower
 from companion.flight.track import PositionTrack, nearest_at_altitude
 from companion.flight.types import Home
@@ -302,10 +302,9 @@ class _Flight:
         try:
             async with asyncio.timeout(self.options.mission_timeout_s), \
                     asyncio.TaskGroup() as tg:
-                headings = self.vehicle.headings(status_period_s(self.status.time_scale))
                 readers = [tg.create_task(self.read_positions()),
-                           tg.create_task(follow_headings(self.status, headings)),
-                           tg.create_task(log_status(self.status, self.writer.write)),
+                           tg.create_task(log_status(self.status, self.writer.write,
+                                                     self.vehicle.heading_deg)),
                            tg.create_task(watch_link(self._position_seen, self.event,
                                                      self.status)),
                            tg.create_task(watch_state(self.vehicle, self.event, self.status))]

@@ -1,8 +1,8 @@
 """The vehicle's status for the field log: what telemetry last said, logged as a ``vehicle``
 record every STATUS_PERIOD_S of vehicle time while positions come.
 
-The position reader, the heading stream and the watchers (companion.flight.watch) update one
-:class:`LiveStatus`; :func:`log_status` writes it. The live view and CoT follow the log, so
+The position reader and the watchers (companion.flight.watch) update one :class:`LiveStatus`;
+:func:`log_status` reads the heading and writes it. The live view and CoT follow the log, so
 this is how they learn where the vehicle is between measurements, where it points, its battery
 and its link (docs/view.md). A record is written only after a new position: a lost link
 repeats no stale position (the ``link_lost`` event says so), and the record after the link
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import AsyncIterator, Callable
+from collections.abc import Awaitable, Callable
 
 from companion.fieldlog import VehicleStatus
 from companion.flight.records import utc_now
@@ -50,6 +50,11 @@ class LiveStatus:
     def update_battery(self, pct: float) -> None:
         self.battery_pct = pct if math.isfinite(pct) else None
 
+    @property
+    def has_new_position(self) -> bool:
+        """Whether a position came since the last record."""
+        return self._fresh and self.position is not None
+
     def record(self) -> VehicleStatus | None:
         """The record of the newest position, or None when no position came since the last."""
         if not self._fresh or self.position is None or self.enu_m is None:
@@ -75,18 +80,16 @@ def status_period_s(time_scale: float) -> float:
     return max(STATUS_PERIOD_S / time_scale, MIN_STATUS_PERIOD_S)
 
 
-async def log_status(status: LiveStatus, write: Callable[[VehicleStatus], None]) -> None:
-    """Write the status every :func:`status_period_s` when a position came since; until
+async def log_status(status: LiveStatus, write: Callable[[VehicleStatus], None],
+                     heading_deg: Callable[[], Awaitable[float]] | None = None) -> None:
+    """Write the status every :func:`status_period_s` when a position came since, with the
+    heading ``heading_deg`` reads just before (degrees from north; None: none); until
     cancelled."""
     period_s = status_period_s(status.time_scale)
     while True:
         await asyncio.sleep(period_s)
+        if heading_deg is not None and status.has_new_position:
+            status.update_heading(await heading_deg())
         record = status.record()
         if record is not None:
             write(record)
-
-
-async def follow_headings(status: LiveStatus, headings: AsyncIterator[float]) -> None:
-    """Keep the status's heading (degrees from north) until the stream ends or is cancelled."""
-    async for heading in headings:
-        status.update_heading(heading)

@@ -360,16 +360,13 @@ class MavsdkVehicle:
         async for state in self.telemetry.subscribe_landed_state():
             yield str(state.name)
 
-    async def headings(self, period_s: float) -> AsyncIterator[float]:
-        """The vehicle's heading, degrees clockwise from true north (GLOBAL_POSITION_INT's
-        ``hdg``; NaN when the vehicle does not say), every ``period_s`` companion seconds.
-        MAVSDK's newest value is read, not subscribed to: a subscription would add a
-        callback for every position report, for a value the status logs a few times a
-        second."""
-        while True:
-            heading = await self._call("heading", self.telemetry.heading())
-            yield float(heading.heading_deg)  # type: ignore[attr-defined]
-            await asyncio.sleep(period_s)
+    async def heading_deg(self) -> float:
+        """The vehicle's heading now, degrees clockwise from true north (GLOBAL_POSITION_INT's
+        ``hdg`` as MAVSDK last received it; NaN when the vehicle does not say). Read, not
+        subscribed to: a subscription would add a callback to every position report, for a
+        value the status logs a few times a second."""
+        heading = await self._call("heading", self.telemetry.heading())
+        return float(heading.heading_deg)  # type: ignore[attr-defined]
 
     async def battery_percentages(self) -> AsyncIterator[float]:
         """Remaining battery, percent (NaN when the vehicle does not say)."""

@@ -118,8 +118,9 @@ async def test_a_busy_event_loop_starves_no_telemetry() -> None:
                     received[index] += 1
 
             async def poll_headings() -> None:
-                async for _ in vehicle.headings(0.1):
-                    pass
+                while True:
+                    await vehicle.heading_deg()
+                    await asyncio.sleep(0.1)
 
             readers = [asyncio.create_task(follow(0)), asyncio.create_task(follow(1)),
                        asyncio.create_task(poll_headings())]

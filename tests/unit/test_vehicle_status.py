@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import asyncio
+
 import pytest
 
-from companion.flight.status import LiveStatus, status_period_s
+from companion.fieldlog import VehicleStatus
+from companion.flight.status import LiveStatus, log_status, status_period_s
 from companion.flight.types import Position
 
 
@@ -38,3 +41,25 @@ def test_the_period_is_vehicle_time_with_a_floor() -> None:
     assert status_period_s(1.0) == pytest.approx(0.5)
     assert status_period_s(4.0) == pytest.approx(0.125)
     assert status_period_s(50.0) == pytest.approx(0.1)
+
+
+async def test_the_heading_is_read_just_before_each_record_and_only_for_one() -> None:
+    status = LiveStatus(time_scale=5.0)  # a record every 0.1 s
+    written: list[VehicleStatus] = []
+    reads: list[int] = []
+
+    async def heading_deg() -> float:  # the vehicle turning 10 degrees a read
+        reads.append(len(written))
+        return 10.0 * len(reads)
+
+    task = asyncio.create_task(log_status(status, written.append, heading_deg))
+    await asyncio.sleep(0.35)
+    assert written == [] and reads == []  # no position: no record, and no read
+    for t in range(3):
+        status.update_position(_position(float(t)), (float(t), 0.0, 20.0))
+        while len(written) == t:
+            await asyncio.sleep(0.01)
+    await asyncio.sleep(0.25)  # no new position: nothing read or written
+    task.cancel()
+    assert [r.heading_deg for r in written] == [10.0, 20.0, 30.0]
+    assert reads == [0, 1, 2]  # one read for each record, made before it
