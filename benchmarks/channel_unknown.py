@@ -155,15 +155,13 @@ def run_case(targets: FloatArray, area: AreaBox, trials: int, seed: int, *,
         channel = fit_channel(anchors, ranges, start, 0.0, area=area, decorrelation_m=dc,
                               spans_m=spans)
         took = time.perf_counter() - t0
-        alone = fit_channel(anchors, ranges, start, 0.0, area=area, decorrelation_m=dc,
-                            spans_m=spans, region=False)
         error = (channel.position_enu_m - truth)[..., :2].reshape(-1, 2)
         predicted = float(np.sqrt(np.nanmean(channel.predicted_error_m() ** 2)))
         rmse = _rmse(error)
         print(f"{name:>16}: RMSE {rmse:6.2f} m, predicted {predicted:6.2f} m (median "
               f"{np.nanmedian(channel.predicted_error_m()):.2f}), 95 % coverage "
               f"{_coverage(error, channel.covariance_m2.reshape(-1, 2, 2)):.3f} (the sandwich "
-              f"alone {_coverage(error, alone.covariance_m2.reshape(-1, 2, 2)):.3f}); "
+              f"alone {_coverage(error, channel.sandwich_covariance_m2.reshape(-1, 2, 2)):.3f}); "
               f"RMSE/claimed CRLB {rmse / naive_rms:.1f}x, RMSE/channel CRLB "
               f"{rmse / bound:.2f}x ({bound:.2f} m); no fix {np.mean(~channel.ok):.3f}; "
               f"{1e6 * took / channel.ok.size:.0f} us a fit")

@@ -72,25 +72,26 @@ def checkpoint(anchors: FloatArray, ranges: FloatArray, start: FloatArray, truth
         return fit_channel(anchors, ranges, (start,), 0.0, area=area, covariance=True,
                            spans_m=spans, decorrelation_m=decorrelation_m, region=region)
 
-    fit, grown, given = refit(None, False), refit(None, True), refit(WORLD_DC_M, False)
+    fit, given = refit(None, True), refit(WORLD_DC_M, False)
+    sandwich = fit.sandwich_covariance_m2
     ok = fit.ok & given.ok
     problem = Problem.of(anchors, ranges, 0.0, spans_m=spans)
     at_truth, _, _ = problem.sandwich(kernel_rows(fit, np.broadcast_to(
         truth[:2], (len(ok), 2))), ok, None)
     _, info, _ = problem.sandwich(kernel_rows(fit, np.nan_to_num(fit.position_enu_m[:, :2])),
                                   ok, None)
-    divisor = np.maximum(np.trace(info @ np.nan_to_num(fit.covariance_m2), axis1=1,
+    divisor = np.maximum(np.trace(info @ np.nan_to_num(sandwich), axis1=1,
                                   axis2=2) / 2.0, 1.0)
     cost = problem.cost_at(np.broadcast_to(truth[:2], (len(ok), 2)),
                            np.nan_to_num(fit.scale_ln, nan=1.0), ok)
     error = np.nan_to_num(fit.position_enu_m[:, :2] - truth[:2])[ok]
     given_error = np.nan_to_num(given.position_enu_m[:, :2] - truth[:2])[ok]
-    return {"sandwich": inside_ellipse(error, fit.covariance_m2[ok]),
-            "dc given": inside_ellipse(given_error, given.covariance_m2[ok]),
+    return {"sandwich": inside_ellipse(error, sandwich[ok]),
+            "dc given": inside_ellipse(given_error, given.sandwich_covariance_m2[ok]),
             "Jacobian at the truth": inside_ellipse(error, at_truth[ok, :2, :2]),
-            "region grown": inside_ellipse(error, grown.covariance_m2[ok]),
+            "region grown": inside_ellipse(error, fit.covariance_m2[ok]),
             "likelihood's region": (2.0 * (cost - fit.cost) / divisor)[ok] <= chi2_2_quantile(),
-            "predicted": fit.predicted_error_m()[ok]}
+            "predicted": np.sqrt(np.abs(np.trace(sandwich, axis1=1, axis2=2)))[ok]}
 
 
 def main() -> None:

@@ -60,7 +60,7 @@ class ChannelRun:
     """ML-CH per target (T,): the final RMSE of the tracker; per target and checkpoint (T, C):
     the refit's RMSE, its predicted RMS error and the share of its trials inside the 95 %
     ellipse (over the trials with a fix), and that share with the sandwich alone (the region
-    not grown, ``fit_channel(..., region=False)``)."""
+    not grown, ``ChannelFit.sandwich_covariance_m2``)."""
 
     final_rmse_m: FloatArray
     rmse_m: FloatArray
@@ -88,11 +88,10 @@ class _ChannelChunk:
             if n - 1 not in self.checkpoints:
                 continue
             c = self.checkpoints.index(n - 1)
-            fit, alone = (fit_channel(anchors[:n], ranges[..., :n], (step.estimate_enu_m,), z,
-                                      area=spec.solver.area, covariance=True,
-                                      decorrelation_m=spec.solver.decorrelation_m,
-                                      spans_m=np.full(n, spec.solver.anchor_span_m),
-                                      region=grown) for grown in (True, False))
+            fit = fit_channel(anchors[:n], ranges[..., :n], (step.estimate_enu_m,), z,
+                              area=spec.solver.area, covariance=True,
+                              decorrelation_m=spec.solver.decorrelation_m,
+                              spans_m=np.full(n, spec.solver.anchor_span_m))
             error = fit.position_enu_m[..., :2] - truth[..., :2]
             cov = np.where(fit.ok[..., None, None], fit.covariance_m2, np.nan)
             ok = np.asarray(np.isfinite(cov).all(axis=(-2, -1)))
@@ -100,7 +99,7 @@ class _ChannelChunk:
             with np.errstate(invalid="ignore"):
                 coverage[:, c], sandwich[:, c] = (np.where(ok.any(axis=1), (ok & inside_ellipse(
                     error, covariance)).sum(axis=1) / count, np.nan)
-                    for covariance in (cov, alone.covariance_m2))
+                    for covariance in (cov, fit.sandwich_covariance_m2))
                 rmse[:, c] = np.sqrt(np.where(ok, np.nan_to_num(error**2).sum(axis=-1), 0.0)
                                      .sum(axis=1) / count)
                 predicted[:, c] = np.sqrt(np.where(ok, np.trace(np.nan_to_num(cov), axis1=-2,

@@ -100,7 +100,8 @@ class ChannelFit:
     ``exponent_ratio`` b of ln rho = a + b ln d; ``scale_ln`` the robust scale of the ln
     residuals; ``cost`` the Huber cost at it; ``covariance_m2`` (..., 2, 2) the sandwich
     covariance of (east, north), metres^2, grown to the profile likelihood's 95 % region (NaN
-    where not computed); ``decorrelation_m`` the dc it used.
+    where not computed), ``sandwich_covariance_m2`` the same before it was grown (the two
+    alike when ``solve`` grew none); ``decorrelation_m`` the dc it used.
     ``outside`` (...) marks an emitter found outside the area, ``unconstrained_enu_m`` (..., 3)
     the fit without the area where it was tried (NaN elsewhere), ``outside_statistic`` its
     adjusted likelihood ratio and ``bearing_deg`` the compass bearing (0 = north, 90 = east)
@@ -113,6 +114,7 @@ class ChannelFit:
     scale_ln: FloatArray
     cost: FloatArray
     covariance_m2: FloatArray
+    sandwich_covariance_m2: FloatArray
     decorrelation_m: FloatArray
     outside: npt.NDArray[np.bool_]
     unconstrained_enu_m: FloatArray
@@ -164,7 +166,8 @@ class ChannelProblem(AnchorArrays):
         estimated from the residuals); ``only`` (batch; None = all) fits only the rows where
         it is True, the others left unfitted (no fix, ``NoFix.TOO_FEW_ANCHORS``, NaN);
         ``region`` grows each covariance to the profile likelihood's 95 % region
-        (:mod:`~companion.localization.ml_channel_region`; False: the sandwich alone)."""
+        (:mod:`~companion.localization.ml_channel_region`; False: the sandwich alone, and
+        the growth's cost saved); the fit keeps the sandwich before growth either way."""
         rows = len(self.z_t)
         starts = np.stack([*(np.broadcast_to(s[..., :2], (*self.batch, 2)).reshape(-1, 2)
                              for s in starts_enu_m), self._strongest()])
@@ -206,8 +209,7 @@ class ChannelProblem(AnchorArrays):
                 full, _, used = self.sandwich(out, todo, decorrelation_m)
                 cov = np.where(todo[:, None, None], full[:, :2, :2], cov)
                 dc = np.where(todo, used, dc)
-        if region:
-            cov = self.grown(out, cov, ~outside, area)
+        grown = self.grown(out, cov, ~outside, area) if region else cov
         position = np.column_stack([np.where(ok[:, None], out[:, :2], np.nan),
                                     np.where(ok, self.z_t, np.nan)])
         b = self.batch
@@ -216,9 +218,9 @@ class ChannelProblem(AnchorArrays):
             return values.reshape((*b, *values.shape[1:]))
 
         return ChannelFit(shaped(position), no_fix.reshape(b), shaped(out[:, 2]),
-                          shaped(out[:, 3]), shaped(out[:, 4]), shaped(out[:, 5]), shaped(cov),
-                          shaped(dc), outside.reshape(b), shaped(free), shaped(statistic),
-                          shaped(bearing))
+                          shaped(out[:, 3]), shaped(out[:, 4]), shaped(out[:, 5]),
+                          shaped(grown), shaped(cov), shaped(dc), outside.reshape(b),
+                          shaped(free), shaped(statistic), shaped(bearing))
 
     def _strongest(self) -> FloatArray:
         """(east, north) (B, 2) of each row's anchor with the smallest measured range (NaN
@@ -252,8 +254,8 @@ class ChannelProblem(AnchorArrays):
         """The covariances ``cov`` (B, 2, 2), metres^2, grown to the profile likelihood's
         95 % region at the kernel's ``fit`` rows (B, >= 5: x, y, a, b, scale;
         :mod:`~companion.localization.ml_channel_region`), the rays of the rows ``bounded``
-        (B,) stopping at the ``area``; NaN rows stay NaN."""
-        grown = kernel_array(cov)
+        (B,) stopping at the ``area``; NaN rows stay NaN; ``cov`` itself is left as it was."""
+        grown = kernel_array(np.array(cov, dtype=float))
         grow_rows(self._anchors, self._log_range, self._weight, self.z_t, self.count,
                   kernel_array(fit), _flags(np.isfinite(cov).all(axis=(1, 2))), _flags(bounded),
                   _box(area), grown)

@@ -58,12 +58,12 @@ def test_ml_ch_radius_in_the_monte_carlo_is_the_flights() -> None:
             stated += 1
             np.testing.assert_allclose(radius[row], estimate.radius95_m, rtol=1e-6,
                                        err_msg=f"anchor {n}, row {row}")
-        if n >= 12:  # the same fits with the region and without: did it grow here?
-            fits = [fit_channel(anchors[:n], ranges[:, :n], (step.estimate_enu_m,),
-                                np.zeros(batch), area=solver.area, region=region,
-                                decorrelation_m=solver.decorrelation_m)
-                    for region in (True, False)]
-            rms = [np.trace(f.covariance_m2, axis1=1, axis2=2) for f in fits]
+        if n >= 12:  # the same fit's region against its sandwich: did it grow here?
+            fit = fit_channel(anchors[:n], ranges[:, :n], (step.estimate_enu_m,),
+                              np.zeros(batch), area=solver.area,
+                              decorrelation_m=solver.decorrelation_m)
+            rms = [np.trace(c, axis1=1, axis2=2)
+                   for c in (fit.covariance_m2, fit.sandwich_covariance_m2)]
             grew += int((rms[0] > 1.2 * rms[1]).sum())
     assert stated >= 60
     assert grew > 0

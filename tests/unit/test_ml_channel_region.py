@@ -20,6 +20,9 @@ def test_the_region_is_the_sandwich_where_the_cost_is_quadratic() -> None:
                                     decorrelation_m=0.0, region=grow) for grow in (False, True))
     assert sandwich.ok.all()
     np.testing.assert_array_equal(region.position_enu_m, sandwich.position_enu_m)
+    # the grown fit keeps its sandwich; without growth the two are one
+    np.testing.assert_array_equal(region.sandwich_covariance_m2, sandwich.covariance_m2)
+    np.testing.assert_array_equal(sandwich.sandwich_covariance_m2, sandwich.covariance_m2)
     scale = np.abs(sandwich.covariance_m2).max(axis=(1, 2))[:, None, None]
     assert (np.abs(region.covariance_m2 - sandwich.covariance_m2) <= 0.03 * scale).all()
 
@@ -39,6 +42,7 @@ def test_the_region_covers_the_error_early_where_the_sandwich_does_not() -> None
     error = (sandwich.position_enu_m - target)[ok, :2]
     assert inside_95(error, sandwich.covariance_m2[ok]).mean() < 0.75
     assert inside_95(error, region.covariance_m2[ok]).mean() > 0.9
+    np.testing.assert_array_equal(region.sandwich_covariance_m2, sandwich.covariance_m2)
     # grown, never shrunk: the region holds the sandwich's ellipse
     grown = region.covariance_m2[ok] - sandwich.covariance_m2[ok]
     trace = np.trace(sandwich.covariance_m2[ok], axis1=1, axis2=2)
