@@ -47,18 +47,24 @@ async def test_the_heading_is_read_just_before_each_record_and_only_for_one() ->
     status = LiveStatus(time_scale=5.0)  # a record every 0.1 s
     written: list[VehicleStatus] = []
     reads: list[int] = []
+    wrote = asyncio.Event()
+
+    def write(record: VehicleStatus) -> None:
+        written.append(record)
+        wrote.set()
 
     async def heading_deg() -> float:  # the vehicle turning 10 degrees a read
         reads.append(len(written))
         return 10.0 * len(reads)
 
-    task = asyncio.create_task(log_status(status, written.append, heading_deg))
+    task = asyncio.create_task(log_status(status, write, heading_deg))
     await asyncio.sleep(0.35)
-    assert written == [] and reads == []  # no position: no record, and no read
+    assert written == []  # no position: no record,
+    assert reads == []  # and no read
     for t in range(3):
+        wrote.clear()
         status.update_position(_position(float(t)), (float(t), 0.0, 20.0))
-        while len(written) == t:
-            await asyncio.sleep(0.01)
+        await asyncio.wait_for(wrote.wait(), 2.0)
     await asyncio.sleep(0.25)  # no new position: nothing read or written
     task.cancel()
     assert [r.heading_deg for r in written] == [10.0, 20.0, 30.0]
