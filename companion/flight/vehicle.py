@@ -288,8 +288,8 @@ class MavsdkVehicle:
         await self._call("takeoff", self.action.takeoff())
         try:
             async with asyncio.timeout(timeout_s):
-                async for p in self.telemetry.subscribe_position():
-                    if p.relative_altitude_m >= 0.9 * alt_rel_m:
+                async for p in self.positions():
+                    if p.alt_rel_m >= 0.9 * alt_rel_m:
                         return
         except TimeoutError as e:
             raise VehicleError(f"takeoff did not reach {alt_rel_m:g} m within "
