@@ -210,21 +210,25 @@ class _Flight:
     async def measure_at(self, seg: Segment, position: int) -> bool:
         """One waypoint's measurement and every strategy's estimate; False if none was taken.
 
-        The position is the recorded one nearest (in 3D) to the waypoint since the segment
-        began: on a survey that starts above home, the climb passes under the first waypoint
-        and must not count as there, nor an earlier pass near a pattern waypoint. Once the
+        The position is the recorded one nearest (in 3D, up as the height above home) to the
+        waypoint since the segment began, at its altitude (companion.flight.track): on a survey
+        that starts above home, the climb passes under the first waypoint and must not count
+        as there, nor an earlier pass near a pattern waypoint. Once the
         autopilot has ended the segment, the readings left are taken until one times out;
         the waypoints after it are logged missed unread (no waiting on a silent radio)."""
         index = seg.indices[position]
-        closest = await nearest_at_altitude(self.positions, tuple(seg.enu_m[position]),
-                                            seg.since_s)
+        waypoint = tuple(seg.enu_m[position])
+        closest = await nearest_at_altitude(self.positions, waypoint, seg.since_s)
         if closest is None:
             self.event("no_position", waypoint_index=index)
             return False
-        pos, enu = closest
-        off_m = math.dist(enu, tuple(seg.enu_m[position]))
+        pos, enu, off_m = closest.report, closest.enu_m, closest.distance_m
         if off_m > max(MISSED_FACTOR * self.mission.flight.acceptance_radius_m, MISSED_MIN_M):
-            self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m)
+            passed = self.positions.nearest(waypoint, seg.since_s)
+            assert passed is not None
+            self.event("waypoint_missed", waypoint_index=index, closest_position_m=off_m,
+                       closest_any_height_m=passed.distance_m,
+                       closest_up_m=passed.report.alt_rel_m)
             return False
         radio = self.mission.radio
         if seg.ended_s is not None and self.radio_timed_out_s >= seg.ended_s:

@@ -30,7 +30,8 @@ FloatArray = npt.NDArray[np.float64]
 
 @dataclass(eq=False)
 class Segment:
-    """Waypoints to fly in order: their field-log ``indices``, ``enu_m`` (M, 3) and the planned
+    """Waypoints to fly in order: their field-log ``indices``, ``enu_m`` (M, 3: east and north
+    metres about the origin, up the altitude above home they are flown at) and the planned
     ``distance_m`` (M,) along the whole sequence flown so far. ``since_s`` (monotonic seconds):
     positions recorded before it cannot be this segment's arrivals. ``announced``: arrivals
     queued so far; ``consumed``: arrivals taken by the measurement loop (in observe control

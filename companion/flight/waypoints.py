@@ -60,3 +60,12 @@ def position_enu_m(p: Position, origin: GeoOrigin, home: Home) -> tuple[float, f
     """A position report in the mission's ENU frame, metres (up from the height above home)."""
     e, n, _ = wgs84_to_enu(p.lat_deg, p.lon_deg, origin.alt_m, origin)
     return float(e), float(n), p.alt_rel_m + home.alt_amsl_m - origin.alt_m
+
+
+def flown_position_m(enu_m: tuple[float, float, float],
+                     p: Position) -> tuple[float, float, float]:
+    """A position in the frame the waypoints are planned and flown in: east and north of its
+    ENU position (metres about the origin), up as the autopilot's own height above home. A
+    waypoint's up is its altitude above home, so an origin whose altitude differs from home's
+    (a survey planned from a map, flown from a hill) moves nothing the arrivals are judged by."""
+    return enu_m[0], enu_m[1], p.alt_rel_m

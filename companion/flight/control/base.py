@@ -18,7 +18,7 @@ from companion.config import Flight
 from companion.flight.search import SearchPlan, Segment
 from companion.flight.types import EventLog, Home, Position, Waypoint
 from companion.flight.vehicle import MavsdkVehicle
-from companion.flight.waypoints import position_enu_m
+from companion.flight.waypoints import flown_position_m, position_enu_m
 from companion.geo import GeoOrigin
 
 
@@ -52,9 +52,10 @@ class ControlMode(abc.ABC):
         self.origin, self.home = origin, home
         self.arrivals, self.event = arrivals, event
 
-    def to_enu(self, p: Position) -> tuple[float, float, float]:
-        """A position report in the mission's ENU frame."""
-        return position_enu_m(p, self.origin, self.home)
+    def flown(self, p: Position) -> tuple[float, float, float]:
+        """A position report in the frame waypoints are flown in (east and north metres about
+        the origin, up the autopilot's height above home), where arrivals are judged."""
+        return flown_position_m(position_enu_m(p, self.origin, self.home), p)
 
     async def start(self, waypoints: list[Waypoint]) -> None:  # noqa: B027  (a default: none)
         """Before the TaskGroup: nothing to do unless the mode needs the survey on board."""

@@ -43,6 +43,6 @@ class GuidedControl(ControlMode):
             if self.plan.segment is not seg:
                 return False
             if position is not None and math.dist(
-                    self.to_enu(p), tuple(seg.enu_m[position])) <= radius:
+                    self.flown(p), tuple(seg.enu_m[position])) <= radius:
                 return True
         return False

@@ -93,7 +93,7 @@ class MissionControl(ControlMode):
             seg = self.plan.segment
             if p.t_mono_s < seg.since_s:
                 continue
-            here = self.to_enu(p)
+            here = self.flown(p)
             for position in range(seg.announced, min(seg.announced + lookahead, len(seg))):
                 if math.dist(here, tuple(seg.enu_m[position])) <= radius:
                     await self._announce_up_to(seg, position + 1)

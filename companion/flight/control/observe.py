@@ -26,7 +26,7 @@ class ObserveControl(ControlMode):
         pending = set(range(len(seg)))
         radius = self.flight.acceptance_radius_m
         async for p in self.vehicle.positions():
-            here = self.to_enu(p)
+            here = self.flown(p)
             near = [i for i in pending if math.dist(here, tuple(seg.enu_m[i])) <= radius]
             for position in sorted(near):
                 pending.discard(position)
