@@ -9,6 +9,9 @@ the one place that catches it, prints ``TypeName: message`` on one line and exit
     ├── ConfigError            a mission/sweep file or a command-line value is invalid (exit 2)
     ├── FieldLogError          a field log cannot be written or read
     ├── VehicleError           the vehicle cannot be reached or refused a step (MAVSDK's reason)
+    │   └── NeedsOptionError   it can be flown only with an option the command lacks: one busy
+    │                          with another flight (--take-over), a signed link (--signing-key)
+    │                          (exit 2)
     ├── ReceiverError          an SDR cannot be opened, configured or read (the device's reason)
     ├── WorkerError            a worker process of a parallel job died (its signal or exit code)
     └── TerminatedError        a long command was stopped from outside by SIGTERM (exit 143)
@@ -51,6 +54,14 @@ class VehicleError(CompanionError):
     """The vehicle link or a vehicle command failed; the message carries the vehicle's reason."""
 
     exit_code = 3
+
+
+class NeedsOptionError(VehicleError):
+    """The vehicle answered, but flying it as asked needs an option the command lacks (it is
+    armed or in a mission: ``--take-over``; it signs its link: ``--signing-key``); the message
+    says what the vehicle is doing and names the option. Nothing has been sent to it."""
+
+    exit_code = 2
 
 
 class ReceiverError(CompanionError):
