@@ -64,7 +64,9 @@ def request_mode(v: VehicleState, mode: FlightMode) -> int:
 
 def _mode_refusal(v: VehicleState, mode: FlightMode) -> str | None:
     texts = v.profile.texts
-    if mode.behaviour is not Behaviour.HOLD and v.home is None:
+    if mode.behaviour is not Behaviour.HOLD and (v.home is None or v.gps.in_glitch(v.t_sim_s)):
+        # no valid global position (before home, or while the GPS is glitching): PX4 denies
+        # "Switching to Mission is currently not available", ArduPilot "requires position"
         return texts.mode_no_position.format(mode=mode.name)
     if mode.behaviour is Behaviour.MISSION:
         nav = [i for i in v.flyable_items() if i.command in NAV_COMMANDS]

@@ -47,6 +47,10 @@ def add_arguments(fly: argparse.ArgumentParser) -> None:
     fly.add_argument("--control", choices=["mission", "guided", "observe"], default="mission",
                      help="mission: upload and start the survey; guided: goto each waypoint; "
                           "observe: never command, measure as the pilot flies")
+    fly.add_argument("--take-over", action="store_true",
+                     help="fly a vehicle that is already armed, in the air or in a mission "
+                          "(another flight's): without it such a vehicle is refused before "
+                          "anything is sent")
     fly.add_argument("--signing-key", metavar="KEYFILE",
                      help="sign the vehicle link with this key (companion keygen) through the "
                           "signing relay (default: the mission's link.signing_key_file; "
@@ -148,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
                              control=args.control,
                              time_scale=speedup if args.sitl_stub else 1.0,
                              connect_timeout_s=args.connect_timeout,
+                             take_over=args.take_over,
                              link_events=relay.report if relay else None)
 
     async def fly_via(url: str) -> FlightSummary:

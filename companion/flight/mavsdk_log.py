@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import logging
 import re
+import time
+from collections import deque
 from collections.abc import Callable
 
 DROPPED_CALLBACKS = re.compile(r"Dropping subscription callbacks \((\d+) so far\)")
@@ -21,6 +23,9 @@ _listeners: set[Callable[[int], None]] = set()
 _repeats: dict[str, int] = {}
 """MAVSDK's error lines seen so far by text: each is logged once, then counted (a refused
 connection repeats its line every second)."""
+_vehicle_texts: deque[tuple[float, str]] = deque(maxlen=32)
+"""The vehicle's latest status texts (STATUSTEXT, as MAVSDK logs them) with the monotonic time
+(seconds) they came: a refusal's reason is the vehicle's own words (:func:`vehicle_texts`)."""
 _connecting = [False]
 """While a connection is being made its errors are only counted: the one-line VehicleError
 that follows, or nothing if it connects, says them (:func:`connecting`)."""
@@ -31,7 +36,9 @@ def route(level: int, message: str, file: str | None, line: int) -> bool:
     (its INFO as DEBUG); a dropped-callback warning also goes to every listener. Runs on a
     MAVSDK thread. Returns True: handled, MAVSDK prints nothing itself."""
     if "MAVLink:" in message:
-        _log.info("vehicle %s", message.split("MAVLink:", 1)[1].strip())
+        text = message.split("MAVLink:", 1)[1].strip()
+        _vehicle_texts.append((time.monotonic(), text))
+        _log.info("vehicle %s", text)
         return True
     if int(level) >= 3:
         _repeats[message] = _repeats.get(message, 0) + 1
@@ -57,6 +64,12 @@ def repeated_errors() -> str:
     said = "; ".join(f"{m}, {n} times" if n > 1 else m for m, n in _repeats.items())
     _repeats.clear()
     return said
+
+
+def vehicle_texts(since_s: float) -> list[str]:
+    """The vehicle's status texts received at or after ``since_s`` (monotonic seconds), oldest
+    first (at most the last 32)."""
+    return [text for t, text in tuple(_vehicle_texts) if t >= since_s]
 
 
 def listen(listener: Callable[[int], None]) -> Callable[[], None]:

@@ -27,6 +27,10 @@ class FlightOptions:
     ``time_scale``: vehicle seconds per companion second (``--sitl-stub --speedup``; 1 for a
     real vehicle); continuous sampling reads that much faster, for the field's readings per
     metre (docs/sampling.md, "Pacing").
+
+    ``take_over``: fly a vehicle that is already armed (in the air, or in a mission another
+    flight uploaded); without it such a vehicle is refused before anything is sent (observe
+    control never commands, so it watches any vehicle).
     """
 
     url: str
@@ -37,6 +41,7 @@ class FlightOptions:
     mission_timeout_s: float = 1800.0
     connect_timeout_s: float = CONNECT_TIMEOUT_S
     time_scale: float = 1.0
+    take_over: bool = False
     link_events: Callable[[Callable[..., None]], Coroutine[Any, Any, None]] | None = None
     """A task that logs the link's own events through the callback until cancelled (the
     signing relay's ``link_rejected``, companion.link.process); None on a direct link."""

@@ -348,8 +348,10 @@ async def fly(mission: Mission, options: FlightOptions,
     await asyncio.to_thread(warmup.warm_up)
     try:
         console(f"connecting to {options.url} (up to {options.connect_timeout_s:g} s)")
-        async with MavsdkVehicle(options.url, options.connect_timeout_s) as vehicle:
-            home = await vehicle.wait_ready()
+        async with MavsdkVehicle(options.url, options.connect_timeout_s,
+                                 take_over=options.take_over
+                                 or options.control == "observe") as vehicle:
+            home = await vehicle.wait_ready(awaiting=console)
             origin = resolve_origin(mission, home)
             enu, waypoints = plan_waypoints(mission, origin, home)
             header = flight_header(mission, origin, home, vehicle.autopilot.value,

@@ -18,7 +18,7 @@ import logging
 import math
 import sys
 import time
-from collections.abc import AsyncIterator, Sequence
+from collections.abc import AsyncIterator, Callable, Sequence
 from contextlib import AsyncExitStack
 from types import TracebackType
 
@@ -30,7 +30,7 @@ from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-from companion.errors import VehicleError
+from companion.errors import NeedsOptionError, VehicleError
 from companion.flight import mavsdk_log
 from companion.flight.fanout import Fanout
 from companion.flight.types import Home, MissionState, Position, Waypoint
@@ -39,12 +39,27 @@ log = logging.getLogger(__name__)
 
 CONNECT_TIMEOUT_S = 30.0
 READY_TIMEOUT_S = 60.0
+"""How long (wall seconds) a vehicle just powered up or a SITL just started is given to report
+global position, home and armable: real PX4 needs about 7 s of its own time after a cold
+start (docs/sitl_stub.md)."""
 COMMAND_TIMEOUT_S = 30.0
 UPLOAD_TIMEOUT_S = 120.0
 UPLOAD_ATTEMPTS = 3
-START_ATTEMPTS = 4
+START_ATTEMPTS = 6
 START_BACKOFF_S = 1.0
+START_BACKOFF_MAX_S = 8.0
+"""A refused mission start is tried again after 1, 2, 4, 8, 8 s (START_ATTEMPTS in all): PX4
+refuses Mission mode while it checks a new mission, and before it has a global position."""
+START_REFUSALS = ("DENIED", "BUSY", "TEMPORARILY_REJECTED", "TIMEOUT")
+"""MAVSDK results of a mission start that a later attempt may turn into a start."""
 MISSION_MODE_WAIT_S = 5.0
+ACTIVITY_WAIT_S = 3.0
+"""How long (wall seconds) the take-over check waits for the vehicle's own reports (armed and
+mode come in every heartbeat, at least 1 Hz)."""
+UNDERWAY_WAIT_S = 20.0
+"""After a start on the ground, how long (wall seconds) the vehicle is given to take off: PX4
+just started can switch to Mission, say "Mission finished, landed" and stay on the ground until
+it disarms itself (COM_DISARM_PRFLT, 10 s of its time)."""
 
 GIL_SWITCH_INTERVAL_S = 0.001
 """Python's thread switch interval while a vehicle is open. MAVSDK calls Python back on its
@@ -82,9 +97,14 @@ them): positions 1 m apart at 10 m/s for the track, the rest for the watchers an
 class MavsdkVehicle:
     """One autopilot over MAVSDK; an async context manager (``async with``)."""
 
-    def __init__(self, url: str, connect_timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    def __init__(self, url: str, connect_timeout_s: float = CONNECT_TIMEOUT_S, *,
+                 take_over: bool = True) -> None:
+        """``take_over`` False: refuse, before any command or mission is sent, a vehicle that is
+        armed (in the air, or in another flight's mission) with
+        :class:`~companion.errors.NeedsOptionError`."""
         self.url = url
         self.connect_timeout_s = connect_timeout_s
+        self.take_over = take_over
         self.autopilot = Autopilot.OTHER
         self._stack = AsyncExitStack()
         self._system: object | None = None
@@ -133,8 +153,70 @@ class MavsdkVehicle:
         self.mission = MissionAsync(system)
         self.mission_raw = MissionRawAsync(system)
         log.info("connected to %s autopilot on %s", self.autopilot.value, self.url)
+        if not self.take_over:
+            busy = await self.activity()
+            if busy is not None:
+                await self._stack.aclose()
+                raise NeedsOptionError(
+                    f"the vehicle on {self.url} is {busy}: another flight may own it. No "
+                    f"command or mission was sent; give --take-over to fly this survey "
+                    f"instead")
         await self._request_streams()
         return self
+
+    async def activity(self) -> str | None:
+        """What the vehicle is doing that a flight of its own may own, as a phrase ("armed, in
+        the air, mode MISSION, mission waypoint 12 of 121"), or None when it is disarmed. Read
+        from what the vehicle streams unasked (the heartbeat's armed flag and mode; the landed
+        state and mission progress where it streams them) and its mission read back: no
+        command is sent. A multicopter in the air is armed, so disarmed means idle on the
+        ground."""
+        armed = await self._first("armed state", self.telemetry.subscribe_armed())
+        if not armed:
+            return None
+        mode = await self._first("flight mode", self.telemetry.subscribe_flight_mode())
+        mode_name = str(getattr(mode, "name", "UNKNOWN"))
+        # what MAVSDK holds, not a subscription: that would ask the vehicle for the stream
+        in_air = await self._call("in-air state", self.telemetry.in_air())
+        parts = ["armed", "in the air" if in_air else "", f"mode {mode_name}"]
+        if mode_name == "MISSION":
+            parts.append(await self._mission_place())
+        return ", ".join(part for part in parts if part)
+
+    async def _mission_place(self) -> str:
+        """Where the vehicle is in the mission it flies: "mission waypoint 12 of 40" (MAVSDK
+        knows the current item; its waypoints are read back from the vehicle, a read that
+        changes nothing there), or "" when it does not say."""
+        progress = await self._first("mission progress",
+                                     self.mission_raw.subscribe_mission_progress())
+        if progress is None:
+            return ""
+        current = int(getattr(progress, "current", 0))
+        try:
+            items = await self._call("mission download", self.mission_raw.download_mission(),
+                                     ACTIVITY_WAIT_S)
+        except VehicleError as e:
+            log.info("%s; its waypoint count is not known", e)
+            return f"mission item {current}"
+        first = 1 if self.autopilot is Autopilot.ARDUPILOT else 0  # ArduPilot's seq 0: home
+        seqs = [i.seq for i in items  # type: ignore[attr-defined]
+                if i.command == MAV_CMD_NAV_WAYPOINT and i.seq >= first]
+        flying = sum(seq < current for seq in seqs) + 1
+        return f"mission waypoint {min(flying, len(seqs))} of {len(seqs)}"
+
+    async def _first(self, what: str, stream: AsyncIterator[object],
+                     timeout_s: float = ACTIVITY_WAIT_S) -> object | None:
+        """The first value of a telemetry stream within ``timeout_s`` (None if none came: the
+        vehicle does not stream it unasked)."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for value in stream:
+                    return value
+        except TimeoutError:
+            log.info("no %s from the vehicle within %g s", what, timeout_s)
+        except MavsdkError as e:
+            raise VehicleError(f"{what} failed: {e}") from e
+        return None
 
     async def _request_streams(self) -> None:
         """Ask for the telemetry the flight reads (SET_MESSAGE_INTERVAL through MAVSDK's
@@ -166,18 +248,30 @@ class MavsdkVehicle:
         except TimeoutError as e:
             raise VehicleError(f"{what} timed out after {timeout_s:g} s") from e
 
-    async def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> Home:
-        """Wait for global position, home and armable; return home (never plan from lat = 0)."""
+    async def wait_ready(self, timeout_s: float = READY_TIMEOUT_S,
+                         awaiting: Callable[[str], None] | None = None) -> Home:
+        """Wait for global position, home and armable; return home (never plan from lat = 0).
+        ``awaiting`` is told what is still awaited each time that changes (a line for the
+        operator); a timeout names what never came and the vehicle's last words."""
+        missing = "the vehicle's health"
+        since_s = time.monotonic()
         try:
             async with asyncio.timeout(timeout_s):
                 async for health in self.telemetry.subscribe_health():
-                    if (health.is_global_position_ok and health.is_home_position_ok
-                            and health.is_armable):
+                    now_missing = ", ".join(name for ok, name in (
+                        (health.is_global_position_ok, "global position"),
+                        (health.is_home_position_ok, "home position"),
+                        (health.is_armable, "armable")) if not ok)
+                    if not now_missing:
                         break
+                    if now_missing != missing and awaiting is not None:
+                        awaiting(f"waiting for the vehicle: {now_missing} (up to "
+                                 f"{timeout_s:g} s)")
+                    missing = now_missing
                 home = await self.telemetry.home()
         except TimeoutError as e:
-            raise VehicleError(f"vehicle not ready (GPS fix, home, armable) within "
-                               f"{timeout_s:g} s") from e
+            raise VehicleError(f"vehicle not ready within {timeout_s:g} s: no {missing}"
+                               f"{_its_words(since_s)}") from e
         if home.latitude_deg == 0 and home.longitude_deg == 0:
             raise VehicleError("vehicle reports home at lat = lon = 0: no real GPS fix yet")
         return Home(lat_deg=home.latitude_deg, lon_deg=home.longitude_deg,
@@ -224,11 +318,12 @@ class MavsdkVehicle:
 
     async def arm_and_start(self) -> None:
         """Arm, take off where the autopilot needs it, and start the mission, retrying the start
-        while the vehicle refuses Mission mode (PX4 checks a new mission first)."""
+        while the vehicle refuses Mission mode (PX4 checks a new mission first) or stays on the
+        ground after it."""
         await self._call("arm", self.action.arm())
         if self.autopilot is Autopilot.ARDUPILOT:
             await self._call("takeoff", self.action.takeoff())
-        await self._start_mission()
+        await self._start_mission(from_ground=True)
 
     async def replace_mission(self, waypoints: Sequence[Waypoint], home: Home, speed_m_s: float,
                               acceptance_radius_m: float) -> None:
@@ -250,26 +345,73 @@ class MavsdkVehicle:
                              self.mission_raw.set_current_mission_item(self._raw_offset))
         await self._start_mission()
 
-    async def _start_mission(self) -> None:
-        start = self.mission_raw.start_mission if self.autopilot is Autopilot.ARDUPILOT else (
-            self.mission.start_mission)
+    def _mission_plugin(self) -> MissionAsync | MissionRawAsync:
+        """The plugin the mission is flown through (raw on ArduPilot, with home at seq 0)."""
+        return self.mission_raw if self.autopilot is Autopilot.ARDUPILOT else self.mission
+
+    async def _start_mission(self, from_ground: bool = False) -> None:
+        """Start the uploaded mission and see it start: Mission mode, armed and, from the
+        ground, the vehicle taking off. A refusal (:data:`START_REFUSALS`) or a start that
+        leaves it on the ground is tried again after a backoff; after START_ATTEMPTS the error
+        names the vehicle's own reason (its status texts)."""
+        start = self._mission_plugin().start_mission
+        began_s = time.monotonic()
+        why = "no reason given"
         for attempt in range(1, START_ATTEMPTS + 1):
-            await self._call("mission start", start())
-            if await self._in_mission_mode(MISSION_MODE_WAIT_S):
-                if await self._call("armed state", self.telemetry.armed()):
+            tried_s = time.monotonic()
+            try:
+                await self._call("mission start", start())
+            except VehicleError as e:
+                if not any(refusal in str(e) for refusal in START_REFUSALS):
+                    raise
+                why = f"{e}{_its_words(tried_s)}"
+            else:
+                why = await self._started(from_ground, tried_s)
+                if not why:
                     return
-                # the start came after the autopilot's preflight auto-disarm (a lost or late
-                # start command at a high sim speed): in Mission mode but on the ground and
-                # disarmed, it would wait there for ever; arming again starts the mission
-                log.warning("vehicle in mission mode but disarmed (attempt %d); arming again",
-                            attempt)
-                await self._call("arm", self.action.arm())
-                continue
-            log.warning("vehicle did not enter mission mode (attempt %d)", attempt)
-            await asyncio.sleep(START_BACKOFF_S * attempt)
+            log.warning("mission did not start (attempt %d of %d): %s", attempt,
+                        START_ATTEMPTS, why)
+            if attempt == START_ATTEMPTS:
+                break
+            await asyncio.sleep(min(START_BACKOFF_S * 2 ** (attempt - 1), START_BACKOFF_MAX_S))
+            if from_ground and not await self._call("in-air state", self.telemetry.in_air()):
+                # a start that "finished" the mission on the ground leaves it at its end
+                await self._call("set current mission item",
+                                 self._mission_plugin().set_current_mission_item(
+                                     0 if self.autopilot is not Autopilot.ARDUPILOT else 1))
             if not await self._call("armed state", self.telemetry.armed()):
                 await self._call("arm", self.action.arm())
-        raise VehicleError(f"vehicle refused mission mode after {START_ATTEMPTS} attempts")
+        raise VehicleError(f"the vehicle did not start the mission after {START_ATTEMPTS} "
+                           f"attempts over {time.monotonic() - began_s:.0f} s: {why}")
+
+    async def _started(self, from_ground: bool, tried_s: float) -> str:
+        """After an accepted start: "" once the vehicle is in Mission mode, armed and (from the
+        ground) in the air; else why not, in the vehicle's words where it gave any."""
+        if not await self._in_mission_mode(MISSION_MODE_WAIT_S):
+            return f"not in Mission mode {MISSION_MODE_WAIT_S:g} s after the start" + (
+                _its_words(tried_s))
+        if not await self._call("armed state", self.telemetry.armed()):
+            # the start came after the autopilot's preflight auto-disarm (a lost or late start
+            # command at a high sim speed): in Mission mode but disarmed on the ground
+            return "in Mission mode but disarmed" + _its_words(tried_s)
+        if from_ground and not await self._took_off(UNDERWAY_WAIT_S):
+            return (f"in Mission mode but still on the ground {UNDERWAY_WAIT_S:g} s after the "
+                    f"start" + _its_words(tried_s))
+        return ""
+
+    async def _took_off(self, timeout_s: float) -> bool:
+        """Whether the vehicle is in the air within ``timeout_s`` (False as soon as it disarms
+        on the ground: PX4's preflight auto-disarm after a start that "finished" the mission
+        there). Its mission-finished flag is no sign: MAVSDK's may still describe the last
+        mission for a moment after the start."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if await self._call("in-air state", self.telemetry.in_air()):
+                return True
+            if not await self._call("armed state", self.telemetry.armed()):
+                return False
+            await asyncio.sleep(0.1)
+        return False
 
     async def _in_mission_mode(self, timeout_s: float) -> bool:
         try:
@@ -319,11 +461,7 @@ class MavsdkVehicle:
 
     async def mission_states(self) -> AsyncIterator[MissionState]:
         """Survey progress, counted in survey waypoints (home and takeoff items excluded)."""
-        if self.autopilot is Autopilot.ARDUPILOT:
-            stream = self.mission_raw.subscribe_mission_progress()
-        else:
-            stream = self.mission.subscribe_mission_progress()
-        async for p in stream:
+        async for p in self._mission_plugin().subscribe_mission_progress():
             total = p.total - self._raw_offset
             yield MissionState(reached=max(0, min(p.current - self._raw_offset, total)),
                                total=total)
@@ -333,7 +471,7 @@ class MavsdkVehicle:
         own state, which dropped subscription callbacks do not touch): a MISSION_ITEM_REACHED
         lost on the link leaves ``is_mission_finished`` false for ever, with the last item
         current."""
-        plugin = self.mission_raw if self.autopilot is Autopilot.ARDUPILOT else self.mission
+        plugin = self._mission_plugin()
         if await self._call("mission finished", plugin.is_mission_finished()):
             return True
         progress = await self._call("mission progress", plugin.mission_progress())
@@ -396,3 +534,10 @@ def _raw_items(waypoints: Sequence[Waypoint], home: Home,
                              1, 0.0, acceptance_radius_m, 0.0, math.nan,
                              round(w.lat_deg * 1e7), round(w.lon_deg * 1e7), w.alt_rel_m, 0))
     return items
+
+
+def _its_words(since_s: float) -> str:
+    """``; the vehicle said: "..."`` with its status texts since ``since_s`` (monotonic
+    seconds, the last three), or "" when it said nothing."""
+    texts = mavsdk_log.vehicle_texts(since_s)[-3:]
+    return "; the vehicle said: " + " / ".join(f'"{t}"' for t in texts) if texts else ""

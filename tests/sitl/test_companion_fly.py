@@ -99,7 +99,9 @@ async def test_fly_the_paper_survey(tmp_path: Path, autopilot: str) -> None:
     assert len(threshold) == 1
     assert threshold[0].detail["waypoint_index"] == predicted_threshold_waypoint(mission)
     assert summary.measurements == 121
-    # the steps before the first waypoint, then one line per waypoint
+    # the steps before the first waypoint, then one line per waypoint (and, while the vehicle
+    # boots, what is awaited)
+    lines = [line for line in lines if not line.startswith("waiting for the vehicle: ")]
     assert lines[0].startswith("connecting to ")
     assert lines[1] == f"autopilot found: {autopilot} on {lines[0].split()[2]}"
     assert lines[2:4] == ["mission uploaded and verified: 121 waypoints",
