@@ -94,6 +94,19 @@ class _SegmentEnd:
     segment: Segment
 
 
+@dataclass(frozen=True)
+class _Logged:
+    """A measurement on disk, waiting for its estimates: the ``index``-th of the flight, taken
+    after waypoint ``position`` of ``segment`` (the search's rules apply after it while that
+    segment is flown), logged at ``logged_s`` (monotonic seconds)."""
+
+    segment: Segment
+    position: int
+    measurement: Measurement
+    index: int
+    logged_s: float
+
+
 class _Flight:
     """State of one flight; :meth:`run` is the TaskGroup."""
 
@@ -122,6 +135,7 @@ class _Flight:
                       if getattr(radio, "knows_truth", False) else None)
         self.positions = PositionTrack()
         self.work: asyncio.Queue[Arrival | SampledBin | _SegmentEnd] = asyncio.Queue()
+        self.logged: asyncio.Queue[_Logged] = asyncio.Queue()
         self.sampler: Sampler | None = None
         if mission.radio.sample_rate_hz > 0:
             settings = SamplingSettings.for_flight(mission.radio, loc.bin_m, options.time_scale)
@@ -163,9 +177,12 @@ class _Flight:
             self._position_seen.set()
 
     async def measure(self) -> None:
-        """Consume arrivals until the last waypoint of the last segment: read, localize, log,
-        print. Arrivals of a segment already replaced are dropped (the rules of the search
-        name the waypoints measured, so that the simulation can reproduce them).
+        """Consume arrivals until the last waypoint of the last segment: read the radio and
+        log the measurement at once (where the vehicle is now, whatever the estimators are
+        doing); :meth:`estimate` localizes the logged ones in order. Arrivals of a segment
+        already replaced are dropped (the rules of the search name the waypoints measured, so
+        that the simulation can reproduce them). The flight ends once the last segment's
+        measurements are all estimated and none of those estimates changed the plan.
 
         With continuous sampling an arrival starts the reader (the first) and moves the
         waypoint flown towards on; bins are measured as they come; at the last arrival the
@@ -174,9 +191,10 @@ class _Flight:
         while len(self.plan.segment):
             item = await self.work.get()
             if isinstance(item, SampledBin):
-                await self.measure_bin(item)
+                self.measure_bin(item)
                 continue
             if isinstance(item, _SegmentEnd):
+                await self.logged.join()
                 if self.plan.segment is item.segment:
                     return
                 assert self.sampler is not None
@@ -188,24 +206,26 @@ class _Flight:
             seg.consumed += 1
             if self.sampler is not None:
                 self.sampler.start()
-            elif await self.measure_at(seg, item.position):
-                self.summary.latencies_s.append(time.monotonic() - item.noticed_s)
+            else:
+                await self.measure_at(seg, item.position)
             if self.plan.segment is seg and seg.consumed == len(seg):
                 if self.sampler is None:
-                    return
+                    await self.logged.join()
+                    if self.plan.segment is seg:
+                        return
+                    continue  # a late estimate re-planned: fly the new segment
                 self.sampler.stop()  # its last bins are queued before the end
                 self.work.put_nowait(_SegmentEnd(seg))
         if self.sampler is not None:  # a fallback with no waypoint left
             self.sampler.stop()
 
-    async def measure_bin(self, b: SampledBin) -> None:
-        """One bin of continuous readings as a measurement and every strategy's estimate. Its
-        waypoint is the one flown towards; the search's rules see the last one reached."""
+    def measure_bin(self, b: SampledBin) -> None:
+        """One bin of continuous readings as a measurement, logged under the waypoint flown
+        towards; the search's rules see the last one reached."""
         seg = self.plan.segment
         towards = min(seg.consumed, len(seg) - 1)
-        await self.localize(seg, max(seg.consumed - 1, 0),
-                            bin_measurement(b, seg.indices[towards], self.truth))
-        self.summary.latencies_s.append(time.monotonic() - b.closed_s)
+        self.record(seg, max(seg.consumed - 1, 0),
+                    bin_measurement(b, seg.indices[towards], self.truth), b.closed_s)
 
     async def measure_at(self, seg: Segment, position: int) -> bool:
         """One waypoint's measurement and every strategy's estimate; False if none was taken.
@@ -250,28 +270,50 @@ class _Flight:
                        saturated=reading.saturated)
             return False
         range_m = float(radio.channel().distance_m(reading.rssi_dbm))
-        await self.localize(seg, position, waypoint_measurement(
+        self.record(seg, position, waypoint_measurement(
             waypoint_index=index, position=pos, enu_m=enu, reading=reading, range_m=range_m,
-            flight_distance_m=float(seg.distance_m[position]), truth_enu_m=self.truth))
+            flight_distance_m=float(seg.distance_m[position]), truth_enu_m=self.truth),
+            pos.t_mono_s)
         return True
 
-    async def localize(self, seg: Segment, position: int, m: Measurement) -> None:
-        """Log a measurement, run every strategy on it (off the event loop, so the telemetry
-        and radio readers keep up), log and print the estimates, and apply the search's rules
-        as after waypoint ``position`` of ``seg``."""
-        measurement_index = self.summary.measurements
+    def record(self, seg: Segment, position: int, m: Measurement, since_s: float) -> None:
+        """Log a measurement and queue it for :meth:`estimate`; the latency kept is from
+        ``since_s`` (monotonic seconds: the arrival of its position, or a bin's close) to
+        now."""
         self.writer.write(m)
+        now_s = time.monotonic()
+        self.summary.latencies_s.append(now_s - since_s)
+        self.logged.put_nowait(_Logged(seg, position, m, self.summary.measurements, now_s))
         self.summary.measurements += 1
+
+    async def estimate(self) -> None:
+        """Localize the logged measurements in order, for ever (the TaskGroup cancels it once
+        the last is done)."""
+        while True:
+            logged = await self.logged.get()
+            try:
+                await self.localize(logged)
+            finally:
+                self.logged.task_done()
+
+    async def localize(self, logged: _Logged) -> None:
+        """Run every strategy on a logged measurement (off the event loop, so the telemetry
+        and radio readers keep up), log and print the estimates, and, while its segment is
+        flown, apply the search's rules as after its waypoint."""
+        m, measurement_index, seg = logged.measurement, logged.index, logged.segment
         estimates = await asyncio.to_thread(self.localizer.add, (m.east_m, m.north_m, m.up_m),
                                             m.range_m)
         self.writer.write_all(estimate_record(measurement_index, est, self.origin, self.truth)
                               for est in estimates)
+        self.summary.estimate_lags_s.append(time.monotonic() - logged.logged_s)
         self.summary.final = estimates
         self.summary.result = self.results.add(estimates[0], m.flight_distance_m)
         self._report(m.waypoint_index, measurement_index, m.flight_distance_m, m.rssi_dbm,
                      estimates[0])
-        change = self.plan.after_measurement(position, estimates[0], measurement_index,
-                                             time.monotonic())
+        if seg is not self.plan.segment:
+            return  # measured while an earlier estimate was replacing its segment
+        change = self.plan.after_measurement(logged.position, estimates[0], measurement_index,
+                                             time.monotonic(), flown=seg.consumed - 1)
         if change is not None:
             await self.fly_segment(change)
 
@@ -299,7 +341,8 @@ class _Flight:
                                    primary, self.truth))
 
     async def run(self) -> None:
-        """The TaskGroup: position reader, the arrival source of the control mode, consumer.
+        """The TaskGroup: position reader, the arrival source of the control mode, the
+        measurement consumer and the estimator behind it.
 
         A failure inside is re-raised as itself, not as an ExceptionGroup, so the CLI can turn
         it into one line; the timeout covers the whole group."""
@@ -313,6 +356,7 @@ class _Flight:
                                                      self.status)),
                            tg.create_task(watch_state(self.vehicle, self.event, self.status))]
                 readers += [tg.create_task(task) for task in self.control.tasks()]
+                readers.append(tg.create_task(self.estimate()))
                 if self.sampler is not None:
                     readers.append(tg.create_task(self.sampler.run()))
                 if self.options.link_events is not None:

@@ -92,7 +92,7 @@ class SearchPlan:
         self.pattern: Pattern | None = None
         self.pattern_outside: str | None = None
         """The compass point of a pattern planned outside the survey (None: inside)."""
-        self._trigger_index = -1  # the lawnmower waypoint of the re-plan
+        self._last_lawnmower_index = -1  # the last lawnmower waypoint flown before the pattern
         self.segment = segment(list(range(len(lawnmower_enu_m))), lawnmower_enu_m, None, 0.0,
                                now_s)
 
@@ -104,21 +104,25 @@ class SearchPlan:
 
     @property
     def skipped_waypoints(self) -> int:
-        """Lawnmower waypoints the search meant not to fly: those after the re-plan's trigger,
-        until a fallback flies them after all (0 for the plain lawnmower)."""
+        """Lawnmower waypoints the search meant not to fly: those after the last one flown before
+        the pattern, until a fallback flies them after all (0 for the plain lawnmower)."""
         if self.pattern is None or self.phase == "fallback":
             return 0
-        return len(self.lawnmower_enu_m) - (self._trigger_index + 1)
+        return len(self.lawnmower_enu_m) - (self._last_lawnmower_index + 1)
 
     def after_measurement(self, position: int, primary: LiveEstimate, measurement_index: int,
-                          now_s: float) -> Change | None:
-        """Apply the rules after the measurement at ``position`` of the current segment."""
+                          now_s: float, flown: int | None = None) -> Change | None:
+        """Apply the rules after the measurement at ``position`` of the current segment.
+        ``flown`` (default ``position``): the last waypoint of the segment the vehicle has
+        passed by now, where a new segment continues from (the estimators run behind the
+        measurements, so the vehicle may be a waypoint or two further on)."""
         if self.params is None:
             return None
+        flown = position if flown is None else max(flown, position)
         estimate = primary.step.estimate_enu_m
         index = self.segment.indices[position]
-        distance = float(self.segment.distance_m[position])
-        here = self.segment.enu_m[position]
+        distance = float(self.segment.distance_m[flown])
+        here = self.segment.enu_m[flown]
         if self.phase == "survey":
             # the honest 95 % radius, never the CRLB (a floor): localization.uncertainty
             if not bool(should_replan(primary.radius95_m, self.params,
@@ -127,44 +131,50 @@ class SearchPlan:
                                       off_line=primary.anchor_spread_m >= self.min_spread_m,
                                       outside=primary.outside is not None)):
                 return None
-            return self._replan(position, estimate, primary, measurement_index, now_s)
+            return self._replan(position, flown, estimate, primary, measurement_index, now_s)
         if self.phase == "pattern" and self.pattern is not None and bool(
                 left_pattern(estimate, self.pattern,
                              None if self.pattern_outside else self.area, self.params)):
             self.phase = "fallback"
-            rest = list(range(self._trigger_index + 1, len(self.lawnmower_enu_m)))
+            rest = list(range(self._last_lawnmower_index + 1, len(self.lawnmower_enu_m)))
             new = segment(rest, self.lawnmower_enu_m[rest], here, distance, now_s, synced=False)
             gap = float(np.hypot(*(estimate[:2] - self.pattern.centre_enu_m[:2])))
             detail = {"measurement_index": measurement_index, "waypoint_index": index,
+                      "last_flown_waypoint_index": self.segment.indices[flown],
                       "estimate_enu_m": _floats(estimate), "distance_from_centre_m": gap,
                       "inside_area": bool(self.area.contains(estimate)),
                       "resume_waypoint_index": rest[0] if rest else None,
-                      "waypoints_left": len(rest), "flight_distance_m": distance}
+                      "waypoints_left": len(rest),
+                      "flight_distance_m": float(self.segment.distance_m[position])}
             line = (f"search: estimate left the pattern ({gap:.0f} m from its centre); "
                     f"flying the rest of the lawnmower ({len(rest)} waypoints)")
             return Change(new, "search_fallback", detail, line)
         return None
 
-    def _replan(self, position: int, estimate: FloatArray, primary: LiveEstimate,
+    def _replan(self, position: int, flown: int, estimate: FloatArray, primary: LiveEstimate,
                 measurement_index: int, now_s: float) -> Change:
+        """The pattern around ``estimate``, the estimate after the measurement at ``position``,
+        flown on from waypoint ``flown`` of the lawnmower."""
         assert self.params is not None
         covariance = (np.full((2, 2), np.nan) if primary.covariance_m2 is None
                       else primary.covariance_m2)
-        here = self.segment.enu_m[position]
+        here = self.segment.enu_m[flown]
         self.pattern_outside = primary.outside
         pattern = plan_pattern(estimate, covariance, here, self.altitude_m,
                                None if primary.outside else self.area, self.params,
                                self.home_enu_m, self.geofence_m)
         self.pattern, self.phase = pattern, "pattern"
-        self._trigger_index = self.segment.indices[position]
-        distance = float(self.segment.distance_m[position])
+        trigger = self.segment.indices[position]
+        self._last_lawnmower_index = self.segment.indices[flown]
+        distance = float(self.segment.distance_m[flown])
         first = len(self.lawnmower_enu_m)
         wp = pattern.waypoints_enu_m
         indices = list(range(first, first + len(wp)))
         new = segment(indices, wp, here, distance, now_s, synced=False)
         geo = enu_to_wgs84(np.column_stack([wp[:, :2], np.zeros(len(wp))]), self.origin)
         detail = {
-            "measurement_index": measurement_index, "waypoint_index": self._trigger_index,
+            "measurement_index": measurement_index, "waypoint_index": trigger,
+            "last_flown_waypoint_index": self._last_lawnmower_index,
             "predicted_error_m": primary.predicted_error_m,
             "trigger_error_m": self.params.trigger_error_m,
             "radius95_m": primary.radius95_m, "crlb_m": primary.crlb_m,
@@ -178,12 +188,12 @@ class SearchPlan:
             "first_waypoint_index": first,
             "waypoints_enu_m": [_floats(p) for p in wp],
             "waypoints_wgs84": [[float(g[0]), float(g[1]), self.altitude_m] for g in geo],
-            "flight_distance_m": distance,
+            "flight_distance_m": float(self.segment.distance_m[position]),
             "pattern_length_m": float(new.distance_m[-1] - distance),
         }
         where = ("" if primary.outside is None
                  else f" outside the survey, towards {primary.outside}")
-        line = (f"search: re-planned at wp {self._trigger_index + 1} (r95 "
+        line = (f"search: re-planned at wp {trigger + 1} (r95 "
                 f"{primary.radius95_m:.1f} m < {self.params.trigger_error_m:g} m, crlb "
                 f"{primary.crlb_m if primary.crlb_m is not None else math.nan:.1f} m): "
                 f"{len(wp)} waypoints around ({estimate[0]:.1f}, {estimate[1]:.1f}){where}, "

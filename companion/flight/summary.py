@@ -28,8 +28,11 @@ class FlightSummary:
     final: list[LiveEstimate] = field(default_factory=list)
     events: list[str] = field(default_factory=list)
     latencies_s: list[float] = field(default_factory=list)
-    """Per measurement: from the telemetry that signalled the arrival (continuous sampling: from
-    the close of the bin) to the logged estimates."""
+    """Per measurement, wall seconds from the arrival of the position it was taken at
+    (continuous sampling: from the close of the bin) to the measurement in the field log."""
+    estimate_lags_s: list[float] = field(default_factory=list)
+    """Per measurement, wall seconds from the measurement in the field log to every
+    strategy's estimate of it there (the estimators run behind the measurements)."""
     readings: int = 0
     """Continuous sampling: readings logged (0 in the per-waypoint mode)."""
     skipped_waypoints: int = 0

@@ -6,6 +6,7 @@ The 121-waypoint lawnmower generator here is a stand-in until the companion's pl
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import os
 import signal
@@ -17,6 +18,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 from contextlib import asynccontextmanager, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from conformance_flight import fly_through_item
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -295,3 +297,14 @@ async def mission_finished(plugin: object) -> bool:
             return True
         await asyncio.sleep(0.05)
     return bool(await plugin.is_mission_finished())  # type: ignore[attr-defined]
+
+
+def records_before(log_path: Path, event: str) -> list[dict[str, Any]]:
+    """The field log's records, in line order, before its first ``event`` event."""
+    records = []
+    for line in log_path.read_text().splitlines():
+        record = json.loads(line)
+        if record["kind"] == "event" and record["name"] == event:
+            return records
+        records.append(record)
+    raise AssertionError(f"no {event} event in {log_path}")

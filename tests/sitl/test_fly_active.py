@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sitl_helpers import records_before
 from test_companion_fly import fly_stub, paper_mission
 
 from companion.analysis.pipeline import analyze_logs
@@ -54,6 +55,14 @@ def flown_sequence(log_path: Path) -> list[int]:
     return order
 
 
+def measured_before(log_path: Path, event: str) -> list[int]:
+    """Waypoint indices dealt with (as :func:`flown_sequence`) before the first ``event`` in
+    the field log's line order."""
+    return [r["waypoint_index"] if r["kind"] == "measurement" else r["detail"]["waypoint_index"]
+            for r in records_before(log_path, event)
+            if r["kind"] == "measurement" or (r["kind"] == "event" and r["name"] in LOST)]
+
+
 def planned_points(log: FieldLog, mission: Mission) -> dict[int, np.ndarray]:
     """The planned (east, north) of every waypoint index, lawnmower and pattern."""
     lawnmower = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
@@ -97,10 +106,14 @@ def check_active_log(log_path: Path, mission: Mission) -> dict:
     sent = to_waypoints(enu, GeoOrigin(**log.header["origin"]), mission.flight.altitude_m)
     np.testing.assert_allclose(np.array(detail["waypoints_wgs84"]),
                                [[w.lat_deg, w.lon_deg, w.alt_rel_m] for w in sent], atol=1e-9)
-    # the lawnmower to the trigger, then the pattern: every waypoint measured or reported lost
+    # the lawnmower to the trigger (and on to the last waypoint passed while the estimators
+    # were deciding), then the pattern: every waypoint measured or reported lost
     sequence = flown_sequence(log_path)
-    expected = [*range(trigger + 1), *range(LAWNMOWER, LAWNMOWER + PATTERN)]
+    flown = detail["last_flown_waypoint_index"]
+    assert flown >= trigger
+    expected = [*range(flown + 1), *range(LAWNMOWER, LAWNMOWER + PATTERN)]
     assert sequence[: len(expected)] == expected
+    assert measured_before(log_path, "search_replanned") == list(range(flown + 1))
     assert detail["measurement_index"] == [m.waypoint_index for m in log.measurements].index(
         trigger)
     check_distances(log, mission, sequence)
@@ -122,14 +135,15 @@ async def test_active_search_in_mission_control(tmp_path: Path, autopilot: str) 
                              stub={"autopilot": autopilot, "extra_args": extra})
     log = read_field_log(log_path)
     detail = check_active_log(log_path, mission)
-    trigger = detail["waypoint_index"]
-    # the pattern finishes the search: no lawnmower waypoint after the trigger is measured
-    assert len(flown_sequence(log_path)) == trigger + 1 + PATTERN < LAWNMOWER
+    flown = detail["last_flown_waypoint_index"]
+    # the pattern finishes the search: no lawnmower waypoint after the last one passed before
+    # it is measured
+    assert len(flown_sequence(log_path)) == flown + 1 + PATTERN < LAWNMOWER
     assert summary.measurements == len(log.measurements)
     # the summary counts what the search meant to fly: the skipped lawnmower is not missing
-    assert summary.skipped_waypoints == LAWNMOWER - (trigger + 1)
-    assert (f"measurements: {summary.measurements} of {trigger + 1 + PATTERN} waypoints "
-            f"({LAWNMOWER - trigger - 1} lawnmower waypoints skipped by the active search)"
+    assert summary.skipped_waypoints == LAWNMOWER - (flown + 1)
+    assert (f"measurements: {summary.measurements} of {flown + 1 + PATTERN} waypoints "
+            f"({LAWNMOWER - flown - 1} lawnmower waypoints skipped by the active search)"
             ) in format_flight_summary(summary)
     lawnmower = parallel_track_enu_m(mission.survey.area(), mission.flight.altitude_m)
     full_length = float(np.sum(np.hypot(*np.diff(lawnmower[:, :2], axis=0).T)))
@@ -216,16 +230,20 @@ async def test_the_estimate_leaving_the_pattern_falls_back_to_the_lawnmower(
     assert names.count("search_fallback") == 1
     replan = next(e for e in log.events if e.name == "search_replanned").detail
     fallback = next(e for e in log.events if e.name == "search_fallback").detail
-    trigger = replan["waypoint_index"]
-    assert fallback["resume_waypoint_index"] == trigger + 1
+    flown = replan["last_flown_waypoint_index"]
+    assert flown >= replan["waypoint_index"]
+    assert fallback["resume_waypoint_index"] == flown + 1
     assert fallback["distance_from_centre_m"] > 0
-    # lawnmower up to the trigger, the pattern up to the fallback, then the rest of the
-    # lawnmower; every waypoint measured or reported lost
+    # lawnmower up to the re-plan, the pattern up to the fallback (each as far as the vehicle
+    # flew while the estimators decided), then the rest of the lawnmower; every waypoint
+    # measured or reported lost
     sequence = flown_sequence(log_path)
-    k = sequence.index(fallback["waypoint_index"])
-    assert sequence[: trigger + 1] == list(range(trigger + 1))
-    assert sequence[trigger + 1: k + 1] == list(range(LAWNMOWER, fallback["waypoint_index"] + 1))
-    assert sequence[k + 1:] == list(range(trigger + 1, LAWNMOWER))
+    left = fallback["last_flown_waypoint_index"]
+    assert left >= fallback["waypoint_index"]
+    k = sequence.index(left)
+    assert sequence[: flown + 1] == list(range(flown + 1))
+    assert sequence[flown + 1: k + 1] == list(range(LAWNMOWER, left + 1))
+    assert sequence[k + 1:] == list(range(flown + 1, LAWNMOWER))
     # the distance runs on along the planned path: back from the pattern to the lawnmower
     check_distances(log, mission, sequence)
     at_fallback = next(m for m in log.measurements

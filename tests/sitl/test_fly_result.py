@@ -17,6 +17,7 @@ import pytest
 
 from companion.fieldlog import FieldLog, read_field_log
 from companion.flight.status import status_period_s
+from companion.flight.track import ALTITUDE_TOLERANCE_M
 
 pytestmark = pytest.mark.sitl
 
@@ -53,8 +54,9 @@ def test_fly_ends_with_the_result(flight: tuple[list[str], Path]) -> None:
     lat = float(match[1]) * (1 if match[2] == "N" else -1)
     lon = float(match[3]) * (1 if match[4] == "E" else -1)
     log = read_field_log(log_path)
-    # the first reading at the flight altitude, not during the climb (20 m, within 0.5 m)
-    assert abs(log.measurements[0].up_m - 20.0) <= 0.5
+    # the first reading at the flight altitude, not low in the climb (20 m above home, within
+    # the tolerance a waypoint's position is chosen by)
+    assert abs(log.measurements[0].up_m - 20.0) <= ALTITUDE_TOLERANCE_M
     last = max(e.measurement_index for e in log.estimates)
     primary = next(e for e in log.estimates if e.primary and e.measurement_index == last)
     assert primary.lat_deg is not None

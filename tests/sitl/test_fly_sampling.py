@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from sitl_helpers import records_before
 from test_companion_fly import fly_stub, paper_mission
 
 from companion.analysis.pipeline import analyze_logs
@@ -76,16 +77,19 @@ def check_sampled_log(log: FieldLog, path: Path) -> None:
     assert towards == sorted(towards)
     assert set(towards) <= set(range(12))
     assert np.all(np.diff([m.flight_distance_m for m in ms]) > 0)
-    # each measurement is followed by every strategy's estimate, as a waypoint's is
+    # each measurement is followed by every strategy's estimate of it, as a waypoint's is:
+    # one group per measurement, in order, after it (later bins may come between: the
+    # estimators run behind the measurements)
     kinds = [json.loads(line) for line in path.read_text().splitlines()[1:]]
     records = [(d["kind"], d.get("measurement_index")) for d in kinds
                if d["kind"] in ("measurement", "estimate")]
-    per = 1 + len(STRATEGIES) * len(REFERENCES)
-    assert len(records) == per * len(ms)
-    for i in range(len(ms)):
-        group = records[i * per:(i + 1) * per]
-        assert group[0] == ("measurement", None)
-        assert group[1:] == [("estimate", i)] * (per - 1)
+    per = len(STRATEGIES) * len(REFERENCES)
+    estimated = [i for kind, i in records if kind == "estimate"]
+    assert estimated == [i for i in range(len(ms)) for _ in range(per)]
+    logged = [k for k, (kind, _) in enumerate(records) if kind == "measurement"]
+    first_estimate = {i: records.index(("estimate", i)) for i in range(len(ms))}
+    assert len(logged) == len(ms)
+    assert all(logged[i] < first_estimate[i] for i in range(len(ms)))
     names = [e.name for e in log.events]
     assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
     assert log.events[-3].detail["measurements"] == len(ms)
@@ -157,6 +161,11 @@ async def test_readings_below_the_quality_gate_are_logged_and_not_used(tmp_path:
     assert summary.measurements == len(log.measurements)
 
 
+def measurements_before(log_path: Path, event: str) -> int:
+    """Measurements logged before the first ``event`` event."""
+    return sum(r["kind"] == "measurement" for r in records_before(log_path, event))
+
+
 async def test_bins_drive_the_active_search(tmp_path: Path) -> None:
     # the paper's survey: a bin's estimate re-plans to the pattern. The simulated radio's k-th
     # reading has the k-th shadowing draw and the count of readings depends on the machine's
@@ -172,13 +181,18 @@ async def test_bins_drive_the_active_search(tmp_path: Path) -> None:
     trigger = replanned.detail["measurement_index"]
     assert trigger < len(log.measurements) - 1
     fallback = [e.detail for e in log.events if e.name == "search_fallback"]
-    last = fallback[0]["measurement_index"] if fallback else len(log.measurements) - 1
-    assert last > trigger
+    # the bins logged before each change (the estimators decide behind the bins): the trigger's
+    # and any closed while they decided
+    replanned_at = measurements_before(log_path, "search_replanned")
+    assert replanned_at > trigger
+    last = measurements_before(log_path, "search_fallback") if fallback else len(
+        log.measurements)
+    assert last > replanned_at
     towards = [m.waypoint_index for m in log.measurements]
-    assert max(towards[: trigger + 1]) < 121  # on the lawnmower until the trigger
-    assert min(towards[trigger + 1: last + 1]) >= 121  # towards the pattern's waypoints
+    assert max(towards[:replanned_at]) < 121  # on the lawnmower until the re-plan
+    assert min(towards[replanned_at:last]) >= 121  # towards the pattern's waypoints
     if fallback:  # then towards the rest of the lawnmower
-        rest = towards[last + 1:]
+        rest = towards[last:]
         assert rest
         assert min(rest) >= fallback[0]["resume_waypoint_index"] > replanned.detail[
             "waypoint_index"]

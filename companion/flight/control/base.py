@@ -9,7 +9,6 @@ the flight. Positions are ENU metres about the mission origin.
 from __future__ import annotations
 
 import abc
-import time
 from collections.abc import Coroutine
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
@@ -24,12 +23,10 @@ from companion.geo import GeoOrigin
 
 @dataclass(frozen=True, kw_only=True)
 class Arrival:
-    """Waypoint ``position`` (an index into ``segment``) reached; ``noticed_s``: the monotonic
-    time (seconds) of the telemetry that showed it."""
+    """Waypoint ``position`` (an index into ``segment``) reached."""
 
     segment: Segment
     position: int
-    noticed_s: float
 
 
 class ArrivalQueue(Protocol):
@@ -76,6 +73,5 @@ class ControlMode(abc.ABC):
     async def _announce_up_to(self, seg: Segment, reached: int) -> None:
         """Queue arrivals for every waypoint of ``seg`` below ``reached`` not announced yet."""
         while seg.announced < min(reached, len(seg)):
-            await self.arrivals.put(Arrival(segment=seg, position=seg.announced,
-                                            noticed_s=time.monotonic()))
+            await self.arrivals.put(Arrival(segment=seg, position=seg.announced))
             seg.announced += 1

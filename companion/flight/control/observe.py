@@ -30,8 +30,7 @@ class ObserveControl(ControlMode):
             near = [i for i in pending if math.dist(here, tuple(seg.enu_m[i])) <= radius]
             for position in sorted(near):
                 pending.discard(position)
-                await self.arrivals.put(Arrival(segment=seg, position=position,
-                                                noticed_s=p.t_mono_s))
+                await self.arrivals.put(Arrival(segment=seg, position=position))
             if not pending:
                 return
 
