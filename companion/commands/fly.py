@@ -25,12 +25,15 @@ HELP = "fly the survey, measure RSSI at each waypoint and localize live"
 
 DEFAULT_STUB_HOME = (35.7275, -78.6960, 0.0)
 """Where --sitl-stub puts the vehicle when the mission's origin is its home (NC State, Raleigh)."""
+DEFAULT_CONNECT = "udpin://0.0.0.0:14540"
+"""--connect when not given: where PX4 SITL's offboard link sends."""
 
 
 def add_arguments(fly: argparse.ArgumentParser) -> None:
     fly.add_argument("mission", help="mission YAML file, e.g. missions/paper.yaml")
-    fly.add_argument("--connect", default="udpin://0.0.0.0:14540",
-                     help="MAVSDK connection URL (default suits PX4 SITL)")
+    fly.add_argument("--connect", metavar="URL",
+                     help=f"MAVSDK connection URL (default {DEFAULT_CONNECT}, PX4 SITL's; "
+                          "not with --sitl-stub)")
     fly.add_argument("--sitl-stub", action="store_true",
                      help="start sitl_stub at the mission origin and fly it")
     fly.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
@@ -86,6 +89,18 @@ def _speedup(args: argparse.Namespace) -> float:
     return stub_speedup(float(args.speedup))
 
 
+def _vehicle_url(args: argparse.Namespace) -> str | None:
+    """The vehicle's URL, checked; None with --sitl-stub, which starts its own vehicle (an
+    explicit --connect beside it is refused rather than ignored)."""
+    if args.sitl_stub:
+        if args.connect is not None:
+            raise ConfigError("--connect", f"not with --sitl-stub, which flies a stub of its own "
+                                           f"on a free port: drop --connect {args.connect} to "
+                                           "rehearse, or drop --sitl-stub to fly that vehicle")
+        return None
+    return check_connection_url(args.connect or DEFAULT_CONNECT)
+
+
 def signing_options(args: argparse.Namespace, mission: Mission) -> Link:
     """The link section with the command line's --signing-key and --require-signed over the
     mission's; the key file is read here, so a bad one is refused before anything starts."""
@@ -119,8 +134,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--tiles", "only with --serve (the tiles are drawn on the page)")
     tiles = parse_tiles(args.tiles) if args.tiles else None
     cot = parse_cot_url(args.cot) if args.cot else None
-    if not args.sitl_stub:
-        check_connection_url(args.connect)
+    vehicle_url = _vehicle_url(args)
     mission = load_mission(args.mission)
     loc = mission.localization
     strategy = one_name(args.strategy or loc.strategy, list(STRATEGIES), "--strategy")
@@ -163,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
             return await fly_and_report()
 
     async def fly_and_report() -> int:
-        if args.sitl_stub:
+        if vehicle_url is None:
             o = mission.origin
             home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
                     else (o.lat_deg, o.lon_deg, o.alt_m))
@@ -174,7 +188,7 @@ def run(args: argparse.Namespace) -> int:
             with StubProcess(*home, speedup=speedup, extra_args=signing) as stub:
                 summary = await fly_via(stub.url)
         else:
-            summary = await fly_via(args.connect)
+            summary = await fly_via(vehicle_url)
         print(format_flight_summary(summary))
         return 0
 

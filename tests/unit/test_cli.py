@@ -136,13 +136,20 @@ def test_fly_strategy_is_one_line_however_it_is_wrong(value: str, expected: str)
                                  "use one of: udpin://HOST:PORT"),
     (["--connect", "udpin://0.0.0.0:99999"], "is not a connection URL"),
     (["--connect", "serial:///dev/ttyUSB0"], "serial:///dev/ttyUSB0:57600"),
+    # an explicit --connect, even the default's URL, is not ignored beside the stub
+    (["--sitl-stub", "--connect", "udpin://0.0.0.0:14540"],
+     "ConfigError: --connect: not with --sitl-stub, which flies a stub of its own on a free "
+     "port: drop --connect udpin://0.0.0.0:14540 to rehearse, or drop --sitl-stub to fly that "
+     "vehicle"),
 ])
 def test_fly_refuses_bad_flags_at_once_in_one_line(args: list[str], expected: str) -> None:
-    """Before any connection is tried (each returns well inside the 30 s connect wait)."""
+    """Before any connection is tried or stub started (each returns well inside the 30 s
+    connect wait; nothing on stdout)."""
     r = companion("fly", "missions/paper.yaml", *args)
     assert r.returncode == 2
     assert expected in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+    assert r.stdout == ""
 
 
 @pytest.mark.parametrize("url", ["udpin://0.0.0.0:14540", "udpout://10.0.0.2:14550",
