@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from companion.choices import one_name
 from companion.config import Link, Mission, load_mission, with_overrides
@@ -19,6 +20,9 @@ from companion.flight.stub_process import (
 )
 from companion.link.signing import read_key_file
 from companion.localization import REFERENCES, STRATEGIES
+
+if TYPE_CHECKING:
+    from companion.radio import RadioDriver
 
 NAME = "fly"
 HELP = "fly the survey, measure RSSI at each waypoint and localize live"
@@ -115,6 +119,19 @@ def signing_options(args: argparse.Namespace, mission: Mission) -> Link:
         "require_signed": args.require_signed or mission.link.require_signed})
 
 
+def _radio(args: argparse.Namespace, mission: Mission, log_path: Path) -> RadioDriver:
+    """The mission's radio driver, built (a receiver opened), wrapped in the IQ recorder with
+    --record-iq."""
+    from companion.flight.runner import radio_for
+
+    radio = radio_for(mission)
+    if args.record_iq:
+        from companion.radio.recorder import IqRecorder
+
+        return IqRecorder(radio, args.record_iq, log_path.stem)
+    return radio
+
+
 def run(args: argparse.Namespace) -> int:
     from companion.cot import parse_cot_url
     from companion.flight.options import FlightOptions
@@ -145,15 +162,9 @@ def run(args: argparse.Namespace) -> int:
         mission = with_overrides(mission, {"search.mode": args.search})
     log_path = Path(args.log) if args.log else Path("out") / "flights" / (
         f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
-
-    radio = None
-    if args.record_iq:
-        from companion.flight.runner import radio_for
-        from companion.radio.recorder import IqRecorder
-
-        radio = IqRecorder(radio_for(mission), args.record_iq, log_path.stem)
-
     link = signing_options(args, mission)
+    handed: list[RadioDriver] = []
+    """The radio once fly() has it (fly() closes it)."""
 
     def options(url: str, relay: SigningRelay | None) -> FlightOptions:
         # the stub's vehicle lives --speedup times faster: continuous sampling keeps pace
@@ -164,32 +175,38 @@ def run(args: argparse.Namespace) -> int:
                              connect_timeout_s=args.connect_timeout,
                              link_events=relay.report if relay else None)
 
-    async def fly_via(url: str) -> FlightSummary:
+    async def fly_via(url: str, radio: RadioDriver) -> FlightSummary:
         if link.signing_key_file is None:
+            handed.append(radio)
             return await fly(mission, options(url, None), print, radio)
         async with SigningRelay(url, link.signing_key_file, require_signed=link.require_signed,
                                 link_id=link.link_id) as relay:
+            handed.append(radio)
             return await fly(mission, options(relay.url, relay), print, radio)
 
-    async def main() -> int:
+    async def main(radio: RadioDriver) -> int:
         async with live_views(log_path, serve_at=serve_at, cot=cot, uid=mission.name,
                               tiles=tiles):
-            return await fly_and_report()
-
-    async def fly_and_report() -> int:
-        if vehicle_url is None:
-            o = mission.origin
-            home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
-                    else (o.lat_deg, o.lon_deg, o.alt_m))
-            # a signed link's stub holds the key and, as a vehicle on a radio link, refuses
-            # unsigned frames
-            signing = (() if link.signing_key_file is None
-                       else ("--signing-key", link.signing_key_file, "--require-signed"))
-            with StubProcess(*home, speedup=speedup, extra_args=signing) as stub:
-                summary = await fly_via(stub.url)
-        else:
-            summary = await fly_via(vehicle_url)
+            if vehicle_url is not None:
+                summary = await fly_via(vehicle_url, radio)
+            else:
+                o = mission.origin
+                home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
+                        else (o.lat_deg, o.lon_deg, o.alt_m))
+                # a signed link's stub holds the key and, as a vehicle on a radio link,
+                # refuses unsigned frames
+                signing = (() if link.signing_key_file is None
+                           else ("--signing-key", link.signing_key_file, "--require-signed"))
+                with StubProcess(*home, speedup=speedup, extra_args=signing) as stub:
+                    summary = await fly_via(stub.url, radio)
         print(format_flight_summary(summary))
         return 0
 
-    return asyncio.run(main())
+    # the receiver opens before any stub or relay starts: one that cannot open here is its
+    # one line, with nothing to stop
+    radio = _radio(args, mission, log_path)
+    try:
+        return asyncio.run(main(radio))
+    finally:
+        if not handed:
+            asyncio.run(radio.close())

@@ -1,7 +1,11 @@
 """Run ``sitl_stub`` as a child process for ``companion fly --sitl-stub``.
 
 The stub sends to a free UDP port on 127.0.0.1 where MAVSDK listens (``udpin``). It is a
-separate process, not an import: the companion and the vehicle meet only over MAVLink.
+separate process, not an import: the companion and the vehicle meet only over MAVLink. It runs
+in a process group of its own, so a Ctrl-C at the terminal reaches the companion only, which
+stops the stub after the flight has logged its end; it is stopped with SIGTERM, which ends it
+silently while it is still starting (a SIGINT then would interrupt its imports and print
+Python's fatal-error traceback) and cleanly once it runs.
 """
 
 from __future__ import annotations
@@ -49,7 +53,7 @@ class StubProcess:
         self._proc: subprocess.Popen[bytes] | None = None
 
     def __enter__(self) -> StubProcess:
-        self._proc = subprocess.Popen(self._args, stdin=subprocess.DEVNULL)
+        self._proc = subprocess.Popen(self._args, stdin=subprocess.DEVNULL, process_group=0)
         return self
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -57,7 +61,7 @@ class StubProcess:
         proc = self._proc
         if proc is None or proc.poll() is not None:
             return
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(timeout=STOP_TIMEOUT_S)
         except subprocess.TimeoutExpired:

@@ -8,7 +8,9 @@
 
 The key stays in its file: the child reads it (never on a command line, which any local user
 can list). A relay that cannot start (a bad URL, an unreadable key, a port in use) gives its
-reason as the error.
+reason as the error. The child runs in a process group of its own, so a Ctrl-C at the terminal
+reaches the companion only, which stops the relay (SIGTERM) after the flight has logged its
+end: the link stays up until then, and a relay stopped while it starts ends silently.
 """
 
 from __future__ import annotations
@@ -47,8 +49,13 @@ class SigningRelay:
 
     async def __aenter__(self) -> SigningRelay:
         self._proc = await asyncio.create_subprocess_exec(
-            *self._args, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE)
-        first = await self._line(START_TIMEOUT_S)
+            *self._args, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
+            process_group=0)
+        try:
+            first = await self._line(START_TIMEOUT_S)
+        except BaseException:  # no ready line in time, or the companion stopped meanwhile
+            await self._stop()
+            raise
         if first is None or first.get("kind") != "ready":
             await self._stop()
             reason = (first or {}).get("error", "it exited before it was ready")
@@ -91,7 +98,7 @@ class SigningRelay:
         proc = self._proc
         if proc is None or proc.returncode is not None:
             return
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)  # at once and silent while it starts, else cleanly
         try:
             async with asyncio.timeout(STOP_TIMEOUT_S):
                 while (record := await self._line()) is not None:

@@ -1,8 +1,10 @@
 """`companion fly` as a real process against a separately started sitl_stub: killed with
-SIGKILL mid-flight, and stopped with Ctrl-C (SIGINT)."""
+SIGKILL mid-flight, and stopped with Ctrl-C (SIGINT); and the stub and relay processes stopped
+while they start, by the companion or a terminal's Ctrl-C."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -11,10 +13,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import psutil
 import pytest
 
 from companion.fieldlog import read_field_log
 from companion.flight.stub_process import StubProcess
+from companion.link.signing import generate_key, write_key_file
 
 pytestmark = pytest.mark.sitl
 
@@ -71,3 +75,83 @@ def test_ctrl_c_stops_cleanly_with_a_final_event(tmp_path: Path) -> None:
     log = read_field_log(log_path)
     assert log.damaged_lines == 0
     assert log.events[-1].name == "stopped"
+
+
+def _children(pid: int) -> list[psutil.Process]:
+    return psutil.Process(pid).children(recursive=True)
+
+
+def test_a_stub_stopped_while_it_starts_ends_silently() -> None:
+    """StubProcess's stop at moments all through the stub's start (its interpreter's set-up,
+    its imports, its loop starting; a flight that fails at once): no Python fatal-error
+    traceback or KeyboardInterrupt from the child, whenever it comes."""
+    code = ("import time\n"
+            "from companion.flight.stub_process import StubProcess\n"
+            "for i in range(10):\n"
+            "    with StubProcess(35.7275, -78.696, 0.0):\n"
+            "        time.sleep(i * 0.1)  # the moment of the stop, not a wait for anything\n")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0
+    assert r.stderr == ""
+
+
+STOPS = 10
+"""Ctrl-Cs, 0.1 s apart more each, through a child's start."""
+STUB_PARENT = """\
+import sys, time
+from companion.flight.stub_process import StubProcess
+while sys.stdin.readline():
+    try:
+        with StubProcess(35.7275, -78.696, 0.0):
+            print("started", flush=True)
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        print("stopped", flush=True)
+"""
+RELAY_PARENT = """\
+import asyncio
+from companion.link.process import SigningRelay
+import sys
+async def relay():
+    print("started", flush=True)
+    async with SigningRelay("udpin://127.0.0.1:0", {key!r}):
+        await asyncio.sleep(3600)
+while sys.stdin.readline():
+    try:
+        asyncio.run(relay())
+    except KeyboardInterrupt:
+        print("stopped", flush=True)
+"""
+
+
+@pytest.mark.parametrize("parent", [STUB_PARENT, RELAY_PARENT], ids=["stub", "relay"])
+def test_ctrl_c_at_the_terminal_while_a_child_starts_is_silent(tmp_path: Path,
+                                                               parent: str) -> None:
+    """A terminal's Ctrl-C reaches the companion's process group, not its stub or relay (their
+    own groups): the companion stops them, silently however early in their start (a SIGINT
+    there would interrupt their imports and print Python's traceback), and none is left."""
+    key = write_key_file(tmp_path / "uav.key", generate_key())
+    proc = subprocess.Popen([sys.executable, "-c", parent.format(key=str(key))], cwd=REPO,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    assert proc.stdin is not None
+    assert proc.stdout is not None
+    try:
+        for i in range(STOPS):
+            proc.stdin.write("start\n")  # one child at a time
+            proc.stdin.flush()
+            assert proc.stdout.readline() == "started\n"
+            time.sleep(i * 0.1)  # the moment of the Ctrl-C, not a wait for anything
+            os.killpg(proc.pid, signal.SIGINT)
+            assert proc.stdout.readline() == "stopped\n"
+            assert not _children(proc.pid)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            for child in _children(proc.pid):
+                child.kill()
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0
+    assert stderr == ""

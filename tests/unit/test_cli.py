@@ -152,6 +152,37 @@ def test_fly_refuses_bad_flags_at_once_in_one_line(args: list[str], expected: st
     assert r.stdout == ""
 
 
+SOAPY_MISSION = """\
+name: soapy
+origin: {lat_deg: 35.7275, lon_deg: -78.696, alt_m: 0}
+radio:
+  driver: soapy
+  options: {center_hz: 915000000, sample_rate_hz: 1000000, bandwidth_hz: 200000}
+"""
+
+
+@pytest.mark.parametrize(("mission", "expected"), [
+    (None, "ConfigError: radio.options.bandwidth_hz: required"),
+    # the options are right: building the driver opens the device, which cannot open here
+    (SOAPY_MISSION, "ConfigError: radio.driver: the soapy driver needs the SoapySDR"),
+], ids=["paper.yaml", "soapy-options"])
+def test_fly_sitl_stub_with_a_radio_that_cannot_open_is_one_line(
+        tmp_path: Path, mission: str | None, expected: str) -> None:
+    """The radio is built before the stub starts: its error is the only line (no stub killed
+    mid-import spraying Python's fatal-error traceback), and no field log is begun."""
+    path = REPO / "missions" / "paper.yaml"
+    if mission is not None:
+        path = tmp_path / "soapy.yaml"
+        path.write_text(mission)
+    r = companion("fly", str(path), "--sitl-stub", "--radio", "soapy",
+                  "--log", str(tmp_path / "f.jsonl"))
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [r.stderr.strip()]
+    assert r.stderr.startswith(expected)
+    assert r.stdout == ""
+    assert not (tmp_path / "f.jsonl").exists()
+
+
 @pytest.mark.parametrize("url", ["udpin://0.0.0.0:14540", "udpout://10.0.0.2:14550",
                                  "tcpout://127.0.0.1:5760", "tcpin://0.0.0.0:5760",
                                  "serial:///dev/ttyACM0:57600", "serialflow:///dev/ttyS1:921600"])
