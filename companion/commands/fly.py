@@ -137,7 +137,11 @@ def run(args: argparse.Namespace) -> int:
     from companion.flight.options import FlightOptions
     from companion.flight.runner import fly
     from companion.flight.stub_process import StubProcess
-    from companion.flight.summary import FlightSummary, format_flight_summary
+    from companion.flight.summary import (
+        FlightSummary,
+        format_flight_summary,
+        format_interrupted_summary,
+    )
     from companion.link.process import SigningRelay
     from companion.live_views import live_views
     from companion.view.server import parse_serve, parse_tiles
@@ -163,6 +167,8 @@ def run(args: argparse.Namespace) -> int:
     log_path = Path(args.log) if args.log else Path("out") / "flights" / (
         f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
     link = signing_options(args, mission)
+    flights: list[FlightSummary] = []
+    """The flight's summary once its field log is open (filled in as it flies)."""
     handed: list[RadioDriver] = []
     """The radio once fly() has it (fly() closes it)."""
 
@@ -173,7 +179,8 @@ def run(args: argparse.Namespace) -> int:
                              control=args.control,
                              time_scale=speedup if args.sitl_stub else 1.0,
                              connect_timeout_s=args.connect_timeout,
-                             link_events=relay.report if relay else None)
+                             link_events=relay.report if relay else None,
+                             on_summary=flights.append)
 
     async def fly_via(url: str, radio: RadioDriver) -> FlightSummary:
         if link.signing_key_file is None:
@@ -202,11 +209,15 @@ def run(args: argparse.Namespace) -> int:
         print(format_flight_summary(summary))
         return 0
 
-    # the receiver opens before any stub or relay starts: one that cannot open here is its
-    # one line, with nothing to stop
-    radio = _radio(args, mission, log_path)
     try:
-        return asyncio.run(main(radio))
-    finally:
-        if not handed:
-            asyncio.run(radio.close())
+        # the receiver opens before any stub or relay starts: one that cannot open here is its
+        # one line, with nothing to stop
+        radio = _radio(args, mission, log_path)
+        try:
+            return asyncio.run(main(radio))
+        finally:
+            if not handed:
+                asyncio.run(radio.close())
+    except KeyboardInterrupt:
+        print(format_interrupted_summary(flights[-1] if flights else None))
+        raise

@@ -6,10 +6,13 @@ from __future__ import annotations
 from collections.abc import Callable, Coroutine
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from companion.flight.vehicle import CONNECT_TIMEOUT_S
 from companion.localization import Reference
+
+if TYPE_CHECKING:
+    from companion.flight.summary import FlightSummary
 
 Control = Literal["mission", "guided", "observe"]
 
@@ -40,3 +43,6 @@ class FlightOptions:
     link_events: Callable[[Callable[..., None]], Coroutine[Any, Any, None]] | None = None
     """A task that logs the link's own events through the callback until cancelled (the
     signing relay's ``link_rejected``, companion.link.process); None on a direct link."""
+    on_summary: Callable[[FlightSummary], None] | None = None
+    """Given the flight's FlightSummary once the field log is open; it fills in as the flight
+    goes, so the caller has what an interrupted flight got (``fly``'s Ctrl-C)."""

@@ -357,6 +357,8 @@ async def fly(mission: Mission, options: FlightOptions,
             with FieldLogWriter(options.log_path, header) as writer:
                 flight = _Flight(mission, options, vehicle, radio, writer, console, enu, home,
                                  origin)
+                if options.on_summary is not None:
+                    options.on_summary(flight.summary)
                 flight.event("connected", url=options.url, autopilot=vehicle.autopilot.value)
                 try:
                     await flight.control.start(waypoints)

@@ -99,22 +99,41 @@ def _table(estimates: list[LiveEstimate]) -> list[str]:
     return lines
 
 
-def format_flight_summary(summary: FlightSummary) -> str:
-    """The flight's counts, the threshold event, every strategy x reference's final estimate
-    and, last, the primary's result block (:func:`companion.result.result_text`)."""
+def _measurements_line(summary: FlightSummary) -> str:
     meant = summary.waypoints - summary.skipped_waypoints
     skipped = (f" ({summary.skipped_waypoints} lawnmower waypoints skipped by the active "
                f"search)" if summary.skipped_waypoints else "")
-    lines = [f"field log: {summary.log_path}",
-             (f"measurements: {summary.measurements} of {meant} waypoints{skipped}"
-              if not summary.readings else f"measurements: {summary.measurements} bins of "
-              f"{summary.readings} readings over {meant} waypoints{skipped}"),
+    return (f"measurements: {summary.measurements} of {meant} waypoints{skipped}"
+            if not summary.readings else f"measurements: {summary.measurements} bins of "
+            f"{summary.readings} readings over {meant} waypoints{skipped}")
+
+
+def _threshold_line(summary: FlightSummary) -> str:
+    return ("threshold reached at measurement "
+            f"{summary.threshold_measurement + 1}" if summary.threshold_measurement is not None
+            else "threshold not reached")
+
+
+def format_flight_summary(summary: FlightSummary) -> str:
+    """The flight's counts, the threshold event, every strategy x reference's final estimate
+    and, last, the primary's result block (:func:`companion.result.result_text`)."""
+    lines = [f"field log: {summary.log_path}", _measurements_line(summary),
              f"waypoints missed: {summary.missed}; MAVSDK dropped callbacks: "
              f"{summary.dropped_callbacks}",
-             ("threshold reached at measurement "
-              f"{summary.threshold_measurement + 1}" if summary.threshold_measurement is not None
-              else "threshold not reached"),
-             *_table(summary.final)]
+             _threshold_line(summary), *_table(summary.final)]
+    if summary.result is not None:
+        lines.append(result_text(summary.result))
+    return "\n".join(lines)
+
+
+def format_interrupted_summary(summary: FlightSummary | None) -> str:
+    """What an interrupted flight got, in the end block's words: the field log (valid up to
+    its last record), the measurements so far, the threshold and the primary's last result;
+    ``summary`` None: stopped before the field log was opened."""
+    if summary is None:
+        return "field log: none (stopped before the vehicle was ready)"
+    lines = [f"field log: {summary.log_path}", _measurements_line(summary),
+             _threshold_line(summary)]
     if summary.result is not None:
         lines.append(result_text(summary.result))
     return "\n".join(lines)

@@ -1,6 +1,6 @@
 """`companion fly` as a real process against a separately started sitl_stub: killed with
-SIGKILL mid-flight, and stopped with Ctrl-C (SIGINT); and the stub and relay processes stopped
-while they start, by the companion or a terminal's Ctrl-C."""
+SIGKILL mid-flight, and stopped with Ctrl-C (SIGINT) to it alone or, as a terminal does, to its
+whole process group; and the stub process stopped while it starts."""
 
 from __future__ import annotations
 
@@ -12,11 +12,12 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import IO
 
 import psutil
 import pytest
 
-from companion.fieldlog import read_field_log
+from companion.fieldlog import FieldLog, read_field_log
 from companion.flight.stub_process import StubProcess
 from companion.link.signing import generate_key, write_key_file
 
@@ -26,11 +27,12 @@ REPO = Path(__file__).resolve().parents[2]
 WAIT_S = 90.0
 
 
-def _start_fly(url: str, log_path: Path) -> subprocess.Popen[str]:
+def _start_fly(url: str, log_path: Path,
+               stdout: IO[str] | int = subprocess.DEVNULL) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, "-m", "companion.cli", "fly", "missions/paper.yaml", "--connect", url,
          "--log", str(log_path)],
-        cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        cwd=REPO, stdout=stdout, stderr=subprocess.PIPE, text=True)
 
 
 def _wait_for_measurements(log_path: Path, count: int, proc: subprocess.Popen[str]) -> None:
@@ -45,12 +47,25 @@ def _wait_for_measurements(log_path: Path, count: int, proc: subprocess.Popen[st
 
 
 @contextmanager
-def _flying(log_path: Path, measurements: int) -> Iterator[subprocess.Popen[str]]:
+def _flying(log_path: Path, measurements: int,
+            stdout: IO[str] | int = subprocess.DEVNULL) -> Iterator[subprocess.Popen[str]]:
     """A stub and `companion fly` against it, once the log holds ``measurements``."""
     with StubProcess(35.7275, -78.6960, 0.0, speedup=10) as stub, \
-            _start_fly(stub.url, log_path) as proc:
+            _start_fly(stub.url, log_path, stdout) as proc:
         _wait_for_measurements(log_path, measurements, proc)
         yield proc
+
+
+def _assert_interrupted_summary(stdout: str, log: FieldLog) -> None:
+    """The end block of an interrupted flight: the field log, the measurements it holds and
+    the primary's result after the last of them that got its estimates."""
+    block = stdout[stdout.index(f"field log: {log.path}"):].splitlines()
+    assert block[1] == f"measurements: {len(log.measurements)} of 121 waypoints"
+    assert block[2].startswith("threshold ")
+    assert block[3].startswith("Emitter: ")
+    estimated = max(e.measurement_index for e in log.estimates) + 1
+    assert block[4].startswith(f"  CUM/DRL, {estimated} measurements, ")
+    assert estimated in (len(log.measurements), len(log.measurements) - 1)
 
 
 def test_sigkill_mid_flight_leaves_a_readable_log(tmp_path: Path) -> None:
@@ -64,21 +79,53 @@ def test_sigkill_mid_flight_leaves_a_readable_log(tmp_path: Path) -> None:
     assert log.damaged_lines <= 1
 
 
-def test_ctrl_c_stops_cleanly_with_a_final_event(tmp_path: Path) -> None:
+def test_ctrl_c_stops_cleanly_with_a_final_event_and_the_result_so_far(tmp_path: Path) -> None:
     log_path = tmp_path / "stopped.jsonl"
-    with _flying(log_path, 10) as proc:
-        proc.send_signal(signal.SIGINT)
-        _, stderr = proc.communicate(timeout=30)
+    with (tmp_path / "stdout").open("w+") as out:
+        with _flying(log_path, 10, out) as proc:
+            proc.send_signal(signal.SIGINT)
+            _, stderr = proc.communicate(timeout=30)
+        out.seek(0)
+        stdout = out.read()
     assert proc.returncode == 130
-    assert stderr.strip().splitlines()[-1] == "interrupted"
-    assert "Traceback" not in stderr
+    assert stderr.splitlines() == ["interrupted"]
     log = read_field_log(log_path)
     assert log.damaged_lines == 0
     assert log.events[-1].name == "stopped"
+    _assert_interrupted_summary(stdout, log)
 
 
 def _children(pid: int) -> list[psutil.Process]:
     return psutil.Process(pid).children(recursive=True)
+
+
+def test_ctrl_c_at_the_terminal_stops_a_signed_stub_flight_in_order(tmp_path: Path) -> None:
+    """A terminal's Ctrl-C goes to the whole foreground process group: `fly --sitl-stub
+    --signing-key` alone gets it, logs its end and stops the relay and the stub itself; none
+    of them prints a line of its own and none is left running."""
+    log_path = tmp_path / "f.jsonl"
+    key = write_key_file(tmp_path / "uav.key", generate_key())
+    with (tmp_path / "stdout").open("w+") as out:
+        with subprocess.Popen(
+                [sys.executable, "-m", "companion.cli", "fly", "missions/paper.yaml",
+                 "--sitl-stub", "--speedup", "10", "--signing-key", str(key),
+                 "--log", str(log_path)],
+                cwd=REPO, stdout=out, stderr=subprocess.PIPE, text=True,
+                start_new_session=True) as proc:  # a shell job: its own process group
+            _wait_for_measurements(log_path, 5, proc)
+            children = _children(proc.pid)
+            assert len(children) == 2  # the relay and the stub
+            os.killpg(proc.pid, signal.SIGINT)
+            _, stderr = proc.communicate(timeout=30)
+        out.seek(0)
+        stdout = out.read()
+    assert proc.returncode == 130
+    assert stderr.splitlines() == ["interrupted"]
+    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+    log = read_field_log(log_path)
+    assert log.damaged_lines == 0
+    assert log.events[-1].name == "stopped"
+    _assert_interrupted_summary(stdout, log)
 
 
 def test_a_stub_stopped_while_it_starts_ends_silently() -> None:
