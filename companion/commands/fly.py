@@ -180,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
                              time_scale=speedup if args.sitl_stub else 1.0,
                              connect_timeout_s=args.connect_timeout,
                              link_events=relay.report if relay else None,
+                             vehicle_url=relay.vehicle_url if relay else None,
                              on_summary=flights.append)
 
     async def fly_via(url: str, radio: RadioDriver) -> FlightSummary:
@@ -188,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
             return await fly(mission, options(url, None), print, radio)
         async with SigningRelay(url, link.signing_key_file, require_signed=link.require_signed,
                                 link_id=link.link_id) as relay:
+            print(relay.describe())
             handed.append(radio)
             return await fly(mission, options(relay.url, relay), print, radio)
 

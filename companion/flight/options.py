@@ -43,6 +43,14 @@ class FlightOptions:
     link_events: Callable[[Callable[..., None]], Coroutine[Any, Any, None]] | None = None
     """A task that logs the link's own events through the callback until cancelled (the
     signing relay's ``link_rejected``, companion.link.process); None on a direct link."""
+    vehicle_url: str | None = None
+    """The vehicle's own URL when ``url`` is the signing relay's loopback port: what the
+    console and the ``connected`` event name (None: ``url``)."""
     on_summary: Callable[[FlightSummary], None] | None = None
     """Given the flight's FlightSummary once the field log is open; it fills in as the flight
     goes, so the caller has what an interrupted flight got (``fly``'s Ctrl-C)."""
+
+    @property
+    def shown_url(self) -> str:
+        """The vehicle's URL as the console and the field log name it."""
+        return self.vehicle_url or self.url

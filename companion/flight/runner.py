@@ -347,7 +347,7 @@ async def fly(mission: Mission, options: FlightOptions,
     # the compiled ML solver is loaded before the vehicle streams, not at the first estimate
     await asyncio.to_thread(warmup.warm_up)
     try:
-        console(f"connecting to {options.url} (up to {options.connect_timeout_s:g} s)")
+        console(f"connecting to {options.shown_url} (up to {options.connect_timeout_s:g} s)")
         async with MavsdkVehicle(options.url, options.connect_timeout_s) as vehicle:
             home = await vehicle.wait_ready()
             origin = resolve_origin(mission, home)
@@ -359,7 +359,7 @@ async def fly(mission: Mission, options: FlightOptions,
                                  origin)
                 if options.on_summary is not None:
                     options.on_summary(flight.summary)
-                flight.event("connected", url=options.url, autopilot=vehicle.autopilot.value)
+                flight.event("connected", url=options.shown_url, autopilot=vehicle.autopilot.value)
                 try:
                     await flight.control.start(waypoints)
                     await flight.run()

@@ -35,7 +35,7 @@ class SigningRelay:
 
     def __init__(self, vehicle_url: str, key_file: str | Path, *, require_signed: bool = False,
                  link_id: int = 0) -> None:
-        self.vehicle_url = vehicle_url
+        self.vehicle_url, self.key_file = vehicle_url, Path(key_file)
         self.require_signed, self.link_id = require_signed, link_id
         self.url = ""
         """Where MAVSDK connects (``udpout://127.0.0.1:PORT``), once started."""
@@ -63,6 +63,13 @@ class SigningRelay:
         self.ready = first
         self.url = f"udpout://127.0.0.1:{first['gcs_side_port']}"
         return self
+
+    def describe(self) -> str:
+        """The console line saying the link is signed, with what and how strictly."""
+        unsigned = ("refused (--require-signed)" if self.require_signed
+                    else "accepted (--require-signed refuses them)")
+        return (f"link to {self.vehicle_url} signed (MAVLink 2) with the key in {self.key_file}, "
+                f"link id {self.link_id}; unsigned frames from the vehicle {unsigned}")
 
     async def _line(self, timeout_s: float | None = None) -> dict[str, Any] | None:
         """The relay's next record, None at its end."""

@@ -6,10 +6,14 @@ from __future__ import annotations
 
 import asyncio
 import os
+import re
+import signal
 import socket
 import subprocess
 import sys
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -182,6 +186,67 @@ def test_fly_sitl_stub_signed(tmp_path: Path, key_file: Path) -> None:
     assert "link_signed" in names
     assert "link_rejected" not in names
     assert "signing: " not in result.stderr  # the stub refused nothing
+    # the console names the stub's URL, not the relay's loopback port, and says it is signed
+    signed, connecting = result.stdout.splitlines()[:2]
+    url = re.fullmatch(rf"link to (udpin://127\.0\.0\.1:\d+) signed \(MAVLink 2\) with the key "
+                       rf"in {re.escape(str(key_file))}, link id 0; unsigned frames from the "
+                       rf"vehicle accepted \(--require-signed refuses them\)", signed)
+    assert url is not None, signed
+    assert connecting == f"connecting to {url[1]} (up to 30 s)"
+    assert "udpout://" not in result.stdout
+
+
+@contextmanager
+def signing_stub(tmp_path: Path, key_file: Path) -> Iterator[int]:
+    """A stub holding ``key_file`` that refuses unsigned frames and sends (udpout) to the
+    yielded port on 127.0.0.1, once it is sending there."""
+    port = free_udp_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", port))
+        sock.settimeout(60)
+        with stub_process(tmp_path / "stub.log", "--connect", f"udpout:127.0.0.1:{port}",
+                          "--home", "35.7275,-78.696,0", "--speedup", "10",
+                          "--signing-key", str(key_file), "--require-signed",
+                          "--log-level", "WARNING"):
+            sock.recvfrom(65535)  # it is up
+            sock.close()
+            yield port
+
+
+def companion_env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+
+
+def test_fly_with_a_key_names_the_vehicle_and_says_the_link_is_signed(
+        tmp_path: Path, key_file: Path) -> None:
+    """`fly --connect URL --signing-key K --require-signed` against a signing vehicle: the
+    console says the link is signed, with which key and how strictly, and names the vehicle's
+    URL throughout (not the relay's udpout://127.0.0.1 port); so does the field log."""
+    log_path, out_path = tmp_path / "f.jsonl", tmp_path / "stdout"
+    with signing_stub(tmp_path, key_file) as port, out_path.open("w") as out, \
+            subprocess.Popen(
+                [sys.executable, "-m", "companion.cli", "fly", "missions/paper.yaml",
+                 "--connect", f"udpin://127.0.0.1:{port}", "--signing-key", str(key_file),
+                 "--require-signed", "--log", str(log_path)],
+                cwd=REPO_ROOT, env=companion_env(), stdout=out, stderr=subprocess.PIPE,
+                text=True) as proc:
+        deadline = time.monotonic() + 120
+        while "armed" not in out_path.read_text():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, out_path.read_text()
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=30)
+    assert stderr.splitlines() == ["interrupted"]
+    url = f"udpin://127.0.0.1:{port}"
+    assert out_path.read_text().splitlines()[:3] == [
+        f"link to {url} signed (MAVLink 2) with the key in {key_file}, link id 0; unsigned "
+        "frames from the vehicle refused (--require-signed)",
+        f"connecting to {url} (up to 30 s)",
+        f"autopilot found: px4 on {url}"]
+    assert "udpout://" not in out_path.read_text()
+    log = read_field_log(log_path)
+    assert [e.detail["url"] for e in log.events if e.name == "connected"] == [url]
 
 
 async def test_unsigned_client_refused_while_the_signed_flight_goes_on(
