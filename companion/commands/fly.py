@@ -142,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         format_flight_summary,
         format_interrupted_summary,
     )
+    from companion.link.probe import LOOK_TIMEOUT_S, refuse_signed_link
     from companion.link.process import SigningRelay
     from companion.live_views import live_views
     from companion.view.server import parse_serve, parse_tiles
@@ -212,10 +213,12 @@ def run(args: argparse.Namespace) -> int:
         return 0
 
     try:
-        # the receiver opens before any stub or relay starts: one that cannot open here is its
-        # one line, with nothing to stop
+        # the receiver opens before any look at the link, stub or relay: one that cannot open
+        # here is its one line, with nothing to stop
         radio = _radio(args, mission, log_path)
         try:
+            if vehicle_url is not None and link.signing_key_file is None:
+                refuse_signed_link(vehicle_url, min(LOOK_TIMEOUT_S, args.connect_timeout))
             return asyncio.run(main(radio))
         finally:
             if not handed:

@@ -21,6 +21,7 @@ from typing import Protocol
 from companion.errors import ConfigError
 
 MAX_DATAGRAM = 65_535
+TCP_CONNECT_TIMEOUT_S = 10.0
 BAUD_RATES = {rate: getattr(termios, f"B{rate}") for rate in (
     9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1000000, 1500000,
     2000000) if hasattr(termios, f"B{rate}")}
@@ -118,11 +119,12 @@ class UdpTransport:
 
 
 class TcpTransport:
-    """A TCP client (``tcpout``)."""
+    """A TCP client (``tcpout``), connected within ``connect_timeout_s`` seconds."""
 
-    def __init__(self, url: LinkUrl) -> None:
+    def __init__(self, url: LinkUrl, connect_timeout_s: float = TCP_CONNECT_TIMEOUT_S) -> None:
         try:
-            self._sock = socket.create_connection((url.host, url.port), timeout=10.0)
+            self._sock = socket.create_connection((url.host, url.port),
+                                                  timeout=connect_timeout_s)
         except OSError as e:
             raise ConfigError("--connect", f"cannot connect to tcpout://{url.host}:{url.port} "
                                            f"({e.strerror or e})") from None
@@ -178,10 +180,11 @@ class SerialTransport:
         os.close(self._fd)
 
 
-def open_transport(url: LinkUrl) -> UdpTransport | TcpTransport | SerialTransport:
-    """The transport of a parsed URL, open."""
+def open_transport(url: LinkUrl, tcp_connect_timeout_s: float = TCP_CONNECT_TIMEOUT_S
+                   ) -> UdpTransport | TcpTransport | SerialTransport:
+    """The transport of a parsed URL, open (a TCP one within ``tcp_connect_timeout_s``)."""
     if url.scheme in ("udpin", "udpout"):
         return UdpTransport(url)
     if url.scheme == "tcpout":
-        return TcpTransport(url)
+        return TcpTransport(url, tcp_connect_timeout_s)
     return SerialTransport(url)

@@ -249,6 +249,32 @@ def test_fly_with_a_key_names_the_vehicle_and_says_the_link_is_signed(
     assert [e.detail["url"] for e in log.events if e.name == "connected"] == [url]
 
 
+def test_fly_without_a_key_refuses_a_vehicle_that_signs_at_once(tmp_path: Path,
+                                                               key_file: Path) -> None:
+    """Without a key, a vehicle whose frames are signed would ignore every command MAVSDK
+    sends while MAVSDK still reads its telemetry: the flight would hang on its stream requests
+    until killed. `fly` looks at the vehicle's first heartbeat first and stops in one line,
+    in seconds (not the connect timeout), with nothing started, sent or logged."""
+    log_path = tmp_path / "f.jsonl"
+    with signing_stub(tmp_path, key_file) as port:
+        started_s = time.monotonic()
+        result = subprocess.run(
+            [sys.executable, "-m", "companion.cli", "fly", "missions/paper.yaml",
+             "--connect", f"udpin://127.0.0.1:{port}", "--connect-timeout", "60",
+             "--log", str(log_path)],
+            capture_output=True, text=True, cwd=REPO_ROOT, timeout=120, env=companion_env())
+        took_s = time.monotonic() - started_s
+    assert result.returncode == 2
+    assert result.stderr.splitlines() == [
+        f"NeedsOptionError: the vehicle on udpin://127.0.0.1:{port} signs its link (system "
+        "1's heartbeat is MAVLink 2 signed) and ignores unsigned commands: fly it with "
+        "--signing-key KEYFILE, the key installed on it (docs/security.md)"]
+    assert result.stdout == ""
+    assert took_s < 30, took_s  # the look, not the 60 s connect timeout
+    assert not log_path.exists()
+    assert "rejected" not in (tmp_path / "stub.log").read_text()
+
+
 async def test_unsigned_client_refused_while_the_signed_flight_goes_on(
         tmp_path: Path, key_file: Path) -> None:
     """A second, unsigned ground station on the vehicle's port tries to arm, disarm and upload
