@@ -167,6 +167,9 @@ def run(args: argparse.Namespace) -> int:
         mission = with_overrides(mission, {"search.mode": args.search})
     log_path = Path(args.log) if args.log else Path("out") / "flights" / (
         f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
+    if log_path.exists():
+        raise ConfigError("--log", f"{log_path} exists and a field log is never overwritten: "
+                                   "name a new file")
     link = signing_options(args, mission)
     flights: list[FlightSummary] = []
     """The flight's summary once its field log is open (filled in as it flies)."""

@@ -183,6 +183,18 @@ def test_fly_sitl_stub_with_a_radio_that_cannot_open_is_one_line(
     assert not (tmp_path / "f.jsonl").exists()
 
 
+def test_fly_refuses_an_existing_field_log_before_anything_starts(tmp_path: Path) -> None:
+    """Not a FileExistsError traceback once the vehicle is ready; the old log is untouched."""
+    log = tmp_path / "f.jsonl"
+    log.write_text("an earlier flight\n")
+    r = companion("fly", "missions/paper.yaml", "--sitl-stub", "--log", str(log))
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [f"ConfigError: --log: {log} exists and a field log is "
+                                     "never overwritten: name a new file"]
+    assert r.stdout == ""
+    assert log.read_text() == "an earlier flight\n"
+
+
 @pytest.mark.parametrize("url", ["udpin://0.0.0.0:14540", "udpout://10.0.0.2:14550",
                                  "tcpout://127.0.0.1:5760", "tcpin://0.0.0.0:5760",
                                  "serial:///dev/ttyACM0:57600", "serialflow:///dev/ttyS1:921600"])
