@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from companion.choices import one_name
 from companion.config import Link, Mission, load_mission, with_overrides
@@ -20,17 +21,23 @@ from companion.flight.stub_process import (
 from companion.link.signing import read_key_file
 from companion.localization import REFERENCES, STRATEGIES
 
+if TYPE_CHECKING:
+    from companion.radio import RadioDriver
+
 NAME = "fly"
 HELP = "fly the survey, measure RSSI at each waypoint and localize live"
 
 DEFAULT_STUB_HOME = (35.7275, -78.6960, 0.0)
 """Where --sitl-stub puts the vehicle when the mission's origin is its home (NC State, Raleigh)."""
+DEFAULT_CONNECT = "udpin://0.0.0.0:14540"
+"""--connect when not given: where PX4 SITL's offboard link sends."""
 
 
 def add_arguments(fly: argparse.ArgumentParser) -> None:
     fly.add_argument("mission", help="mission YAML file, e.g. missions/paper.yaml")
-    fly.add_argument("--connect", default="udpin://0.0.0.0:14540",
-                     help="MAVSDK connection URL (default suits PX4 SITL)")
+    fly.add_argument("--connect", metavar="URL",
+                     help=f"MAVSDK connection URL (default {DEFAULT_CONNECT}, PX4 SITL's; "
+                          "not with --sitl-stub)")
     fly.add_argument("--sitl-stub", action="store_true",
                      help="start sitl_stub at the mission origin and fly it")
     fly.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
@@ -90,6 +97,18 @@ def _speedup(args: argparse.Namespace) -> float:
     return stub_speedup(float(args.speedup))
 
 
+def _vehicle_url(args: argparse.Namespace) -> str | None:
+    """The vehicle's URL, checked; None with --sitl-stub, which starts its own vehicle (an
+    explicit --connect beside it is refused rather than ignored)."""
+    if args.sitl_stub:
+        if args.connect is not None:
+            raise ConfigError("--connect", f"not with --sitl-stub, which flies a stub of its own "
+                                           f"on a free port: drop --connect {args.connect} to "
+                                           "rehearse, or drop --sitl-stub to fly that vehicle")
+        return None
+    return check_connection_url(args.connect or DEFAULT_CONNECT)
+
+
 def signing_options(args: argparse.Namespace, mission: Mission) -> Link:
     """The link section with the command line's --signing-key and --require-signed over the
     mission's; the key file is read here, so a bad one is refused before anything starts."""
@@ -104,12 +123,30 @@ def signing_options(args: argparse.Namespace, mission: Mission) -> Link:
         "require_signed": args.require_signed or mission.link.require_signed})
 
 
+def _radio(args: argparse.Namespace, mission: Mission, log_path: Path) -> RadioDriver:
+    """The mission's radio driver, built (a receiver opened), wrapped in the IQ recorder with
+    --record-iq."""
+    from companion.flight.runner import radio_for
+
+    radio = radio_for(mission)
+    if args.record_iq:
+        from companion.radio.recorder import IqRecorder
+
+        return IqRecorder(radio, args.record_iq, log_path.stem)
+    return radio
+
+
 def run(args: argparse.Namespace) -> int:
     from companion.cot import parse_cot_url
     from companion.flight.options import FlightOptions
     from companion.flight.runner import fly
     from companion.flight.stub_process import StubProcess
-    from companion.flight.summary import FlightSummary, format_flight_summary
+    from companion.flight.summary import (
+        FlightSummary,
+        format_flight_summary,
+        format_interrupted_summary,
+    )
+    from companion.link.probe import LOOK_TIMEOUT_S, refuse_signed_link
     from companion.link.process import SigningRelay
     from companion.live_views import live_views
     from companion.view.server import parse_serve, parse_tiles
@@ -123,8 +160,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--tiles", "only with --serve (the tiles are drawn on the page)")
     tiles = parse_tiles(args.tiles) if args.tiles else None
     cot = parse_cot_url(args.cot) if args.cot else None
-    if not args.sitl_stub:
-        check_connection_url(args.connect)
+    vehicle_url = _vehicle_url(args)
     mission = load_mission(args.mission)
     loc = mission.localization
     strategy = one_name(args.strategy or loc.strategy, list(STRATEGIES), "--strategy")
@@ -135,15 +171,14 @@ def run(args: argparse.Namespace) -> int:
         mission = with_overrides(mission, {"search.mode": args.search})
     log_path = Path(args.log) if args.log else Path("out") / "flights" / (
         f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
-
-    radio = None
-    if args.record_iq:
-        from companion.flight.runner import radio_for
-        from companion.radio.recorder import IqRecorder
-
-        radio = IqRecorder(radio_for(mission), args.record_iq, log_path.stem)
-
+    if log_path.exists():
+        raise ConfigError("--log", f"{log_path} exists and a field log is never overwritten: "
+                                   "name a new file")
     link = signing_options(args, mission)
+    flights: list[FlightSummary] = []
+    """The flight's summary once its field log is open (filled in as it flies)."""
+    handed: list[RadioDriver] = []
+    """The radio once fly() has it (fly() closes it)."""
 
     def options(url: str, relay: SigningRelay | None) -> FlightOptions:
         # the stub's vehicle lives --speedup times faster: continuous sampling keeps pace
@@ -153,34 +188,49 @@ def run(args: argparse.Namespace) -> int:
                              time_scale=speedup if args.sitl_stub else 1.0,
                              connect_timeout_s=args.connect_timeout,
                              take_over=args.take_over,
-                             link_events=relay.report if relay else None)
+                             link_events=relay.report if relay else None,
+                             vehicle_url=relay.vehicle_url if relay else None,
+                             on_summary=flights.append)
 
-    async def fly_via(url: str) -> FlightSummary:
+    async def fly_via(url: str, radio: RadioDriver) -> FlightSummary:
         if link.signing_key_file is None:
+            handed.append(radio)
             return await fly(mission, options(url, None), print, radio)
         async with SigningRelay(url, link.signing_key_file, require_signed=link.require_signed,
                                 link_id=link.link_id) as relay:
+            print(relay.describe())
+            handed.append(radio)
             return await fly(mission, options(relay.url, relay), print, radio)
 
-    async def main() -> int:
+    async def main(radio: RadioDriver) -> int:
         async with live_views(log_path, serve_at=serve_at, cot=cot, uid=mission.name,
                               tiles=tiles):
-            return await fly_and_report()
-
-    async def fly_and_report() -> int:
-        if args.sitl_stub:
-            o = mission.origin
-            home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
-                    else (o.lat_deg, o.lon_deg, o.alt_m))
-            # a signed link's stub holds the key and, as a vehicle on a radio link, refuses
-            # unsigned frames
-            signing = (() if link.signing_key_file is None
-                       else ("--signing-key", link.signing_key_file, "--require-signed"))
-            with StubProcess(*home, speedup=speedup, extra_args=signing) as stub:
-                summary = await fly_via(stub.url)
-        else:
-            summary = await fly_via(args.connect)
+            if vehicle_url is not None:
+                summary = await fly_via(vehicle_url, radio)
+            else:
+                o = mission.origin
+                home = (DEFAULT_STUB_HOME if o.lat_deg is None or o.lon_deg is None
+                        else (o.lat_deg, o.lon_deg, o.alt_m))
+                # a signed link's stub holds the key and, as a vehicle on a radio link,
+                # refuses unsigned frames
+                signing = (() if link.signing_key_file is None
+                           else ("--signing-key", link.signing_key_file, "--require-signed"))
+                with StubProcess(*home, speedup=speedup, extra_args=signing) as stub:
+                    summary = await fly_via(stub.url, radio)
         print(format_flight_summary(summary))
         return 0
 
-    return asyncio.run(main())
+    try:
+        # the receiver opens before any look at the link, stub or relay: one that cannot open
+        # here is its one line, with nothing to stop
+        radio = _radio(args, mission, log_path)
+        try:
+            if vehicle_url is not None and link.signing_key_file is None:
+                refuse_signed_link(vehicle_url, min(LOOK_TIMEOUT_S, args.connect_timeout))
+            return asyncio.run(main(radio))
+        finally:
+            if not handed:
+                asyncio.run(radio.close())
+    except KeyboardInterrupt:
+        print(format_interrupted_summary(flights[-1] if flights else None))
+        raise

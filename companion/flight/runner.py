@@ -391,10 +391,10 @@ async def fly(mission: Mission, options: FlightOptions,
     # the compiled ML solver is loaded before the vehicle streams, not at the first estimate
     await asyncio.to_thread(warmup.warm_up)
     try:
-        console(f"connecting to {options.url} (up to {options.connect_timeout_s:g} s)")
+        console(f"connecting to {options.shown_url} (up to {options.connect_timeout_s:g} s)")
         async with MavsdkVehicle(options.url, options.connect_timeout_s,
-                                 take_over=options.take_over
-                                 or options.control == "observe") as vehicle:
+                                 take_over=options.take_over or options.control == "observe",
+                                 shown_url=options.shown_url) as vehicle:
             home = await vehicle.wait_ready(awaiting=console)
             origin = resolve_origin(mission, home)
             enu, waypoints = plan_waypoints(mission, origin, home)
@@ -403,7 +403,9 @@ async def fly(mission: Mission, options: FlightOptions,
             with FieldLogWriter(options.log_path, header) as writer:
                 flight = _Flight(mission, options, vehicle, radio, writer, console, enu, home,
                                  origin)
-                flight.event("connected", url=options.url, autopilot=vehicle.autopilot.value)
+                if options.on_summary is not None:
+                    options.on_summary(flight.summary)
+                flight.event("connected", url=options.shown_url, autopilot=vehicle.autopilot.value)
                 try:
                     await flight.control.start(waypoints)
                     await flight.run()

@@ -98,11 +98,13 @@ class MavsdkVehicle:
     """One autopilot over MAVSDK; an async context manager (``async with``)."""
 
     def __init__(self, url: str, connect_timeout_s: float = CONNECT_TIMEOUT_S, *,
-                 take_over: bool = True) -> None:
+                 take_over: bool = True, shown_url: str | None = None) -> None:
         """``take_over`` False: refuse, before any command or mission is sent, a vehicle that is
         armed (in the air, or in another flight's mission) with
-        :class:`~companion.errors.NeedsOptionError`."""
+        :class:`~companion.errors.NeedsOptionError`. ``shown_url``: the vehicle's own URL
+        where ``url`` is the signing relay's loopback port, for the errors (None: ``url``)."""
         self.url = url
+        self.shown_url = shown_url or url
         self.connect_timeout_s = connect_timeout_s
         self.take_over = take_over
         self.autopilot = Autopilot.OTHER
@@ -136,12 +138,12 @@ class MavsdkVehicle:
         except MavsdkError as e:
             mavsdk_log.connecting(False)
             await self._stack.aclose()
-            raise VehicleError(f"cannot connect to {self.url}: {e}") from e
+            raise VehicleError(f"cannot connect to {self.shown_url}: {e}") from e
         mavsdk_log.connecting(False)
         if system is None:
             await self._stack.aclose()
             said = mavsdk_log.repeated_errors()
-            raise VehicleError(f"no autopilot answered on {self.url} within "
+            raise VehicleError(f"no autopilot answered on {self.shown_url} within "
                                f"{self.connect_timeout_s:g} s (check the URL and that it is "
                                f"running{'; MAVSDK: ' + said if said else ''})")
         self._system = system
@@ -158,7 +160,7 @@ class MavsdkVehicle:
             if busy is not None:
                 await self._stack.aclose()
                 raise NeedsOptionError(
-                    f"the vehicle on {self.url} is {busy}: another flight may own it. No "
+                    f"the vehicle on {self.shown_url} is {busy}: another flight may own it. No "
                     f"command or mission was sent; give --take-over to fly this survey "
                     f"instead")
         await self._request_streams()

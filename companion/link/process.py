@@ -8,7 +8,9 @@
 
 The key stays in its file: the child reads it (never on a command line, which any local user
 can list). A relay that cannot start (a bad URL, an unreadable key, a port in use) gives its
-reason as the error.
+reason as the error. The child runs in a process group of its own, so a Ctrl-C at the terminal
+reaches the companion only, which stops the relay (SIGTERM) after the flight has logged its
+end: the link stays up until then, and a relay stopped while it starts ends silently.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ class SigningRelay:
 
     def __init__(self, vehicle_url: str, key_file: str | Path, *, require_signed: bool = False,
                  link_id: int = 0) -> None:
-        self.vehicle_url = vehicle_url
+        self.vehicle_url, self.key_file = vehicle_url, Path(key_file)
         self.require_signed, self.link_id = require_signed, link_id
         self.url = ""
         """Where MAVSDK connects (``udpout://127.0.0.1:PORT``), once started."""
@@ -47,8 +49,13 @@ class SigningRelay:
 
     async def __aenter__(self) -> SigningRelay:
         self._proc = await asyncio.create_subprocess_exec(
-            *self._args, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE)
-        first = await self._line(START_TIMEOUT_S)
+            *self._args, stdin=asyncio.subprocess.DEVNULL, stdout=asyncio.subprocess.PIPE,
+            process_group=0)
+        try:
+            first = await self._line(START_TIMEOUT_S)
+        except BaseException:  # no ready line in time, or the companion stopped meanwhile
+            await self._stop()
+            raise
         if first is None or first.get("kind") != "ready":
             await self._stop()
             reason = (first or {}).get("error", "it exited before it was ready")
@@ -56,6 +63,13 @@ class SigningRelay:
         self.ready = first
         self.url = f"udpout://127.0.0.1:{first['gcs_side_port']}"
         return self
+
+    def describe(self) -> str:
+        """The console line saying the link is signed, with what and how strictly."""
+        unsigned = ("refused (--require-signed)" if self.require_signed
+                    else "accepted (--require-signed refuses them)")
+        return (f"link to {self.vehicle_url} signed (MAVLink 2) with the key in {self.key_file}, "
+                f"link id {self.link_id}; unsigned frames from the vehicle {unsigned}")
 
     async def _line(self, timeout_s: float | None = None) -> dict[str, Any] | None:
         """The relay's next record, None at its end."""
@@ -91,7 +105,7 @@ class SigningRelay:
         proc = self._proc
         if proc is None or proc.returncode is not None:
             return
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)  # at once and silent while it starts, else cleanly
         try:
             async with asyncio.timeout(STOP_TIMEOUT_S):
                 while (record := await self._line()) is not None:

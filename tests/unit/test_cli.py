@@ -136,13 +136,63 @@ def test_fly_strategy_is_one_line_however_it_is_wrong(value: str, expected: str)
                                  "use one of: udpin://HOST:PORT"),
     (["--connect", "udpin://0.0.0.0:99999"], "is not a connection URL"),
     (["--connect", "serial:///dev/ttyUSB0"], "serial:///dev/ttyUSB0:57600"),
+    # an explicit --connect, even the default's URL, is not ignored beside the stub
+    (["--sitl-stub", "--connect", "udpin://0.0.0.0:14540"],
+     "ConfigError: --connect: not with --sitl-stub, which flies a stub of its own on a free "
+     "port: drop --connect udpin://0.0.0.0:14540 to rehearse, or drop --sitl-stub to fly that "
+     "vehicle"),
 ])
 def test_fly_refuses_bad_flags_at_once_in_one_line(args: list[str], expected: str) -> None:
-    """Before any connection is tried (each returns well inside the 30 s connect wait)."""
+    """Before any connection is tried or stub started (each returns well inside the 30 s
+    connect wait; nothing on stdout)."""
     r = companion("fly", "missions/paper.yaml", *args)
     assert r.returncode == 2
     assert expected in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+    assert r.stdout == ""
+
+
+SOAPY_MISSION = """\
+name: soapy
+origin: {lat_deg: 35.7275, lon_deg: -78.696, alt_m: 0}
+radio:
+  driver: soapy
+  options: {center_hz: 915000000, sample_rate_hz: 1000000, bandwidth_hz: 200000}
+"""
+
+
+@pytest.mark.parametrize(("mission", "expected"), [
+    (None, "ConfigError: radio.options.bandwidth_hz: required"),
+    # the options are right: building the driver opens the device, which cannot open here
+    (SOAPY_MISSION, "ConfigError: radio.driver: the soapy driver needs the SoapySDR"),
+], ids=["paper.yaml", "soapy-options"])
+def test_fly_sitl_stub_with_a_radio_that_cannot_open_is_one_line(
+        tmp_path: Path, mission: str | None, expected: str) -> None:
+    """The radio is built before the stub starts: its error is the only line (no stub killed
+    mid-import spraying Python's fatal-error traceback), and no field log is begun."""
+    path = REPO / "missions" / "paper.yaml"
+    if mission is not None:
+        path = tmp_path / "soapy.yaml"
+        path.write_text(mission)
+    r = companion("fly", str(path), "--sitl-stub", "--radio", "soapy",
+                  "--log", str(tmp_path / "f.jsonl"))
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [r.stderr.strip()]
+    assert r.stderr.startswith(expected)
+    assert r.stdout == ""
+    assert not (tmp_path / "f.jsonl").exists()
+
+
+def test_fly_refuses_an_existing_field_log_before_anything_starts(tmp_path: Path) -> None:
+    """Not a FileExistsError traceback once the vehicle is ready; the old log is untouched."""
+    log = tmp_path / "f.jsonl"
+    log.write_text("an earlier flight\n")
+    r = companion("fly", "missions/paper.yaml", "--sitl-stub", "--log", str(log))
+    assert r.returncode == 2
+    assert r.stderr.splitlines() == [f"ConfigError: --log: {log} exists and a field log is "
+                                     "never overwritten: name a new file"]
+    assert r.stdout == ""
+    assert log.read_text() == "an earlier flight\n"
 
 
 @pytest.mark.parametrize("url", ["udpin://0.0.0.0:14540", "udpout://10.0.0.2:14550",
