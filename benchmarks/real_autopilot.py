@@ -5,7 +5,8 @@ measured of 121, missed, MAVSDK's dropped callbacks, the measurement latency (wa
 the arrival of the position a measurement is taken at to the measurement in the field log:
 median and p99), the estimators' lag behind it (p99), where the measurements were taken
 (median height above home, and ENU up of the mission's origin: PX4's home is a few decimetres
-off the altitude it was started at) and the wall time. Ends with the table docs/sitl_stub.md publishes.
+off the altitude it was started at) and the wall time. Ends with the table docs/sitl_stub.md
+publishes.
 
     python benchmarks/real_autopilot.py [--speeds 1,5,10] [--runs 3] [--loads idle,stress]
     python benchmarks/real_autopilot.py --smoke     # one short 10x flight (CI)
