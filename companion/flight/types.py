@@ -1,13 +1,22 @@
-"""Value types of the flight: planned waypoints, position reports, home, mission progress; and
-the event log the flight's parts report through.
+"""Value types of the flight: the autopilot family, planned waypoints, position reports, home,
+mission progress; and the event log the flight's parts report through.
 
 They carry no MAVSDK objects, so planning and analysis can use them without importing mavsdk.
 """
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 from typing import Any, Protocol
+
+
+class Autopilot(enum.Enum):
+    """The autopilot family, as MAVSDK reports it."""
+
+    PX4 = "px4"
+    ARDUPILOT = "ardupilot"
+    OTHER = "other"
 
 
 @dataclass(frozen=True, kw_only=True)

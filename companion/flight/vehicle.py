@@ -13,7 +13,6 @@ ArduPilot overwrites with home), and the flow GUIDED, arm, takeoff, then AUTO.
 from __future__ import annotations
 
 import asyncio
-import enum
 import logging
 import math
 import sys
@@ -33,7 +32,9 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from companion.errors import NeedsOptionError, VehicleError
 from companion.flight import mavsdk_log
 from companion.flight.fanout import Fanout
-from companion.flight.types import Home, MissionState, Position, Waypoint
+from companion.flight.mission_start import its_words, start_mission
+from companion.flight.takeover import activity
+from companion.flight.types import Autopilot, Home, MissionState, Position, Waypoint
 
 log = logging.getLogger(__name__)
 
@@ -45,21 +46,9 @@ start (docs/sitl_stub.md)."""
 COMMAND_TIMEOUT_S = 30.0
 UPLOAD_TIMEOUT_S = 120.0
 UPLOAD_ATTEMPTS = 3
-START_ATTEMPTS = 6
-START_BACKOFF_S = 1.0
-START_BACKOFF_MAX_S = 8.0
-"""A refused mission start is tried again after 1, 2, 4, 8, 8 s (START_ATTEMPTS in all): PX4
-refuses Mission mode while it checks a new mission, and before it has a global position."""
-START_REFUSALS = ("DENIED", "BUSY", "TEMPORARILY_REJECTED", "TIMEOUT")
-"""MAVSDK results of a mission start that a later attempt may turn into a start."""
-MISSION_MODE_WAIT_S = 5.0
-ACTIVITY_WAIT_S = 3.0
-"""How long (wall seconds) the take-over check waits for the vehicle's own reports (armed and
-mode come in every heartbeat, at least 1 Hz)."""
-UNDERWAY_WAIT_S = 20.0
-"""After a start on the ground, how long (wall seconds) the vehicle is given to take off: PX4
-just started can switch to Mission, say "Mission finished, landed" and stay on the ground until
-it disarms itself (COM_DISARM_PRFLT, 10 s of its time)."""
+FIRST_VALUE_WAIT_S = 3.0
+"""How long (wall seconds) :meth:`MavsdkVehicle.first_value` waits for the vehicle's own
+report (armed and mode come in every heartbeat, at least 1 Hz)."""
 
 GIL_SWITCH_INTERVAL_S = 0.001
 """Python's thread switch interval while a vehicle is open. MAVSDK calls Python back on its
@@ -72,14 +61,6 @@ MAV_FRAME_GLOBAL = 0
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_TAKEOFF = 22
-
-
-class Autopilot(enum.Enum):
-    """The autopilot family, as MAVSDK reports it."""
-
-    PX4 = "px4"
-    ARDUPILOT = "ardupilot"
-    OTHER = "other"
 
 
 PX4_STREAMS_NOT_NEEDED = ("attitude_euler", "attitude_quaternion", "imu", "odometry",
@@ -156,7 +137,7 @@ class MavsdkVehicle:
         self.mission_raw = MissionRawAsync(system)
         log.info("connected to %s autopilot on %s", self.autopilot.value, self.url)
         if not self.take_over:
-            busy = await self.activity()
+            busy = await activity(self)
             if busy is not None:
                 await self._stack.aclose()
                 raise NeedsOptionError(
@@ -166,48 +147,8 @@ class MavsdkVehicle:
         await self._request_streams()
         return self
 
-    async def activity(self) -> str | None:
-        """What the vehicle is doing that a flight of its own may own, as a phrase ("armed, in
-        the air, mode MISSION, mission waypoint 12 of 121"), or None when it is disarmed. Read
-        from what the vehicle streams unasked (the heartbeat's armed flag and mode; the landed
-        state and mission progress where it streams them) and its mission read back: no
-        command is sent. A multicopter in the air is armed, so disarmed means idle on the
-        ground."""
-        armed = await self._first("armed state", self.telemetry.subscribe_armed())
-        if not armed:
-            return None
-        mode = await self._first("flight mode", self.telemetry.subscribe_flight_mode())
-        mode_name = str(getattr(mode, "name", "UNKNOWN"))
-        # what MAVSDK holds, not a subscription: that would ask the vehicle for the stream
-        in_air = await self._call("in-air state", self.telemetry.in_air())
-        parts = ["armed", "in the air" if in_air else "", f"mode {mode_name}"]
-        if mode_name == "MISSION":
-            parts.append(await self._mission_place())
-        return ", ".join(part for part in parts if part)
-
-    async def _mission_place(self) -> str:
-        """Where the vehicle is in the mission it flies: "mission waypoint 12 of 40" (MAVSDK
-        knows the current item; its waypoints are read back from the vehicle, a read that
-        changes nothing there), or "" when it does not say."""
-        progress = await self._first("mission progress",
-                                     self.mission_raw.subscribe_mission_progress())
-        if progress is None:
-            return ""
-        current = int(getattr(progress, "current", 0))
-        try:
-            items = await self._call("mission download", self.mission_raw.download_mission(),
-                                     ACTIVITY_WAIT_S)
-        except VehicleError as e:
-            log.info("%s; its waypoint count is not known", e)
-            return f"mission item {current}"
-        first = 1 if self.autopilot is Autopilot.ARDUPILOT else 0  # ArduPilot's seq 0: home
-        seqs = [i.seq for i in items  # type: ignore[attr-defined]
-                if i.command == MAV_CMD_NAV_WAYPOINT and i.seq >= first]
-        flying = sum(seq < current for seq in seqs) + 1
-        return f"mission waypoint {min(flying, len(seqs))} of {len(seqs)}"
-
-    async def _first(self, what: str, stream: AsyncIterator[object],
-                     timeout_s: float = ACTIVITY_WAIT_S) -> object | None:
+    async def first_value(self, what: str, stream: AsyncIterator[object],
+                          timeout_s: float = FIRST_VALUE_WAIT_S) -> object | None:
         """The first value of a telemetry stream within ``timeout_s`` (None if none came: the
         vehicle does not stream it unasked)."""
         try:
@@ -231,7 +172,7 @@ class MavsdkVehicle:
         for name, hz in rates.items():
             setter = getattr(self.telemetry, f"set_rate_{name}")
             try:
-                await self._call(f"set {name} rate", setter(hz))
+                await self.call(f"set {name} rate", setter(hz))
             except VehicleError as e:  # MAVSDK answers UNSUPPORTED for some on ArduPilot
                 level = logging.INFO if "UNSUPPORTED" in str(e) else logging.WARNING
                 log.log(level, "%s; that stream stays as the vehicle sends it", e)
@@ -240,7 +181,7 @@ class MavsdkVehicle:
                         tb: TracebackType | None) -> None:
         await self._stack.aclose()
 
-    async def _call(self, what: str, coro: object, timeout_s: float = COMMAND_TIMEOUT_S) -> object:
+    async def call(self, what: str, coro: object, timeout_s: float = COMMAND_TIMEOUT_S) -> object:
         """Await a MAVSDK call with a timeout, translating its errors."""
         try:
             async with asyncio.timeout(timeout_s):
@@ -273,7 +214,7 @@ class MavsdkVehicle:
                 home = await self.telemetry.home()
         except TimeoutError as e:
             raise VehicleError(f"vehicle not ready within {timeout_s:g} s: no {missing}"
-                               f"{_its_words(since_s)}") from e
+                               f"{its_words(since_s)}") from e
         if home.latitude_deg == 0 and home.longitude_deg == 0:
             raise VehicleError("vehicle reports home at lat = lon = 0: no real GPS fix yet")
         return Home(lat_deg=home.latitude_deg, lon_deg=home.longitude_deg,
@@ -298,18 +239,18 @@ class MavsdkVehicle:
         if self.autopilot is Autopilot.ARDUPILOT:
             items = _raw_items(waypoints, home, acceptance_radius_m)
             self._raw_offset = 2
-            await self._call("mission upload", self.mission_raw.upload_mission(items),
+            await self.call("mission upload", self.mission_raw.upload_mission(items),
                              UPLOAD_TIMEOUT_S)
-            back = await self._call("mission download", self.mission_raw.download_mission(),
+            back = await self.call("mission download", self.mission_raw.download_mission(),
                                     UPLOAD_TIMEOUT_S)
             got = [(i.x, i.y) for i in back if i.command == MAV_CMD_NAV_WAYPOINT][1:]  # type: ignore[attr-defined]
         else:
-            await self._call("set RTL after mission",
+            await self.call("set RTL after mission",
                              self.mission.set_return_to_launch_after_mission(False))
             plan = MissionPlan([_mission_item(w, speed_m_s, acceptance_radius_m)
                                 for w in waypoints])
-            await self._call("mission upload", self.mission.upload_mission(plan), UPLOAD_TIMEOUT_S)
-            back = await self._call("mission download", self.mission.download_mission(),
+            await self.call("mission upload", self.mission.upload_mission(plan), UPLOAD_TIMEOUT_S)
+            back = await self.call("mission download", self.mission.download_mission(),
                                     UPLOAD_TIMEOUT_S)
             got = [(round(i.latitude_deg * 1e7), round(i.longitude_deg * 1e7))
                    for i in back.mission_items]  # type: ignore[attr-defined]
@@ -322,10 +263,10 @@ class MavsdkVehicle:
         """Arm, take off where the autopilot needs it, and start the mission, retrying the start
         while the vehicle refuses Mission mode (PX4 checks a new mission first) or stays on the
         ground after it."""
-        await self._call("arm", self.action.arm())
+        await self.call("arm", self.action.arm())
         if self.autopilot is Autopilot.ARDUPILOT:
-            await self._call("takeoff", self.action.takeoff())
-        await self._start_mission(from_ground=True)
+            await self.call("takeoff", self.action.takeoff())
+        await start_mission(self, from_ground=True)
 
     async def replace_mission(self, waypoints: Sequence[Waypoint], home: Home, speed_m_s: float,
                               acceptance_radius_m: float) -> None:
@@ -340,96 +281,22 @@ class MavsdkVehicle:
         refuses it as it checks the new mission."""
         pause = (self.mission_raw.pause_mission if self.autopilot is Autopilot.ARDUPILOT
                  else self.mission.pause_mission)
-        await self._call("mission pause", pause())
+        await self.call("mission pause", pause())
         await self.upload(waypoints, home, speed_m_s, acceptance_radius_m)
         if self.autopilot is Autopilot.ARDUPILOT:
-            await self._call("set current mission item",
+            await self.call("set current mission item",
                              self.mission_raw.set_current_mission_item(self._raw_offset))
-        await self._start_mission()
+        await start_mission(self)
 
-    def _mission_plugin(self) -> MissionAsync | MissionRawAsync:
+    def mission_plugin(self) -> MissionAsync | MissionRawAsync:
         """The plugin the mission is flown through (raw on ArduPilot, with home at seq 0)."""
         return self.mission_raw if self.autopilot is Autopilot.ARDUPILOT else self.mission
 
-    async def _start_mission(self, from_ground: bool = False) -> None:
-        """Start the uploaded mission and see it start: Mission mode, armed and, from the
-        ground, the vehicle taking off. A refusal (:data:`START_REFUSALS`) or a start that
-        leaves it on the ground is tried again after a backoff; after START_ATTEMPTS the error
-        names the vehicle's own reason (its status texts)."""
-        start = self._mission_plugin().start_mission
-        began_s = time.monotonic()
-        why = "no reason given"
-        for attempt in range(1, START_ATTEMPTS + 1):
-            tried_s = time.monotonic()
-            try:
-                await self._call("mission start", start())
-            except VehicleError as e:
-                if not any(refusal in str(e) for refusal in START_REFUSALS):
-                    raise
-                why = f"{e}{_its_words(tried_s)}"
-            else:
-                why = await self._started(from_ground, tried_s)
-                if not why:
-                    return
-            log.warning("mission did not start (attempt %d of %d): %s", attempt,
-                        START_ATTEMPTS, why)
-            if attempt == START_ATTEMPTS:
-                break
-            await asyncio.sleep(min(START_BACKOFF_S * 2 ** (attempt - 1), START_BACKOFF_MAX_S))
-            if from_ground and not await self._call("in-air state", self.telemetry.in_air()):
-                # a start that "finished" the mission on the ground leaves it at its end
-                await self._call("set current mission item",
-                                 self._mission_plugin().set_current_mission_item(
-                                     0 if self.autopilot is not Autopilot.ARDUPILOT else 1))
-            if not await self._call("armed state", self.telemetry.armed()):
-                await self._call("arm", self.action.arm())
-        raise VehicleError(f"the vehicle did not start the mission after {START_ATTEMPTS} "
-                           f"attempts over {time.monotonic() - began_s:.0f} s: {why}")
-
-    async def _started(self, from_ground: bool, tried_s: float) -> str:
-        """After an accepted start: "" once the vehicle is in Mission mode, armed and (from the
-        ground) in the air; else why not, in the vehicle's words where it gave any."""
-        if not await self._in_mission_mode(MISSION_MODE_WAIT_S):
-            return f"not in Mission mode {MISSION_MODE_WAIT_S:g} s after the start" + (
-                _its_words(tried_s))
-        if not await self._call("armed state", self.telemetry.armed()):
-            # the start came after the autopilot's preflight auto-disarm (a lost or late start
-            # command at a high sim speed): in Mission mode but disarmed on the ground
-            return "in Mission mode but disarmed" + _its_words(tried_s)
-        if from_ground and not await self._took_off(UNDERWAY_WAIT_S):
-            return (f"in Mission mode but still on the ground {UNDERWAY_WAIT_S:g} s after the "
-                    f"start" + _its_words(tried_s))
-        return ""
-
-    async def _took_off(self, timeout_s: float) -> bool:
-        """Whether the vehicle is in the air within ``timeout_s`` (False as soon as it disarms
-        on the ground: PX4's preflight auto-disarm after a start that "finished" the mission
-        there). Its mission-finished flag is no sign: MAVSDK's may still describe the last
-        mission for a moment after the start."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if await self._call("in-air state", self.telemetry.in_air()):
-                return True
-            if not await self._call("armed state", self.telemetry.armed()):
-                return False
-            await asyncio.sleep(0.1)
-        return False
-
-    async def _in_mission_mode(self, timeout_s: float) -> bool:
-        try:
-            async with asyncio.timeout(timeout_s):
-                async for mode in self.telemetry.subscribe_flight_mode():
-                    if mode.name == "MISSION":
-                        return True
-        except TimeoutError:
-            return False
-        return False
-
     async def take_off(self, alt_rel_m: float, timeout_s: float = COMMAND_TIMEOUT_S) -> None:
         """Arm and climb to ``alt_rel_m`` above home (guided control), waiting for the height."""
-        await self._call("set takeoff altitude", self.action.set_takeoff_altitude(alt_rel_m))
-        await self._call("arm", self.action.arm())
-        await self._call("takeoff", self.action.takeoff())
+        await self.call("set takeoff altitude", self.action.set_takeoff_altitude(alt_rel_m))
+        await self.call("arm", self.action.arm())
+        await self.call("takeoff", self.action.takeoff())
         try:
             async with asyncio.timeout(timeout_s):
                 async for p in self.positions():
@@ -441,12 +308,12 @@ class MavsdkVehicle:
 
     async def goto(self, waypoint: Waypoint, home: Home) -> None:
         """Command the vehicle to fly to ``waypoint`` (guided control; yaw left free)."""
-        await self._call("goto", self.action.goto_location(
+        await self.call("goto", self.action.goto_location(
             waypoint.lat_deg, waypoint.lon_deg, home.alt_amsl_m + waypoint.alt_rel_m, math.nan))
 
     async def return_to_launch(self) -> None:
         """Command RTL."""
-        await self._call("return to launch", self.action.return_to_launch())
+        await self.call("return to launch", self.action.return_to_launch())
 
     def positions(self) -> AsyncIterator[Position]:
         """Position reports as they arrive, stamped on arrival. Every reader shares one MAVSDK
@@ -463,7 +330,7 @@ class MavsdkVehicle:
 
     async def mission_states(self) -> AsyncIterator[MissionState]:
         """Survey progress, counted in survey waypoints (home and takeoff items excluded)."""
-        async for p in self._mission_plugin().subscribe_mission_progress():
+        async for p in self.mission_plugin().subscribe_mission_progress():
             total = p.total - self._raw_offset
             yield MissionState(reached=max(0, min(p.current - self._raw_offset, total)),
                                total=total)
@@ -473,10 +340,10 @@ class MavsdkVehicle:
         own state, which dropped subscription callbacks do not touch): a MISSION_ITEM_REACHED
         lost on the link leaves ``is_mission_finished`` false for ever, with the last item
         current."""
-        plugin = self._mission_plugin()
-        if await self._call("mission finished", plugin.is_mission_finished()):
+        plugin = self.mission_plugin()
+        if await self.call("mission finished", plugin.is_mission_finished()):
             return True
-        progress = await self._call("mission progress", plugin.mission_progress())
+        progress = await self.call("mission progress", plugin.mission_progress())
         total, current = progress.total, progress.current  # type: ignore[attr-defined]
         return bool(total) and current >= total - 1
 
@@ -505,7 +372,7 @@ class MavsdkVehicle:
         ``hdg`` as MAVSDK last received it; NaN when the vehicle does not say). Read, not
         subscribed to: a subscription would add a callback to every position report, for a
         value the status logs a few times a second."""
-        heading = await self._call("heading", self.telemetry.heading())
+        heading = await self.call("heading", self.telemetry.heading())
         return float(heading.heading_deg)  # type: ignore[attr-defined]
 
     async def battery_percentages(self) -> AsyncIterator[float]:
@@ -537,9 +404,3 @@ def _raw_items(waypoints: Sequence[Waypoint], home: Home,
                              round(w.lat_deg * 1e7), round(w.lon_deg * 1e7), w.alt_rel_m, 0))
     return items
 
-
-def _its_words(since_s: float) -> str:
-    """``; the vehicle said: "..."`` with its status texts since ``since_s`` (monotonic
-    seconds, the last three), or "" when it said nothing."""
-    texts = mavsdk_log.vehicle_texts(since_s)[-3:]
-    return "; the vehicle said: " + " / ".join(f'"{t}"' for t in texts) if texts else ""

@@ -17,7 +17,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_helpers import HOME, REPO_ROOT
 
 from companion.errors import NeedsOptionError, VehicleError
-from companion.flight import vehicle as vehicle_module
+from companion.flight import mission_start
+from companion.flight.takeover import activity
 from companion.flight.types import Home, Waypoint
 from companion.flight.vehicle import MavsdkVehicle
 from sitl_stub import PX4, GpsConfig, SitlStub
@@ -66,8 +67,8 @@ async def test_a_refused_start_is_tried_again_until_the_vehicle_takes_it(
 
 async def test_a_start_never_taken_fails_naming_the_vehicles_reason(
         start_stub, port, monkeypatch) -> None:
-    monkeypatch.setattr(vehicle_module, "START_BACKOFF_S", 0.05)
-    monkeypatch.setattr(vehicle_module, "START_BACKOFF_MAX_S", 0.1)
+    monkeypatch.setattr(mission_start, "START_BACKOFF_S", 0.05)
+    monkeypatch.setattr(mission_start, "START_BACKOFF_MAX_S", 0.1)
     stub = await start_stub(port, profile=PX4, speedup=SPEEDUP, gps=GpsConfig(
         glitch_start_s=0.0, glitch_duration_s=1e6, glitch_north_m=0.0))
     async with MavsdkVehicle(f"udpin://127.0.0.1:{port}") as vehicle:
@@ -76,7 +77,7 @@ async def test_a_start_never_taken_fails_naming_the_vehicles_reason(
         with pytest.raises(VehicleError) as refused:
             await vehicle.arm_and_start()
     message = str(refused.value)
-    assert f"after {vehicle_module.START_ATTEMPTS} attempts" in message
+    assert f"after {mission_start.START_ATTEMPTS} attempts" in message
     assert "DENIED" in message
     assert REFUSAL in message
     assert "\n" not in message
@@ -184,4 +185,4 @@ async def test_take_over_flies_a_busy_vehicle(start_stub, port) -> None:
 async def test_a_vehicle_disarmed_on_the_ground_is_flown(start_stub, port) -> None:
     await start_stub(port, profile=PX4, speedup=SPEEDUP)
     async with MavsdkVehicle(f"udpin://127.0.0.1:{port}", take_over=False) as vehicle:
-        assert await vehicle.activity() is None
+        assert await activity(vehicle) is None
