@@ -103,7 +103,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--outage", type=_window, metavar="START_S,DURATION_S", help="simulated seconds"
     )
     sensors = p.add_argument_group("sensor and battery faults")
-    sensors.add_argument("--gps-warmup-s", type=float, default=3.0)
+    sensors.add_argument(
+        "--gps-warmup-s",
+        type=float,
+        help="simulated s to the 3D fix (default: the autopilot's, px4 5, ardupilot 3)",
+    )
     sensors.add_argument("--gps-noise-m", type=float, default=0.0, help="1-sigma horizontal error")
     sensors.add_argument("--gps-glitch", type=_window, metavar="START_S,DURATION_S")
     sensors.add_argument(

@@ -21,12 +21,19 @@ class Behaviour(enum.Enum):
 
 @dataclass(frozen=True, kw_only=True)
 class FlightMode:
-    """One autopilot flight mode as it appears in HEARTBEAT.custom_mode."""
+    """One autopilot flight mode as it appears in HEARTBEAT.custom_mode; ``label`` is what the
+    autopilot's status texts call it (None: its name)."""
 
     name: str
     custom_mode: int
     behaviour: Behaviour
     armable: bool
+    label: str | None = None
+
+    @property
+    def text_name(self) -> str:
+        """The mode's name in status texts."""
+        return self.label or self.name
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -91,6 +98,7 @@ class AutopilotProfile:
     hold_after_mission: bool  # PX4 holds when a mission ends; Copter loiters on in AUTO
     global_position_before_fix: bool  # ArduPilot sends lat = lon = 0 before its GPS is ready
     request_with_float: bool  # ArduPilot requests upload items with MISSION_REQUEST
+    gps_warmup_s: float  # simulated s from boot to the 3D fix (home follows 1 s later)
     capabilities: int
     flight_sw_version: int
     params: tuple[ParamSpec, ...]
@@ -137,6 +145,10 @@ _COMMON_CAPS = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )
 
+PX4_GPS_WARMUP_S = 5.0
+"""PX4 v1.16 SIH reports global position, home and armable about 7 s after a cold start: the
+fix here, home 1 s later (VehicleConfig.home_delay_s)."""
+
 _H = Behaviour.HOLD
 PX4 = AutopilotProfile(
     name="px4",
@@ -149,6 +161,7 @@ PX4 = AutopilotProfile(
         FlightMode(name="AUTO.READY", custom_mode=_px4_custom(4, 1), behaviour=_H, armable=True),
         FlightMode(
             name="AUTO.TAKEOFF",
+            label="Takeoff",
             custom_mode=_px4_custom(4, 2),
             behaviour=Behaviour.TAKEOFF,
             armable=True,
@@ -156,15 +169,24 @@ PX4 = AutopilotProfile(
         FlightMode(name="AUTO.LOITER", custom_mode=_px4_custom(4, 3), behaviour=_H, armable=True),
         FlightMode(
             name="AUTO.MISSION",
+            label="Mission",
             custom_mode=_px4_custom(4, 4),
             behaviour=Behaviour.MISSION,
             armable=True,
         ),
         FlightMode(
-            name="AUTO.RTL", custom_mode=_px4_custom(4, 5), behaviour=Behaviour.RTL, armable=False
+            name="AUTO.RTL",
+            label="Return",
+            custom_mode=_px4_custom(4, 5),
+            behaviour=Behaviour.RTL,
+            armable=False,
         ),
         FlightMode(
-            name="AUTO.LAND", custom_mode=_px4_custom(4, 6), behaviour=Behaviour.LAND, armable=False
+            name="AUTO.LAND",
+            label="Land",
+            custom_mode=_px4_custom(4, 6),
+            behaviour=Behaviour.LAND,
+            armable=False,
         ),
     ),
     boot_mode="AUTO.LOITER",
@@ -181,6 +203,7 @@ PX4 = AutopilotProfile(
     hold_after_mission=True,
     global_position_before_fix=False,
     request_with_float=False,
+    gps_warmup_s=PX4_GPS_WARMUP_S,
     capabilities=_COMMON_CAPS | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
     flight_sw_version=_sw_version(1, 16, 0, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL),
     params=(
@@ -264,6 +287,7 @@ ARDUPILOT = AutopilotProfile(
     hold_after_mission=False,
     global_position_before_fix=True,
     request_with_float=True,
+    gps_warmup_s=3.0,
     capabilities=_COMMON_CAPS
     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE

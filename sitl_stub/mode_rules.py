@@ -65,7 +65,7 @@ def request_mode(v: VehicleState, mode: FlightMode) -> int:
 def _mode_refusal(v: VehicleState, mode: FlightMode) -> str | None:
     texts = v.profile.texts
     if mode.behaviour is not Behaviour.HOLD and v.home is None:
-        return texts.mode_no_position.format(mode=mode.name)
+        return texts.mode_no_position.format(mode=mode.text_name)
     if mode.behaviour is Behaviour.MISSION:
         nav = [i for i in v.flyable_items() if i.command in NAV_COMMANDS]
         if not nav:

@@ -12,12 +12,13 @@ from dataclasses import dataclass
 class GpsConfig:
     """GPS behaviour; times in simulated seconds since boot, distances in metres.
 
+    ``warmup_s`` is the time to the first 3D fix (None: the autopilot profile's).
     ``noise_m`` is the standard deviation of a first-order Gauss-Markov horizontal error with
     correlation time ``noise_tau_s`` (0 disables noise). During the glitch window the reported
     position jumps by ``glitch_north_m``/``glitch_east_m`` and the reported accuracy degrades.
     """
 
-    warmup_s: float = 3.0
+    warmup_s: float | None = None
     noise_m: float = 0.0
     noise_tau_s: float = 5.0
     glitch_start_s: float | None = None
@@ -46,10 +47,12 @@ class GpsFix:
 
 
 class GpsModel:
-    """Reports a fix after warm-up, with noise and an optional glitch."""
+    """Reports a fix ``warmup_s`` simulated seconds after boot, with noise and an optional
+    glitch."""
 
-    def __init__(self, config: GpsConfig, seed: int = 0) -> None:
+    def __init__(self, config: GpsConfig, *, warmup_s: float, seed: int = 0) -> None:
         self.config = config
+        self.warmup_s = warmup_s
         self._rng = random.Random(seed)
         self._err_north_m = 0.0
         self._err_east_m = 0.0
@@ -73,7 +76,7 @@ class GpsModel:
     def fix(self, t_sim_s: float) -> GpsFix:
         """The fix reported at simulated time ``t_sim_s``."""
         cfg = self.config
-        if t_sim_s < cfg.warmup_s:
+        if t_sim_s < self.warmup_s:
             return GpsFix(
                 fix_type=1,
                 error_north_m=0.0,

@@ -97,7 +97,12 @@ class VehicleState:
         self.t_sim_s = 0.0
         self.frame = LocalFrame(config.home)
         self.body = PointMass()
-        self.gps = GpsModel(config.gps, seed=config.seed)
+        warmup_s = config.gps.warmup_s
+        self.gps = GpsModel(
+            config.gps,
+            warmup_s=self.profile.gps_warmup_s if warmup_s is None else warmup_s,
+            seed=config.seed,
+        )
         self.battery = BatteryModel(config.battery)
         self.armed = False
         self.mode: FlightMode = self.profile.mode_named(self.profile.boot_mode)

@@ -165,7 +165,7 @@ class Vehicle(VehicleState):
         if self.home is not None:
             return
         fix = self.gps.fix(self.t_sim_s)
-        if fix.has_3d_fix and self.t_sim_s >= self.config.gps.warmup_s + self.config.home_delay_s:
+        if fix.has_3d_fix and self.t_sim_s >= self.gps.warmup_s + self.config.home_delay_s:
             self.home = self.config.home
             logger.info("sys %d home set", self.config.system_id)
             self.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
