@@ -218,7 +218,7 @@ def _cmd_pause_continue(v: VehicleState, cmd: Command) -> int:
 
 def _cmd_set_home(v: VehicleState, cmd: Command) -> int:
     if cmd.params[0] >= 0.5:
-        v.home = v.frame.to_geo(v.body.east_m, v.body.north_m, v.body.up_m)
+        v.home = v.reported_geo(v.body.east_m, v.body.north_m, v.body.up_m)
     else:
         lat, lon, alt = cmd.params[4], cmd.params[5], cmd.params[6]
         if not (all(math.isfinite(x) for x in (lat, lon, alt))

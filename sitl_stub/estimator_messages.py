@@ -83,7 +83,7 @@ def highres_imu(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_messag
     # specific force = acceleration - gravity (NED, gravity +down), read in body axes
     acc = ned_to_body((b.accel_north_m_s2, b.accel_east_m_s2, -GRAVITY_M_S2), roll, pitch, yaw)
     mag = ned_to_body(EARTH_FIELD_NED_GAUSS, roll, pitch, yaw)
-    alt_amsl_m = v.config.home.alt_amsl_m + b.up_m
+    alt_amsl_m = v.datum_amsl_m + b.up_m
     pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588  # ISA
     return mav.highres_imu_encode(
         v.time_unix_usec(v.t_sim_s), *acc, 0.0, 0.0, 0.0, *mag, pressure_hpa, 0.0, alt_amsl_m,
@@ -109,7 +109,7 @@ def odometry(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
 
 def altitude(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     up_m = v.body.up_m
-    amsl_m = v.config.home.alt_amsl_m + up_m
+    amsl_m = v.datum_amsl_m + up_m
     # flat ground at home: the height above terrain is the height above home
     return mav.altitude_encode(v.time_unix_usec(v.t_sim_s), amsl_m, amsl_m, up_m, up_m, up_m,
                                up_m)

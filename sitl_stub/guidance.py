@@ -86,19 +86,19 @@ def go_to(
     alt_amsl_m: float | None,
     speed_m_s: float | None,
 ) -> None:
-    """Fly to a point (WGS84 deg; altitude AMSL if given, else relative to the configured home,
-    m) at ``speed_m_s`` (None: cruise) and hover; NaN (or zero) coordinates keep the current
-    value."""
-    here = v.frame.to_geo(v.body.east_m, v.body.north_m, v.body.up_m)
+    """Fly to a point (WGS84 deg; altitude AMSL on the vehicle's datum if given, else relative
+    to the configured home, m) at ``speed_m_s`` (None: cruise) and hover; NaN (or zero)
+    coordinates keep the current value."""
+    here = v.frame.to_geo(v.body.east_m, v.body.north_m, 0.0)
     lat = lat_deg if math.isfinite(lat_deg) and lat_deg != 0.0 else here.lat_deg
     lon = lon_deg if math.isfinite(lon_deg) and lon_deg != 0.0 else here.lon_deg
     if alt_amsl_m is not None and math.isfinite(alt_amsl_m):
-        amsl = alt_amsl_m
+        up = alt_amsl_m - v.datum_amsl_m
     elif math.isfinite(alt_rel_m):
-        amsl = v.config.home.alt_amsl_m + alt_rel_m
+        up = alt_rel_m
     else:
-        amsl = here.alt_amsl_m
-    east, north, up = v.frame.to_enu(lat, lon, amsl)
+        up = v.body.up_m
+    east, north, _ = v.frame.to_enu(lat, lon, 0.0)
     v.target = Setpoint(
         east_m=east, north_m=north, up_m=up, speed_m_s=speed_m_s or v.cruise_speed_m_s
     )

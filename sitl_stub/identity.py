@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from .altitude import AltitudeErrors
+
 
 class Behaviour(enum.Enum):
     """What the simulated vehicle does in a flight mode, independent of the autopilot."""
@@ -99,6 +101,7 @@ class AutopilotProfile:
     global_position_before_fix: bool  # ArduPilot sends lat = lon = 0 before its GPS is ready
     request_with_float: bool  # ArduPilot requests upload items with MISSION_REQUEST
     gps_warmup_s: float  # simulated s from boot to the 3D fix (home follows 1 s later)
+    altitude: AltitudeErrors
     capabilities: int
     flight_sw_version: int
     params: tuple[ParamSpec, ...]
@@ -148,6 +151,17 @@ _COMMON_CAPS = (
 PX4_GPS_WARMUP_S = 5.0
 """PX4 v1.16 SIH reports global position, home and armable about 7 s after a cold start: the
 fix here, home 1 s later (VehicleConfig.home_delay_s)."""
+
+PX4_ALTITUDE = AltitudeErrors(home_offset_m=(-0.5, -0.14), hold_bias_m=0.03, hold_sigma_m=0.12,
+                              hold_tau_s=10.0)
+"""PX4 v1.16 SIH, started with home at 0 m AMSL, reported home at -0.14 to -0.5 m (boot to
+boot) and held the relative altitude with a median error of -0.01 to +0.03 m, 0.1 m standard
+deviation along a leg and a slow wander of +-0.2 m (docs/sitl_stub.md)."""
+
+ARDUPILOT_ALTITUDE = AltitudeErrors(home_offset_m=(0.0, 0.0), hold_bias_m=0.05, hold_sigma_m=0.07,
+                                    hold_tau_s=10.0)
+"""An assumption, not a measurement: ArduCopter reports home at the configured altitude and
+holds height within about +-0.1-0.2 m."""
 
 _H = Behaviour.HOLD
 PX4 = AutopilotProfile(
@@ -204,6 +218,7 @@ PX4 = AutopilotProfile(
     global_position_before_fix=False,
     request_with_float=False,
     gps_warmup_s=PX4_GPS_WARMUP_S,
+    altitude=PX4_ALTITUDE,
     capabilities=_COMMON_CAPS | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
     flight_sw_version=_sw_version(1, 16, 0, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL),
     params=(
@@ -288,6 +303,7 @@ ARDUPILOT = AutopilotProfile(
     global_position_before_fix=True,
     request_with_float=True,
     gps_warmup_s=3.0,
+    altitude=ARDUPILOT_ALTITUDE,
     capabilities=_COMMON_CAPS
     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE

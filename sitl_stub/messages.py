@@ -147,7 +147,7 @@ def vfr_hud(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
         b.ground_speed_m_s,
         round(b.yaw_deg) % 360,
         throttle,
-        v.config.home.alt_amsl_m + b.up_m,
+        v.datum_amsl_m + b.up_m,
         b.v_up_m_s,
     )
 

@@ -65,7 +65,7 @@ def _item_enu(v: VehicleState, item: MissionItem) -> tuple[float, float, float]:
         east, north = v.body.east_m, v.body.north_m
     else:
         east, north, _ = v.frame.to_enu(item.lat_deg, item.lon_deg, 0.0)
-    up = item.z - v.config.home.alt_amsl_m if item.alt_is_amsl else item.z
+    up = item.z - v.datum_amsl_m if item.alt_is_amsl else item.z
     return east, north, up
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, fields
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from .altitude import AltitudeModel
 from .identity import AutopilotProfile, Behaviour, FlightMode
 from .kinematics import FlightLimits, GeoPoint, LocalFrame, PointMass, Setpoint
 from .mission_items import MissionItem
@@ -103,6 +104,7 @@ class VehicleState:
             warmup_s=self.profile.gps_warmup_s if warmup_s is None else warmup_s,
             seed=config.seed,
         )
+        self.altitude = AltitudeModel(self.profile.altitude, seed=config.seed)
         self.battery = BatteryModel(config.battery)
         self.armed = False
         self.mode: FlightMode = self.profile.mode_named(self.profile.boot_mode)
@@ -192,10 +194,23 @@ class VehicleState:
         self.mission_complete = False
         self.hold_until_s = None
 
+    @property
+    def datum_amsl_m(self) -> float:
+        """AMSL altitude (m) the vehicle reports for the ground at home: the configured home's
+        moved by this boot's home offset (altitude.py)."""
+        return self.config.home.alt_amsl_m + self.altitude.home_offset_m
+
+    def reported_geo(self, east_m: float, north_m: float, up_m: float) -> GeoPoint:
+        """A point ENU about home (m) as the vehicle reports it: AMSL on its datum."""
+        geo = self.frame.to_geo(east_m, north_m, 0.0)
+        return GeoPoint(
+            lat_deg=geo.lat_deg, lon_deg=geo.lon_deg, alt_amsl_m=self.datum_amsl_m + up_m
+        )
+
     def reported_position(self) -> tuple[float, float, float]:
         """Latitude, longitude (deg) and AMSL altitude (m) as the GPS reports them."""
         fix = self.gps.fix(self.t_sim_s)
-        geo = self.frame.to_geo(
+        geo = self.reported_geo(
             self.body.east_m + fix.error_east_m,
             self.body.north_m + fix.error_north_m,
             self.body.up_m,

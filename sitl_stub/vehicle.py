@@ -146,11 +146,12 @@ class Vehicle(VehicleState):
         """Advance the vehicle ``dt_s`` simulated seconds and send the streams that fall due."""
         self.t_sim_s += dt_s
         self.gps.step(dt_s)
+        self.altitude.step(dt_s)
         self.battery.step(dt_s, self.armed)
         self._update_home()
         was_in_air = self.in_air
         setpoint = self._setpoint()
-        self.body.step(dt_s, setpoint, self.limits)
+        self.body.step(dt_s, self.altitude.held(setpoint), self.limits)
         if self.in_air:
             self.flew_since_arming = True
             self.touchdown_at_s = None
@@ -166,6 +167,6 @@ class Vehicle(VehicleState):
             return
         fix = self.gps.fix(self.t_sim_s)
         if fix.has_3d_fix and self.t_sim_s >= self.gps.warmup_s + self.config.home_delay_s:
-            self.home = self.config.home
+            self.home = self.reported_geo(0.0, 0.0, 0.0)
             logger.info("sys %d home set", self.config.system_id)
             self.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_HOME_POSITION)

@@ -12,7 +12,9 @@ import asyncio
 import itertools
 import math
 
+import numpy as np
 import pytest
+from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from sitl_helpers import (
@@ -21,9 +23,11 @@ from sitl_helpers import (
     mavsdk_autopilot,
     mission_plan,
     status_text,
+    wait_healthy,
 )
 
-from sitl_stub import PX4
+from sitl_stub import ARDUPILOT, PX4, AutopilotProfile
+from sitl_stub.altitude import AltitudeModel
 from sitl_stub.kinematics import LocalFrame
 
 pytestmark = pytest.mark.sitl
@@ -76,3 +80,67 @@ async def test_px4_is_healthy_only_about_7_s_after_boot(start_stub, port):
         healthy_at_s = stub.vehicle.t_sim_s
     assert refused_at_s < 6.0
     assert 6.0 <= healthy_at_s <= 9.0
+
+
+# -- altitude ---------------------------------------------------------------------------------
+
+
+async def test_px4_cruises_below_the_mission_altitude_in_the_home_frame(start_stub, port):
+    """PX4 reports home a few decimetres below the configured 0 m, so a cruise at 20 m above
+    home reads 19.5-19.65 m in the configured home's ENU frame; the relative altitude wanders
+    by a decimetre or two (real PX4: up_m median 19.50-19.65, p5 19.3-19.5; relative std 0.1)."""
+    await start_stub(port, profile=PX4, speedup=50)
+    waypoints = rows_east([(0.0, 0.0), (300.0, 0.0), (300.0, 30.0), (0.0, 30.0)])
+    async with mavsdk_autopilot(port) as system:
+        mission, telemetry = MissionAsync(system), TelemetryAsync(system)
+        await wait_healthy(telemetry)
+        home = await telemetry.home()
+        await mission.set_return_to_launch_after_mission(False)
+        await mission.upload_mission(mission_plan(waypoints))
+        reports: list[tuple[float, float]] = []
+
+        async def cruise() -> None:
+            async for pos in telemetry.subscribe_position():
+                if pos.relative_altitude_m > ALT_REL_M - 1.0:  # the climb is over
+                    reports.append((pos.absolute_altitude_m - HOME.alt_amsl_m,
+                                    pos.relative_altitude_m))
+
+        async with asyncio.timeout(60):
+            positions = asyncio.create_task(cruise())
+            await ActionAsync(system).arm()
+            await mission.start_mission()
+            async for progress in mission.subscribe_mission_progress():
+                if progress.current == progress.total == len(waypoints):
+                    break
+            positions.cancel()
+    up_m, rel_m = np.array(reports).T
+    assert -0.5 <= home.absolute_altitude_m - HOME.alt_amsl_m <= -0.14
+    assert 19.3 <= np.median(up_m) <= 19.8
+    assert np.percentile(up_m, 95) - np.percentile(up_m, 5) >= 0.15
+    assert np.median(up_m - rel_m) == pytest.approx(home.absolute_altitude_m, abs=0.01)
+    assert abs(np.median(rel_m) - ALT_REL_M) < 0.2
+
+
+@pytest.mark.parametrize(
+    ("profile", "low_m", "high_m"), [(PX4, -0.5, -0.14), (ARDUPILOT, 0.0, 0.0)]
+)
+def test_home_offset_is_drawn_per_boot_from_the_seed(profile: AutopilotProfile, low_m: float,
+                                                     high_m: float):
+    offsets = [AltitudeModel(profile.altitude, seed=seed).home_offset_m for seed in range(20)]
+    assert all(low_m <= o <= high_m for o in offsets)
+    assert AltitudeModel(profile.altitude, seed=3).home_offset_m == offsets[3]  # seeded
+    if low_m < high_m:
+        assert len(set(offsets)) == len(offsets)  # boot to boot
+
+
+@pytest.mark.parametrize(("profile", "max_error_m"), [(PX4, 0.5), (ARDUPILOT, 0.3)])
+def test_hold_error_wanders_within_decimetres(profile: AutopilotProfile, max_error_m: float):
+    model = AltitudeModel(profile.altitude, seed=1)
+    errors = []
+    for _ in range(20_000):  # 1,000 simulated seconds
+        model.step(0.05)
+        errors.append(model.hold_error_m)
+    errors_m = np.array(errors)
+    assert np.abs(errors_m).max() < max_error_m
+    assert np.std(errors_m) > 0.03  # it does wander
+    assert np.abs(np.diff(errors_m)).max() < 0.05  # smoothly: a Gauss-Markov process
