@@ -148,6 +148,15 @@ _COMMON_CAPS = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )
 
+TRAJECTORY_ACCEL_FRACTION = 0.45
+TURN_ACCEL_FRACTION = 0.6
+"""The accelerations a speed change along the path and a turn are flown with, as fractions of
+the acceleration limit (MPC_ACC_HOR, WPNAV_ACCEL): 1.35 and 1.8 m/s^2 at PX4's default 3.
+Fit to PX4 v1.16 SIH flying the paper survey (docs/sitl_stub.md), whose jerk-limited trajectory
+averages about that: 5-6 m/s 10 m after a standstill, 2 m/s through a 90-degree corner with
+1.5 m of overshoot, about 6 m/s on a 30 m leg between two such corners. ArduPilot's S-curves
+(WPNAV_JERK) are assumed alike."""
+
 PX4_GPS_WARMUP_S = 5.0
 """PX4 v1.16 SIH reports global position, home and armable about 7 s after a cold start: the
 fix here, home 1 s later (VehicleConfig.home_delay_s)."""
@@ -241,6 +250,8 @@ PX4 = AutopilotProfile(
         "climb_speed_m_s": LimitParam(param="MPC_Z_VEL_MAX_UP"),
         "descent_speed_m_s": LimitParam(param="MPC_Z_VEL_MAX_DN"),
         "accel_m_s2": LimitParam(param="MPC_ACC_HOR"),
+        "trajectory_accel_m_s2": LimitParam(param="MPC_ACC_HOR", to_si=TRAJECTORY_ACCEL_FRACTION),
+        "turn_accel_m_s2": LimitParam(param="MPC_ACC_HOR", to_si=TURN_ACCEL_FRACTION),
         "land_speed_m_s": LimitParam(param="MPC_LAND_SPEED"),
         "takeoff_alt_m": LimitParam(param="MIS_TAKEOFF_ALT"),
         "rtl_alt_m": LimitParam(param="RTL_RETURN_ALT"),
@@ -328,6 +339,10 @@ ARDUPILOT = AutopilotProfile(
         "climb_speed_m_s": LimitParam(param="WPNAV_SPEED_UP", to_si=0.01),
         "descent_speed_m_s": LimitParam(param="WPNAV_SPEED_DN", to_si=0.01),
         "accel_m_s2": LimitParam(param="WPNAV_ACCEL", to_si=0.01),
+        "trajectory_accel_m_s2": LimitParam(
+            param="WPNAV_ACCEL", to_si=0.01 * TRAJECTORY_ACCEL_FRACTION
+        ),
+        "turn_accel_m_s2": LimitParam(param="WPNAV_ACCEL", to_si=0.01 * TURN_ACCEL_FRACTION),
         "land_speed_m_s": LimitParam(param="LAND_SPEED", to_si=0.01),
         "takeoff_alt_m": LimitParam(param="PILOT_TKOFF_ALT", to_si=0.01),
         "rtl_alt_m": LimitParam(param="RTL_ALT", to_si=0.01),

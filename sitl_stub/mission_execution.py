@@ -3,6 +3,9 @@ MISSION_ITEM_REACHED / MISSION_CURRENT as items complete. The mission protocol t
 items is mission_protocol.py (their fields: mission_items.py).
 
 Positions are in the vehicle's frame: flat-earth East-North-Up metres about the configured home.
+Each waypoint is flown along the line from where its leg began (the previous waypoint, or where
+the vehicle was when the leg started) and passed at the corner speed of the next turn
+(corners.py).
 """
 
 from __future__ import annotations
@@ -11,12 +14,22 @@ import math
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from .corners import corner_speed_m_s
 from .guidance import ALT_ACCEPT_M, land_setpoint, rtl_setpoint
 from .identity import Behaviour
 from .kinematics import Setpoint
 from .mission_items import NAV_COMMANDS, MissionItem
 from .mode_rules import enter
 from .state import RtlPhase, VehicleState
+
+_FLOWN_TO = frozenset(
+    {
+        mavlink.MAV_CMD_NAV_WAYPOINT,
+        mavlink.MAV_CMD_NAV_LOITER_TIME,
+        mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+    }
+)
+"""The items flown to along a leg (takeoff, land and return move on the spot or home)."""
 
 
 def home_item(v: VehicleState) -> MissionItem:
@@ -55,6 +68,7 @@ def set_mission_current(v: VehicleState, seq: int) -> bool:
     v.mission_current = max(seq, v.first_seq())
     v.mission_complete = False
     v.hold_until_s = None
+    v.leg_start_m = None
     v.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
     return True
 
@@ -78,21 +92,32 @@ def _next_nav_enu(v: VehicleState, after_seq: int) -> tuple[float, float, float]
     return None
 
 
-def _corner_speed_m_s(v: VehicleState, item: MissionItem, speed_m_s: float) -> float:
-    """Speed to pass a fly-through waypoint: slower the sharper the next turn."""
+def _leg_start_m(v: VehicleState) -> tuple[float, float]:
+    """Where the current leg began (east, north m): set when the previous waypoint was
+    reached, else here and now."""
+    if v.leg_start_m is None:
+        v.leg_start_m = (v.body.east_m, v.body.north_m)
+    return v.leg_start_m
+
+
+def _exit_speed_m_s(
+    v: VehicleState, item: MissionItem, here_m: tuple[float, float], radius_m: float
+) -> float:
+    """Speed to pass waypoint ``item`` at ``here_m`` (east, north m): the corner speed of the
+    turn onto the next leg; zero where it stops (a hold, no next waypoint)."""
     if item.command != mavlink.MAV_CMD_NAV_WAYPOINT or item.param1 > 0:
         return 0.0
     nxt = _next_nav_enu(v, item.seq)
     if nxt is None:
         return 0.0
-    here_e, here_n, _ = _item_enu(v, item)
-    in_e, in_n = here_e - v.body.east_m, here_n - v.body.north_m
-    out_e, out_n = nxt[0] - here_e, nxt[1] - here_n
-    norm = math.hypot(in_e, in_n) * math.hypot(out_e, out_n)
-    if norm < 1e-6:
-        return 0.0
-    cos_turn = (in_e * out_e + in_n * out_n) / norm
-    return speed_m_s * (1.0 + cos_turn) / 2.0
+    start_e, start_n = _leg_start_m(v)
+    return corner_speed_m_s(
+        (here_m[0] - start_e, here_m[1] - start_n),
+        (nxt[0] - here_m[0], nxt[1] - here_m[1]),
+        radius_m,
+        v.limits.trajectory_accel_m_s2,
+        v.cruise_speed_m_s,
+    )
 
 
 def mission_setpoint(v: VehicleState) -> Setpoint | None:
@@ -132,6 +157,10 @@ def _item_done(v: VehicleState, item: MissionItem) -> None:
     v.mission_reached = item.seq
     v.hold_until_s = None
     v.rtl_phase = RtlPhase.CLIMB  # a NAV_RETURN_TO_LAUNCH item starts from the top
+    if item.command in _FLOWN_TO:  # the next leg starts at this waypoint
+        v.leg_start_m = _item_enu(v, item)[:2]
+    elif item.command in NAV_COMMANDS:  # or where a takeoff, landing or return left it
+        v.leg_start_m = (v.body.east_m, v.body.north_m)
     if item.seq + 1 < len(v.mission.items):
         v.mission_current = item.seq + 1
         v.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
@@ -187,11 +216,7 @@ def _execute_item(v: VehicleState, item: MissionItem) -> Setpoint | None:
         if setpoint is None:
             _item_done(v, item)
         return setpoint
-    if cmd in (
-        mavlink.MAV_CMD_NAV_WAYPOINT,
-        mavlink.MAV_CMD_NAV_LOITER_TIME,
-        mavlink.MAV_CMD_NAV_LOITER_UNLIM,
-    ):
+    if cmd in _FLOWN_TO:
         return _waypoint_setpoint(v, item)
     _item_done(v, item)  # accepted no-op commands (camera, gimbal, yaw)
     return None
@@ -200,19 +225,20 @@ def _execute_item(v: VehicleState, item: MissionItem) -> Setpoint | None:
 def _waypoint_setpoint(v: VehicleState, item: MissionItem) -> Setpoint | None:
     east, north, up = _item_enu(v, item)
     speed = v.cruise_speed_m_s
+    radius = (
+        item.param2
+        if (item.command == mavlink.MAV_CMD_NAV_WAYPOINT and item.param2 > 0)
+        else v.limits.acceptance_radius_m
+    )
     setpoint = Setpoint(
         east_m=east,
         north_m=north,
         up_m=up,
         speed_m_s=speed,
-        exit_speed_m_s=_corner_speed_m_s(v, item, speed),
+        exit_speed_m_s=_exit_speed_m_s(v, item, (east, north), radius),
+        leg_start_m=_leg_start_m(v),
     )
     if v.hold_until_s is None:
-        radius = (
-            item.param2
-            if (item.command == mavlink.MAV_CMD_NAV_WAYPOINT and item.param2 > 0)
-            else v.limits.acceptance_radius_m
-        )
         arrived = (
             v.body.horizontal_distance_m(east, north) <= radius
             and abs(v.body.up_m - up) <= ALT_ACCEPT_M

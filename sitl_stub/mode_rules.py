@@ -98,6 +98,7 @@ def enter(v: VehicleState, mode: FlightMode) -> None:
             v.reset_mission_progress()
         v.mission_climb_done = v.in_air
         v.hold_until_s = None
+        v.leg_start_m = None
         if v.profile.texts.mission_started is not None:
             v.status_text(v.profile.texts.mission_started)
 

@@ -121,6 +121,7 @@ class VehicleState:
         self.mission_reached = -1
         self.mission_complete = False
         self.mission_climb_done = False
+        self.leg_start_m: tuple[float, float] | None = None  # east, north where the leg began
         self.hold_until_s: float | None = None  # end of the current item's hold time
         self.mission_checked_at_s = 0.0  # a mission-mode switch waits until then
         self.params = ParamServer(
@@ -193,6 +194,7 @@ class VehicleState:
         self.mission_reached = -1
         self.mission_complete = False
         self.hold_until_s = None
+        self.leg_start_m = None
 
     @property
     def datum_amsl_m(self) -> float:

@@ -11,22 +11,28 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 
 import numpy as np
 import pytest
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionError
+from mavsdk.asyncio.plugins.mission_raw import MissionItem as RawItem
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_helpers import (
     HOME,
     Waypoint,
+    free_udp_port,
     mavsdk_autopilot,
     mission_plan,
     status_text,
     wait_healthy,
 )
 
-from sitl_stub import ARDUPILOT, PX4, AutopilotProfile
+from sitl_stub import ARDUPILOT, PX4, AutopilotProfile, SitlStub
 from sitl_stub.altitude import AltitudeModel
 from sitl_stub.kinematics import LocalFrame
 
@@ -34,6 +40,7 @@ pytestmark = pytest.mark.sitl
 
 FRAME = LocalFrame(HOME)
 ALT_REL_M = 20.0
+M = mavlink
 
 
 def rows_east(corners_m: list[tuple[float, float]], spacing_m: float = 30.0) -> list[Waypoint]:
@@ -49,6 +56,11 @@ def rows_east(corners_m: list[tuple[float, float]], spacing_m: float = 30.0) -> 
         geo = FRAME.to_geo(east_m, north_m, 0.0)
         waypoints.append(Waypoint(lat_deg=geo.lat_deg, lon_deg=geo.lon_deg, alt_rel_m=ALT_REL_M))
     return waypoints
+
+
+def enu_m(lat_deg: float, lon_deg: float) -> tuple[float, float]:
+    east_m, north_m, _ = FRAME.to_enu(lat_deg, lon_deg, 0.0)
+    return east_m, north_m
 
 
 # -- health after boot ------------------------------------------------------------------------
@@ -144,3 +156,128 @@ def test_hold_error_wanders_within_decimetres(profile: AutopilotProfile, max_err
     assert np.abs(errors_m).max() < max_error_m
     assert np.std(errors_m) > 0.03  # it does wander
     assert np.abs(np.diff(errors_m)).max() < 0.05  # smoothly: a Gauss-Markov process
+
+
+# -- corners ----------------------------------------------------------------------------------
+
+U_TURN = [(0.0, 0.0), (90.0, 0.0), (90.0, 30.0), (0.0, 30.0)]
+"""East along 90 m, a 90-degree corner at (90, 0), a 30 m connecting leg north, a 90-degree
+corner at (90, 30), west again: the turn at the end of each track of the paper survey."""
+
+
+@asynccontextmanager
+async def ground_truth(stub: SitlStub, last_seq: int) -> AsyncIterator[list[tuple[float, ...]]]:
+    """Snapshots of the vehicle, one per simulation tick: (t_sim_s, east_m, north_m, up_m,
+    ground_speed_m_s, mission_reached_seq); on leaving the block, until mission item
+    ``last_seq`` is reached."""
+    track: list[tuple[float, ...]] = []
+    done = asyncio.Event()
+
+    async def poll() -> None:
+        while True:
+            s = stub.vehicle.snapshot()
+            if not track or s.t_sim_s > track[-1][0]:
+                track.append((s.t_sim_s, *enu_m(s.lat_deg, s.lon_deg), s.alt_rel_m,
+                              s.ground_speed_m_s, s.mission_reached_seq))
+            if s.mission_reached_seq >= last_seq:
+                done.set()
+            await asyncio.sleep(0.002)
+
+    task = asyncio.create_task(poll())
+    try:
+        yield track
+        async with asyncio.timeout(120):
+            await done.wait()
+    finally:
+        task.cancel()
+
+
+def raw_items(profile: AutopilotProfile, waypoints: list[Waypoint]) -> list[RawItem]:
+    """The U-turn for MissionRaw: PX4 flies the waypoints; ArduPilot needs home at seq 0 and a
+    NAV_TAKEOFF first."""
+    items = []
+    if profile is ARDUPILOT:
+        items.append(RawItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 1, 1, 0.0, 0.0, 0.0,
+                             0.0, round(HOME.lat_deg * 1e7), round(HOME.lon_deg * 1e7),
+                             HOME.alt_amsl_m, 0))
+        items.append(RawItem(1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_CMD_NAV_TAKEOFF, 0, 1,
+                             0.0, 0.0, 0.0, math.nan, 0, 0, ALT_REL_M, 0))
+    for wp in waypoints:
+        current = int(not items)  # MAVSDK wants the first item current
+        items.append(RawItem(len(items), M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                             M.MAV_CMD_NAV_WAYPOINT, current, 1, 0.0, 2.0, 0.0, math.nan,
+                             round(wp.lat_deg * 1e7), round(wp.lon_deg * 1e7), wp.alt_rel_m, 0))
+    return items
+
+
+async def fly_u_turn(start_stub, port: int, profile: AutopilotProfile,
+                     speedup: float) -> np.ndarray:
+    """Fly U_TURN with MAVSDK's MissionRaw at 10 m/s; the ground truth from the first waypoint
+    until the last is reached."""
+    speed = {"MPC_XY_CRUISE": 10.0} if profile is PX4 else {"WPNAV_SPEED": 1000.0}
+    stub = await start_stub(port, profile=profile, speedup=speedup, param_overrides=speed)
+    items = raw_items(profile, rows_east(U_TURN))
+    async with mavsdk_autopilot(port) as system:
+        raw, telemetry = MissionRawAsync(system), TelemetryAsync(system)
+        action = ActionAsync(system)
+        await wait_healthy(telemetry)
+        await raw.upload_mission(items)
+        async with ground_truth(stub, last_seq=len(items) - 1) as track:
+            await action.arm()
+            if profile is ARDUPILOT:
+                await action.takeoff()
+            await raw.start_mission()
+    first = 2 if profile is ARDUPILOT else 0  # from the first waypoint to the last
+    return np.array([row for row in track if first <= row[5] < len(items) - 1])
+
+
+def corner_figures(path: np.ndarray) -> dict[str, float]:
+    """At the corner (90, 0): how close the path passes, the slowest speed within 3 m, how far
+    it overshoots east; on the connecting leg: the top speed; at (90, 30): the overshoot north.
+    Each is as robust as can be to how densely the path is sampled; a figure the path gives no
+    sample for is infinite."""
+    _, e, n, _, speed, _ = path.T
+    gap = np.hypot(e - 90.0, n)
+
+    def top(values: np.ndarray, where: np.ndarray) -> float:
+        return float(values[where].max()) if where.any() else math.inf
+
+    return {
+        "closest_m": max_distance_from_path_m(np.array([(90.0, 0.0)]), path[:, 1:3]),
+        "slowest_m_s": -top(-speed, gap < 3.0),
+        "overshoot_m": top(e, gap < 15.0) - 90.0,
+        "leg_peak_m_s": top(speed, (np.abs(e - 90.0) < 3.0) & (n > 5.0) & (n < 25.0)),
+        "second_overshoot_m": top(n, np.hypot(e - 90.0, n - 30.0) < 15.0) - 30.0,
+    }
+
+
+def max_distance_from_path_m(points: np.ndarray, path: np.ndarray) -> float:
+    """The farthest any of ``points`` (east, north) lies from the polyline ``path``."""
+    p0, p1 = path[:-1], path[1:]
+    seg = p1 - p0
+    length2 = np.maximum((seg * seg).sum(axis=1), 1e-12)
+    worst = 0.0
+    for point in points:
+        along = np.clip(((point - p0) * seg).sum(axis=1) / length2, 0.0, 1.0)
+        nearest = p0 + along[:, None] * seg
+        worst = max(worst, float(np.sqrt(((nearest - point) ** 2).sum(axis=1)).min()))
+    return worst
+
+
+@pytest.mark.parametrize("profile", [PX4, ARDUPILOT], ids=["px4", "ardupilot"])
+async def test_slows_into_a_90_degree_corner_the_same_at_any_speedup(start_stub, profile):
+    """Real PX4 passes within 0.2-0.8 m of the corner at 1.4-2.3 m/s, overshoots it by at most
+    1.5 m and peaks at about 5.8 m/s on the 30 m leg between the corners of a U-turn. The stub's
+    path is a function of simulated time only: the same at 5x as at 50x."""
+    paths = {}
+    for speedup in (5.0, 50.0):
+        path = await fly_u_turn(start_stub, free_udp_port(), profile, speedup)
+        paths[speedup] = path
+        figures = corner_figures(path)
+        assert figures["closest_m"] <= 1.0, figures
+        assert 1.0 <= figures["slowest_m_s"] <= 2.5, figures
+        assert figures["overshoot_m"] <= 2.0, figures
+        assert figures["second_overshoot_m"] <= 2.0, figures
+        assert 5.0 <= figures["leg_peak_m_s"] <= 6.5, figures
+    # Every point the vehicle passed at 50x lies on its path at 5x (sampled 10 times as often).
+    assert max_distance_from_path_m(paths[50.0][:, 1:3], paths[5.0][:, 1:3]) < 0.1
