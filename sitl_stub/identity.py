@@ -101,6 +101,9 @@ class AutopilotProfile:
     global_position_before_fix: bool  # ArduPilot sends lat = lon = 0 before its GPS is ready
     request_with_float: bool  # ArduPilot requests upload items with MISSION_REQUEST
     gps_warmup_s: float  # simulated s from boot to the 3D fix (home follows 1 s later)
+    announces_progress_at_once: bool  # MISSION_CURRENT as progress changes (PX4: on its stream)
+    stream_jitter_s: dict[int, float]  # most a stream's interval is lengthened (telemetry.py)
+    stream_followers: dict[int, tuple[int, ...]]  # sent right after a streamed message
     altitude: AltitudeErrors
     capabilities: int
     flight_sw_version: int
@@ -227,6 +230,12 @@ PX4 = AutopilotProfile(
     global_position_before_fix=False,
     request_with_float=False,
     gps_warmup_s=PX4_GPS_WARMUP_S,
+    announces_progress_at_once=False,
+    stream_jitter_s={mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 0.09},  # measured 1.0-1.09 s
+    # PX4 repeats the last item reached with each MISSION_CURRENT
+    stream_followers={
+        mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: (mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED,)
+    },
     altitude=PX4_ALTITUDE,
     capabilities=_COMMON_CAPS | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
     flight_sw_version=_sw_version(1, 16, 0, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL),
@@ -314,6 +323,9 @@ ARDUPILOT = AutopilotProfile(
     global_position_before_fix=True,
     request_with_float=True,
     gps_warmup_s=3.0,
+    announces_progress_at_once=True,
+    stream_jitter_s={},
+    stream_followers={},
     altitude=ARDUPILOT_ALTITUDE,
     capabilities=_COMMON_CAPS
     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST

@@ -219,6 +219,12 @@ def mission_current_msg(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLin
     return mav.mission_current_encode(seq, total, state, in_mission)
 
 
+def mission_item_reached(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message | None:
+    if v.mission_reached < 0:
+        return None
+    return mav.mission_item_reached_encode(v.mission_reached)
+
+
 def autopilot_version(v: VehicleState, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
     uid = 0x5354_5542_0000_0000 | v.config.system_id  # "STUB" + system id
     return mav.autopilot_version_encode(
@@ -248,6 +254,7 @@ BUILDERS: dict[int, Builder] = {
     mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: battery_status,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: extended_sys_state,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: home_position,
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED: mission_item_reached,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current_msg,
     mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
     **estimator_messages.BUILDERS,

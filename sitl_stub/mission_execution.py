@@ -5,7 +5,9 @@ items is mission_protocol.py (their fields: mission_items.py).
 Positions are in the vehicle's frame: flat-earth East-North-Up metres about the configured home.
 Each waypoint is flown along the line from where its leg began (the previous waypoint, or where
 the vehicle was when the leg started) and passed at the corner speed of the next turn
-(corners.py).
+(corners.py). ArduPilot tells progress as it happens; PX4 sends MISSION_ITEM_REACHED at once
+but the new current item only with its 1 Hz MISSION_CURRENT stream, so a client learns of an
+arrival up to 1 s of simulated time late.
 """
 
 from __future__ import annotations
@@ -138,7 +140,8 @@ def _mission_end(v: VehicleState) -> Setpoint | None:
     if not v.mission_complete:
         v.mission_complete = True
         v.status_text(v.profile.texts.mission_finished)
-        v.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
+        if v.profile.announces_progress_at_once:
+            v.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
         v.target = Setpoint(
             east_m=v.body.east_m,
             north_m=v.body.north_m,
@@ -151,8 +154,9 @@ def _mission_end(v: VehicleState) -> Setpoint | None:
 
 
 def _item_done(v: VehicleState, item: MissionItem) -> None:
-    # A fresh position first, so a client sees where the vehicle was when it got there.
-    v.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
+    at_once = v.profile.announces_progress_at_once
+    if at_once:  # a fresh position first, so a client sees where the vehicle was
+        v.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
     v.send(v.mav.mission_item_reached_encode(item.seq))
     v.mission_reached = item.seq
     v.hold_until_s = None
@@ -163,7 +167,8 @@ def _item_done(v: VehicleState, item: MissionItem) -> None:
         v.leg_start_m = (v.body.east_m, v.body.north_m)
     if item.seq + 1 < len(v.mission.items):
         v.mission_current = item.seq + 1
-        v.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
+        if at_once:
+            v.telemetry.emit_now(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT)
     else:
         v.mission_current = item.seq + 1
         _mission_end(v)

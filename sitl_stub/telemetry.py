@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
+import random
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -80,6 +81,14 @@ class TelemetryScheduler:
     speedup:
         Simulated seconds per wall second; with a wall cap it bounds how often a stream is sent
         per wall second (at high speedup a 10 Hz stream would otherwise be 1000 Hz).
+    jitter_s:
+        Message id -> the most a stream's interval is lengthened, drawn uniformly each time
+        (simulated s; PX4's MISSION_CURRENT comes every 1.0-1.09 s).
+    followers:
+        Message id -> messages sent right after it each time it is streamed (PX4 repeats the
+        last MISSION_ITEM_REACHED beside MISSION_CURRENT).
+    seed:
+        Seed of the jitter.
     """
 
     def __init__(
@@ -89,8 +98,14 @@ class TelemetryScheduler:
         rates: StreamRates,
         send: Callable[[mavlink.MAVLink_message], None],
         speedup: float,
+        jitter_s: Mapping[int, float] | None = None,
+        followers: Mapping[int, tuple[int, ...]] | None = None,
+        seed: int = 0,
     ) -> None:
         self._builders = dict(builders)
+        self._jitter_s = dict(jitter_s or {})
+        self._followers = dict(followers or {})
+        self._rng = random.Random(f"telemetry:{seed}")
         self._defaults_s = {mid: 1.0 / hz for mid, hz in rates.rates_hz.items() if hz > 0}
         self._intervals_s: dict[int, float] = dict(self._defaults_s)
         self._next_due_s: dict[int, float] = dict.fromkeys(self._intervals_s, 0.0)
@@ -151,12 +166,13 @@ class TelemetryScheduler:
             interval_s = max(self._intervals_s[msg_id], self._min_interval_s)
             if t_sim_s - due_s > CATCH_UP_S:
                 due_s = t_sim_s
-            build = self._builders[msg_id]
+            jitter_s = self._jitter_s.get(msg_id, 0.0)
             while due_s <= t_sim_s:
-                due_s += interval_s
-                msg = build()
-                if msg is not None:
-                    self._send(msg)
+                due_s += interval_s + (self._rng.uniform(0.0, jitter_s) if jitter_s else 0.0)
+                for sent_id in (msg_id, *self._followers.get(msg_id, ())):
+                    msg = self._builders[sent_id]()
+                    if msg is not None:
+                        self._send(msg)
             self._next_due_s[msg_id] = due_s
 
 

@@ -64,6 +64,9 @@ class Vehicle(VehicleState):
                 rates=config.streams,
                 send=send,
                 speedup=speedup,
+                jitter_s=profile.stream_jitter_s,
+                followers=profile.stream_followers,
+                seed=config.seed,
             ),
         )
         self._handlers: dict[int, Callable[[mavlink.MAVLink_message], None]] = {

@@ -33,8 +33,11 @@ CONFORMANCE_SCRIPT = REPO_ROOT.parent / "shared" / "conformance" / "mavsdk_missi
 CONNECT_TIMEOUT_S = 10.0
 HEALTH_TIMEOUT_S = 20.0
 # MAVSDK delivers position and progress callbacks on different threads, so their relative order
-# is not exact: look for the closest approach among the positions around each progress event.
-WINDOW = 10
+# is not exact, and PX4 tells progress on its 1 Hz MISSION_CURRENT stream, up to 1 s of
+# simulated time after the vehicle passed the waypoint: look for the closest approach among the
+# positions around each progress event (2 s either side at 10 Hz, 4 s at the 5 Hz a 50x stub
+# sends).
+WINDOW = 20
 
 Position = tuple[float, float, float]  # latitude, longitude (deg), altitude above home (m)
 

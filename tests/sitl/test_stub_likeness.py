@@ -13,6 +13,7 @@ import itertools
 import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -24,9 +25,11 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_helpers import (
     HOME,
+    MavClient,
     Waypoint,
     free_udp_port,
     mavsdk_autopilot,
+    mission_finished,
     mission_plan,
     status_text,
     wait_healthy,
@@ -281,3 +284,123 @@ async def test_slows_into_a_90_degree_corner_the_same_at_any_speedup(start_stub,
         assert 5.0 <= figures["leg_peak_m_s"] <= 6.5, figures
     # Every point the vehicle passed at 50x lies on its path at 5x (sampled 10 times as often).
     assert max_distance_from_path_m(paths[50.0][:, 1:3], paths[5.0][:, 1:3]) < 0.1
+
+
+# -- mission progress -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Heard:
+    """A message as a pymavlink ground station heard it, at the vehicle's time (the newest
+    GLOBAL_POSITION_INT time_boot_ms before it, simulated seconds)."""
+
+    t_sim_s: float
+    msg: mavlink.MAVLink_message
+
+
+def px4_items(waypoints: list[Waypoint]) -> list[mavlink.MAVLink_message]:
+    """Each waypoint followed by DO_CHANGE_SPEED 10 m/s, as MAVSDK uploads a MissionPlan."""
+    items = []
+    for wp in waypoints:
+        items.append(M.MAVLink_mission_item_int_message(
+            1, 1, len(items), M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
+            0.0, 2.0, 0.0, math.nan, round(wp.lat_deg * 1e7), round(wp.lon_deg * 1e7),
+            wp.alt_rel_m, M.MAV_MISSION_TYPE_MISSION))
+        items.append(M.MAVLink_mission_item_int_message(
+            1, 1, len(items), M.MAV_FRAME_MISSION, M.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1.0, 10.0,
+            -1.0, 0.0, 0, 0, 0.0, M.MAV_MISSION_TYPE_MISSION))
+    return items
+
+
+def fly_px4_and_listen(client: MavClient, items: list[mavlink.MAVLink_message]) -> list[Heard]:
+    """Upload, arm and start the mission as a pymavlink ground station; every position,
+    MISSION_CURRENT and MISSION_ITEM_REACHED heard until the last item is reached."""
+    client.recv(M.MAVLink_home_position_message, timeout_s=20.0)
+    client.send(M.MAVLink_mission_count_message(1, 1, len(items), 0))
+    while not isinstance(
+        msg := client.recv((M.MAVLink_mission_request_int_message, M.MAVLink_mission_ack_message)),
+        M.MAVLink_mission_ack_message,
+    ):
+        client.send(items[msg.seq])
+    assert msg.type == M.MAV_MISSION_ACCEPTED
+    for command, params in ((M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,)),
+                            (M.MAV_CMD_MISSION_START, (0.0, 0.0))):
+        client.send(M.MAVLink_command_long_message(1, 1, command, 0, *params,
+                                                   *[0.0] * (7 - len(params))))
+        ack = client.recv(M.MAVLink_command_ack_message, condition=lambda m, c=command:
+                          m.command == c)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+    heard: list[Heard] = []
+    t_sim_s = 0.0
+    kinds = (M.MAVLink_global_position_int_message, M.MAVLink_mission_current_message,
+             M.MAVLink_mission_item_reached_message)
+    while True:
+        msg = client.recv(kinds, timeout_s=30.0)
+        if isinstance(msg, M.MAVLink_global_position_int_message):
+            t_sim_s = msg.time_boot_ms / 1000.0
+        heard.append(Heard(t_sim_s, msg))
+        if isinstance(msg, M.MAVLink_mission_item_reached_message) and msg.seq == len(items) - 1:
+            return heard
+
+
+def test_px4_tells_progress_late_on_its_mission_current_stream(start_cli_stub):
+    """Real PX4: MISSION_CURRENT moves on from 0.2 s before to 0.7 s after (p10/p90; median
+    0.23 s after) the closest approach to the waypoint just passed, a median 2.2 m (p90 7 m,
+    max 8 m) past it; MISSION_CURRENT comes about once a simulated second and
+    MISSION_ITEM_REACHED is repeated beside it."""
+    client = start_cli_stub("--autopilot", "px4", "--speedup", "20").client
+    waypoints = rows_east([(0.0, 0.0), (300.0, 0.0), (300.0, 30.0), (0.0, 30.0),
+                           (0.0, 60.0), (300.0, 60.0)])
+    heard = fly_px4_and_listen(client, px4_items(waypoints))
+
+    positions = np.array([(h.t_sim_s, *enu_m(h.msg.lat / 1e7, h.msg.lon / 1e7)) for h in heard
+                          if isinstance(h.msg, M.MAVLink_global_position_int_message)])
+    currents = [h for h in heard if isinstance(h.msg, M.MAVLink_mission_current_message)]
+    lags_s, past_m = [], []
+    for before, after in itertools.pairwise(currents):
+        if after.msg.seq == before.msg.seq or after.msg.seq % 2:
+            continue  # no change, or onto a DO_CHANGE_SPEED
+        passed = waypoints[after.msg.seq // 2 - 1]
+        e_m, n_m = enu_m(passed.lat_deg, passed.lon_deg)
+        gap = np.hypot(positions[:, 1] - e_m, positions[:, 2] - n_m)
+        window = (positions[:, 0] > after.t_sim_s - 8.0) & (positions[:, 0] <= after.t_sim_s)
+        closest = int(np.argmin(np.where(window, gap, np.inf)))
+        now = int(np.searchsorted(positions[:, 0], after.t_sim_s, side="right")) - 1
+        lags_s.append(after.t_sim_s - positions[closest, 0])
+        past_m.append(gap[now])
+    assert len(lags_s) == len(waypoints) - 1  # every waypoint's change was heard
+    lags, past = np.array(lags_s), np.array(past_m)
+    assert 0.0 <= np.median(lags) <= 0.6, lags
+    assert np.percentile(lags, 10) >= -0.4, lags
+    assert 0.4 <= np.percentile(lags, 90) <= 1.0, lags
+    assert 1.0 <= np.median(past) <= 4.0, past
+    assert past.max() <= 10.0, past
+
+    intervals = np.diff([h.t_sim_s for h in currents])
+    assert 0.9 <= np.median(intervals) <= 1.1
+    reached = [h.msg.seq for h in heard
+               if isinstance(h.msg, M.MAVLink_mission_item_reached_message)]
+    assert len(reached) > 2 * len(set(reached))  # repeated with MISSION_CURRENT
+
+
+async def test_mavsdk_still_sees_every_item_of_a_px4_mission(start_stub, port):
+    """The late MISSION_CURRENT does not break MAVSDK's mission progress: 1..N, then
+    finished."""
+    await start_stub(port, profile=PX4, speedup=20)
+    waypoints = rows_east([(0.0, 0.0), (90.0, 0.0), (90.0, 30.0), (0.0, 30.0)])
+    async with mavsdk_autopilot(port) as system:
+        mission, telemetry = MissionAsync(system), TelemetryAsync(system)
+        await wait_healthy(telemetry)
+        await mission.set_return_to_launch_after_mission(False)
+        await mission.upload_mission(mission_plan(waypoints))
+        seen = []
+        async with asyncio.timeout(60):
+            await ActionAsync(system).arm()
+            await mission.start_mission()
+            async for progress in mission.subscribe_mission_progress():
+                if not seen or progress.current != seen[-1]:
+                    seen.append(progress.current)
+                if progress.current == progress.total == len(waypoints):
+                    break
+        assert await mission_finished(mission)
+    assert seen[-len(waypoints):] == list(range(1, len(waypoints) + 1))
