@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from .altitude import AltitudeErrors
+
 
 class Behaviour(enum.Enum):
     """What the simulated vehicle does in a flight mode, independent of the autopilot."""
@@ -21,12 +23,19 @@ class Behaviour(enum.Enum):
 
 @dataclass(frozen=True, kw_only=True)
 class FlightMode:
-    """One autopilot flight mode as it appears in HEARTBEAT.custom_mode."""
+    """One autopilot flight mode as it appears in HEARTBEAT.custom_mode; ``label`` is what the
+    autopilot's status texts call it (None: its name)."""
 
     name: str
     custom_mode: int
     behaviour: Behaviour
     armable: bool
+    label: str | None = None
+
+    @property
+    def text_name(self) -> str:
+        """The mode's name in status texts."""
+        return self.label or self.name
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -91,6 +100,11 @@ class AutopilotProfile:
     hold_after_mission: bool  # PX4 holds when a mission ends; Copter loiters on in AUTO
     global_position_before_fix: bool  # ArduPilot sends lat = lon = 0 before its GPS is ready
     request_with_float: bool  # ArduPilot requests upload items with MISSION_REQUEST
+    gps_warmup_s: float  # simulated s from boot to the 3D fix (home follows 1 s later)
+    announces_progress_at_once: bool  # MISSION_CURRENT as progress changes (PX4: on its stream)
+    stream_jitter_s: dict[int, float]  # most a stream's interval is lengthened (telemetry.py)
+    stream_followers: dict[int, tuple[int, ...]]  # sent right after a streamed message
+    altitude: AltitudeErrors
     capabilities: int
     flight_sw_version: int
     params: tuple[ParamSpec, ...]
@@ -137,6 +151,30 @@ _COMMON_CAPS = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 )
 
+TRAJECTORY_ACCEL_FRACTION = 0.45
+TURN_ACCEL_FRACTION = 0.6
+"""The accelerations a speed change along the path and a turn are flown with, as fractions of
+the acceleration limit (MPC_ACC_HOR, WPNAV_ACCEL): 1.35 and 1.8 m/s^2 at PX4's default 3.
+Fit to PX4 v1.16 SIH flying the paper survey (docs/sitl_stub.md), whose jerk-limited trajectory
+averages about that: 5-6 m/s 10 m after a standstill, 2 m/s through a 90-degree corner with
+1.5 m of overshoot, about 6 m/s on a 30 m leg between two such corners. ArduPilot's S-curves
+(WPNAV_JERK) are assumed alike."""
+
+PX4_GPS_WARMUP_S = 5.0
+"""PX4 v1.16 SIH reports global position, home and armable about 7 s after a cold start: the
+fix here, home 1 s later (VehicleConfig.home_delay_s)."""
+
+PX4_ALTITUDE = AltitudeErrors(home_offset_m=(-0.5, -0.14), hold_bias_m=0.03, hold_sigma_m=0.12,
+                              hold_tau_s=10.0)
+"""PX4 v1.16 SIH, started with home at 0 m AMSL, reported home at -0.14 to -0.5 m (boot to
+boot) and held the relative altitude with a median error of -0.01 to +0.03 m, 0.1 m standard
+deviation along a leg and a slow wander of +-0.2 m (docs/sitl_stub.md)."""
+
+ARDUPILOT_ALTITUDE = AltitudeErrors(home_offset_m=(0.0, 0.0), hold_bias_m=0.05, hold_sigma_m=0.07,
+                                    hold_tau_s=10.0)
+"""An assumption, not a measurement: ArduCopter reports home at the configured altitude and
+holds height within about +-0.1-0.2 m."""
+
 _H = Behaviour.HOLD
 PX4 = AutopilotProfile(
     name="px4",
@@ -149,6 +187,7 @@ PX4 = AutopilotProfile(
         FlightMode(name="AUTO.READY", custom_mode=_px4_custom(4, 1), behaviour=_H, armable=True),
         FlightMode(
             name="AUTO.TAKEOFF",
+            label="Takeoff",
             custom_mode=_px4_custom(4, 2),
             behaviour=Behaviour.TAKEOFF,
             armable=True,
@@ -156,15 +195,24 @@ PX4 = AutopilotProfile(
         FlightMode(name="AUTO.LOITER", custom_mode=_px4_custom(4, 3), behaviour=_H, armable=True),
         FlightMode(
             name="AUTO.MISSION",
+            label="Mission",
             custom_mode=_px4_custom(4, 4),
             behaviour=Behaviour.MISSION,
             armable=True,
         ),
         FlightMode(
-            name="AUTO.RTL", custom_mode=_px4_custom(4, 5), behaviour=Behaviour.RTL, armable=False
+            name="AUTO.RTL",
+            label="Return",
+            custom_mode=_px4_custom(4, 5),
+            behaviour=Behaviour.RTL,
+            armable=False,
         ),
         FlightMode(
-            name="AUTO.LAND", custom_mode=_px4_custom(4, 6), behaviour=Behaviour.LAND, armable=False
+            name="AUTO.LAND",
+            label="Land",
+            custom_mode=_px4_custom(4, 6),
+            behaviour=Behaviour.LAND,
+            armable=False,
         ),
     ),
     boot_mode="AUTO.LOITER",
@@ -181,6 +229,14 @@ PX4 = AutopilotProfile(
     hold_after_mission=True,
     global_position_before_fix=False,
     request_with_float=False,
+    gps_warmup_s=PX4_GPS_WARMUP_S,
+    announces_progress_at_once=False,
+    stream_jitter_s={mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 0.09},  # measured 1.0-1.09 s
+    # PX4 repeats the last item reached with each MISSION_CURRENT
+    stream_followers={
+        mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: (mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED,)
+    },
+    altitude=PX4_ALTITUDE,
     capabilities=_COMMON_CAPS | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
     flight_sw_version=_sw_version(1, 16, 0, mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL),
     params=(
@@ -203,6 +259,8 @@ PX4 = AutopilotProfile(
         "climb_speed_m_s": LimitParam(param="MPC_Z_VEL_MAX_UP"),
         "descent_speed_m_s": LimitParam(param="MPC_Z_VEL_MAX_DN"),
         "accel_m_s2": LimitParam(param="MPC_ACC_HOR"),
+        "trajectory_accel_m_s2": LimitParam(param="MPC_ACC_HOR", to_si=TRAJECTORY_ACCEL_FRACTION),
+        "turn_accel_m_s2": LimitParam(param="MPC_ACC_HOR", to_si=TURN_ACCEL_FRACTION),
         "land_speed_m_s": LimitParam(param="MPC_LAND_SPEED"),
         "takeoff_alt_m": LimitParam(param="MIS_TAKEOFF_ALT"),
         "rtl_alt_m": LimitParam(param="RTL_RETURN_ALT"),
@@ -264,6 +322,11 @@ ARDUPILOT = AutopilotProfile(
     hold_after_mission=False,
     global_position_before_fix=True,
     request_with_float=True,
+    gps_warmup_s=3.0,
+    announces_progress_at_once=True,
+    stream_jitter_s={},
+    stream_followers={},
+    altitude=ARDUPILOT_ALTITUDE,
     capabilities=_COMMON_CAPS
     | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
@@ -288,6 +351,10 @@ ARDUPILOT = AutopilotProfile(
         "climb_speed_m_s": LimitParam(param="WPNAV_SPEED_UP", to_si=0.01),
         "descent_speed_m_s": LimitParam(param="WPNAV_SPEED_DN", to_si=0.01),
         "accel_m_s2": LimitParam(param="WPNAV_ACCEL", to_si=0.01),
+        "trajectory_accel_m_s2": LimitParam(
+            param="WPNAV_ACCEL", to_si=0.01 * TRAJECTORY_ACCEL_FRACTION
+        ),
+        "turn_accel_m_s2": LimitParam(param="WPNAV_ACCEL", to_si=0.01 * TURN_ACCEL_FRACTION),
         "land_speed_m_s": LimitParam(param="LAND_SPEED", to_si=0.01),
         "takeoff_alt_m": LimitParam(param="PILOT_TKOFF_ALT", to_si=0.01),
         "rtl_alt_m": LimitParam(param="RTL_ALT", to_si=0.01),

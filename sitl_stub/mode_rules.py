@@ -67,7 +67,7 @@ def _mode_refusal(v: VehicleState, mode: FlightMode) -> str | None:
     if mode.behaviour is not Behaviour.HOLD and (v.home is None or v.gps.in_glitch(v.t_sim_s)):
         # no valid global position (before home, or while the GPS is glitching): PX4 denies
         # "Switching to Mission is currently not available", ArduPilot "requires position"
-        return texts.mode_no_position.format(mode=mode.name)
+        return texts.mode_no_position.format(mode=mode.text_name)
     if mode.behaviour is Behaviour.MISSION:
         nav = [i for i in v.flyable_items() if i.command in NAV_COMMANDS]
         if not nav:
@@ -100,6 +100,7 @@ def enter(v: VehicleState, mode: FlightMode) -> None:
             v.reset_mission_progress()
         v.mission_climb_done = v.in_air
         v.hold_until_s = None
+        v.leg_start_m = None
         if v.profile.texts.mission_started is not None:
             v.status_text(v.profile.texts.mission_started)
 
