@@ -24,6 +24,7 @@ import numpy as np
 from companion.errors import ConfigError, ReceiverError
 from companion.radio.driver import RadioContext
 from companion.radio.iq_power import ComplexArray, IqRadio, missing_package
+from companion.radio.native_stderr import native_stderr_logged
 from companion.radio.tuner import TunerSettings, tuned_options
 
 log = logging.getLogger(__name__)
@@ -47,27 +48,33 @@ class SoapySource:
 
     def __init__(self, device: str, channel: int, tuner: TunerSettings,
                  antenna: str | None = None) -> None:
-        soapy = self._soapy = _import()
-        rx = soapy.SOAPY_SDR_RX
+        self._soapy = _import()
         self._channel = channel
         try:
-            self._device = soapy.Device(device)
-            if antenna is not None:
-                self._device.setAntenna(rx, channel, antenna)
-            self._device.setSampleRate(rx, channel, tuner.sample_rate_hz)
-            self._device.setFrequency(rx, channel, tuner.center_hz)
-            automatic = tuner.gain_db is None
-            if self._device.hasGainMode(rx, channel):
-                self._device.setGainMode(rx, channel, automatic)
-            if not automatic:
-                self._device.setGain(rx, channel, tuner.gain_db)
-            self._stream = self._device.setupStream(rx, soapy.SOAPY_SDR_CF32, [channel])
-            self._device.activateStream(self._stream)
+            with native_stderr_logged(log, "SoapySDR"):  # its modules' chatter
+                self._open(device, channel, tuner, antenna)
         except (RuntimeError, ValueError) as e:  # what the SWIG bindings raise
             raise ReceiverError(f"SoapySDR device {device!r}: {e}") from e
         self.center_hz, self.sample_rate_hz, self.gain_db = (tuner.center_hz,
                                                              tuner.sample_rate_hz, tuner.gain_db)
         log.info("SoapySDR %s: %s", device or "(first device)", self._device.getHardwareKey())
+
+    def _open(self, device: str, channel: int, tuner: TunerSettings,
+              antenna: str | None) -> None:
+        """Open ``device``, tune ``channel`` and start its stream."""
+        soapy, rx = self._soapy, self._soapy.SOAPY_SDR_RX
+        self._device = soapy.Device(device)
+        if antenna is not None:
+            self._device.setAntenna(rx, channel, antenna)
+        self._device.setSampleRate(rx, channel, tuner.sample_rate_hz)
+        self._device.setFrequency(rx, channel, tuner.center_hz)
+        automatic = tuner.gain_db is None
+        if self._device.hasGainMode(rx, channel):
+            self._device.setGainMode(rx, channel, automatic)
+        if not automatic:
+            self._device.setGain(rx, channel, tuner.gain_db)
+        self._stream = self._device.setupStream(rx, soapy.SOAPY_SDR_CF32, [channel])
+        self._device.activateStream(self._stream)
 
     def read_iq(self, n: int) -> ComplexArray:
         """``n`` complex samples; ReceiverError with SoapySDR's reason when a read fails."""

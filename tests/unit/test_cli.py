@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import re
 import subprocess
 import sys
@@ -161,13 +162,20 @@ radio:
 """
 
 
-@pytest.mark.parametrize(("mission", "expected"), [
-    (None, "ConfigError: radio.options.bandwidth_hz: required"),
+SOAPY_OPEN_FAILS = (
+    ("ReceiverError: SoapySDR device", 1) if importlib.util.find_spec("SoapySDR") is not None
+    else ("ConfigError: radio.driver: the soapy driver needs the SoapySDR", 2))
+"""How building the soapy driver fails here: no device behind Debian's bindings (CI installs
+them), or no bindings at all."""
+
+
+@pytest.mark.parametrize(("mission", "expected", "code"), [
+    (None, "ConfigError: radio.options.bandwidth_hz: required", 2),
     # the options are right: building the driver opens the device, which cannot open here
-    (SOAPY_MISSION, "ConfigError: radio.driver: the soapy driver needs the SoapySDR"),
+    (SOAPY_MISSION, *SOAPY_OPEN_FAILS),
 ], ids=["paper.yaml", "soapy-options"])
 def test_fly_sitl_stub_with_a_radio_that_cannot_open_is_one_line(
-        tmp_path: Path, mission: str | None, expected: str) -> None:
+        tmp_path: Path, mission: str | None, expected: str, code: int) -> None:
     """The radio is built before the stub starts: its error is the only line (no stub killed
     mid-import spraying Python's fatal-error traceback), and no field log is begun."""
     path = REPO / "missions" / "paper.yaml"
@@ -176,7 +184,7 @@ def test_fly_sitl_stub_with_a_radio_that_cannot_open_is_one_line(
         path.write_text(mission)
     r = companion("fly", str(path), "--sitl-stub", "--radio", "soapy",
                   "--log", str(tmp_path / "f.jsonl"))
-    assert r.returncode == 2
+    assert r.returncode == code
     assert r.stderr.splitlines() == [r.stderr.strip()]
     assert r.stderr.startswith(expected)
     assert r.stdout == ""
