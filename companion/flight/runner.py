@@ -25,6 +25,7 @@ what the flight produced is a companion.flight.summary.FlightSummary.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import math
 import time
@@ -41,6 +42,7 @@ from companion.flight.control.base import Arrival, ControlMode
 from companion.flight.control.guided import GuidedControl
 from companion.flight.control.mission import MissionControl
 from companion.flight.control.observe import ObserveControl
+from companion.flight.estimator_process import EstimatorProcess
 from companion.flight.localizer import LiveEstimate, LiveLocalizer
 from companion.flight.options import Control, FlightOptions
 from companion.flight.records import (
@@ -69,7 +71,7 @@ from companion.flight.vehicle import MavsdkVehicle
 from companion.flight.watch import watch_link, watch_state
 from companion.flight.waypoints import plan_waypoints, position_enu_m, resolve_origin
 from companion.geo import GeoOrigin, wgs84_to_enu
-from companion.localization import REFERENCES, STRATEGIES, warmup
+from companion.localization import REFERENCES, STRATEGIES
 from companion.localization.area import AreaBox
 from companion.mission import area_corners_enu_m
 from companion.radio import RadioDriver, make_driver
@@ -112,7 +114,8 @@ class _Flight:
 
     def __init__(self, mission: Mission, options: FlightOptions, vehicle: MavsdkVehicle,
                  radio: RadioDriver, writer: FieldLogWriter, console: Callable[[str], None],
-                 enu: np.ndarray, home: Home, origin: GeoOrigin) -> None:
+                 enu: np.ndarray, home: Home, origin: GeoOrigin,
+                 estimators: EstimatorProcess) -> None:
         self.mission, self.options, self.vehicle = mission, options, vehicle
         self.radio, self.writer, self.console = radio, writer, console
         self.enu, self.home, self.origin = enu, home, origin
@@ -126,11 +129,7 @@ class _Flight:
             mission.localization.min_anchor_spread_m)
         loc = mission.localization
         channel = mission.radio.channel()
-        self.localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES,
-                                       (options.strategy, options.reference),
-                                       mission.solver(), loc.target_up_m,
-                                       channel.exponent,
-                                       channel.shadowing_sigma_db)
+        self.estimators = estimators
         self.truth = (np.asarray(mission.radio.simulated_target_enu_m)
                       if getattr(radio, "knows_truth", False) else None)
         self.positions = PositionTrack()
@@ -297,12 +296,11 @@ class _Flight:
                 self.logged.task_done()
 
     async def localize(self, logged: _Logged) -> None:
-        """Run every strategy on a logged measurement (off the event loop, so the telemetry
-        and radio readers keep up), log and print the estimates, and, while its segment is
-        flown, apply the search's rules as after its waypoint."""
+        """Run every strategy on a logged measurement (in the estimators' process, so the
+        telemetry and radio readers keep up), log and print the estimates, and, while its
+        segment is flown, apply the search's rules as after its waypoint."""
         m, measurement_index, seg = logged.measurement, logged.index, logged.segment
-        estimates = await asyncio.to_thread(self.localizer.add, (m.east_m, m.north_m, m.up_m),
-                                            m.range_m)
+        estimates = await self.estimators.add((m.east_m, m.north_m, m.up_m), m.range_m)
         self.writer.write_all(estimate_record(measurement_index, est, self.origin, self.truth)
                               for est in estimates)
         self.summary.estimate_lags_s.append(time.monotonic() - logged.logged_s)
@@ -368,6 +366,15 @@ class _Flight:
             raise group.exceptions[0] from group
 
 
+def live_localizer(mission: Mission, options: FlightOptions) -> Callable[[], LiveLocalizer]:
+    """What builds the flight's localizer (every strategy x reference, the options' primary)
+    in the estimators' process: a partial, so it pickles."""
+    loc, channel = mission.localization, mission.radio.channel()
+    return functools.partial(LiveLocalizer, tuple(STRATEGIES), REFERENCES,
+                             (options.strategy, options.reference), mission.solver(),
+                             loc.target_up_m, channel.exponent, channel.shadowing_sigma_db)
+
+
 def radio_for(mission: Mission) -> RadioDriver:
     """The radio driver the mission names, built with its options."""
     radio_cfg = mission.radio
@@ -388,48 +395,56 @@ async def fly(mission: Mission, options: FlightOptions,
                                          f"{options.control} control cannot; use --control "
                                          "mission or guided")
     radio = radio or radio_for(mission)
-    # the compiled ML solver is loaded before the vehicle streams, not at the first estimate
-    await asyncio.to_thread(warmup.warm_up)
     try:
-        console(f"connecting to {options.shown_url} (up to {options.connect_timeout_s:g} s)")
-        async with MavsdkVehicle(options.url, options.connect_timeout_s,
-                                 take_over=options.take_over or options.control == "observe",
-                                 shown_url=options.shown_url) as vehicle:
-            home = await vehicle.wait_ready(awaiting=console)
-            origin = resolve_origin(mission, home)
-            enu, waypoints = plan_waypoints(mission, origin, home)
-            header = flight_header(mission, origin, home, vehicle.autopilot.value,
-                                   options.strategy, options.reference, options.control)
-            with FieldLogWriter(options.log_path, header) as writer:
-                flight = _Flight(mission, options, vehicle, radio, writer, console, enu, home,
-                                 origin)
-                if options.on_summary is not None:
-                    options.on_summary(flight.summary)
-                flight.event("connected", url=options.shown_url, autopilot=vehicle.autopilot.value)
-                try:
-                    await flight.control.start(waypoints)
-                    await flight.run()
-                    flight.summary.waypoints = flight.plan.planned_waypoints
-                    flight.summary.skipped_waypoints = flight.plan.skipped_waypoints
-                    flight.summary.dropped_callbacks = vehicle.dropped_callbacks
-                    if flight.sampler is not None:
-                        flight.summary.readings = flight.sampler.readings
-                    flight.event("survey_complete", measurements=flight.summary.measurements,
-                                 search=flight.plan.phase)
-                    if flight.summary.result is not None:
-                        flight.event("result", **flight.summary.result.record())
-                    await flight.control.finish()
-                except VehicleError as e:
-                    flight.event("error", error=str(e))
-                    raise
-                except TimeoutError:
-                    flight.event("error", error="mission timed out")
-                    raise VehicleError(f"the survey did not finish within "
-                                       f"{options.mission_timeout_s:g} s") from None
-                except asyncio.CancelledError:
-                    flight.event("stopped", reason="interrupted; the vehicle keeps its own "
-                                                   "failsafe behaviour")
-                    raise
-                return flight.summary
+        # the estimators' process, its compiled solvers loaded, before the vehicle streams
+        async with EstimatorProcess(live_localizer(mission, options)) as estimators:
+            console(f"connecting to {options.shown_url} (up to {options.connect_timeout_s:g} s)")
+            async with MavsdkVehicle(options.url, options.connect_timeout_s,
+                                     take_over=options.take_over or options.control == "observe",
+                                     shown_url=options.shown_url) as vehicle:
+                return await _fly_vehicle(mission, options, console, radio, estimators, vehicle)
     finally:
         await radio.close()
+
+
+async def _fly_vehicle(mission: Mission, options: FlightOptions, console: Callable[[str], None],
+                       radio: RadioDriver, estimators: EstimatorProcess,
+                       vehicle: MavsdkVehicle) -> FlightSummary:
+    """The flight on a connected vehicle: planned from its home once it is ready, then flown
+    with the field log written as it goes (its last events say how it ended)."""
+    home = await vehicle.wait_ready(awaiting=console)
+    origin = resolve_origin(mission, home)
+    enu, waypoints = plan_waypoints(mission, origin, home)
+    header = flight_header(mission, origin, home, vehicle.autopilot.value, options.strategy,
+                           options.reference, options.control)
+    with FieldLogWriter(options.log_path, header) as writer:
+        flight = _Flight(mission, options, vehicle, radio, writer, console, enu, home, origin,
+                         estimators)
+        if options.on_summary is not None:
+            options.on_summary(flight.summary)
+        flight.event("connected", url=options.shown_url, autopilot=vehicle.autopilot.value)
+        try:
+            await flight.control.start(waypoints)
+            await flight.run()
+            flight.summary.waypoints = flight.plan.planned_waypoints
+            flight.summary.skipped_waypoints = flight.plan.skipped_waypoints
+            flight.summary.dropped_callbacks = vehicle.dropped_callbacks
+            if flight.sampler is not None:
+                flight.summary.readings = flight.sampler.readings
+            flight.event("survey_complete", measurements=flight.summary.measurements,
+                         search=flight.plan.phase)
+            if flight.summary.result is not None:
+                flight.event("result", **flight.summary.result.record())
+            await flight.control.finish()
+        except VehicleError as e:
+            flight.event("error", error=str(e))
+            raise
+        except TimeoutError:
+            flight.event("error", error="mission timed out")
+            raise VehicleError(f"the survey did not finish within "
+                               f"{options.mission_timeout_s:g} s") from None
+        except asyncio.CancelledError:
+            flight.event("stopped", reason="interrupted; the vehicle keeps its own failsafe "
+                                           "behaviour")
+            raise
+        return flight.summary

@@ -37,10 +37,14 @@ def _command(command: int, *params: float) -> mavlink.MAVLink_command_long_messa
     return msg
 
 
-async def _pilot(stub, handle, waypoints: list[Waypoint], alt_rel_m: float) -> None:
-    """Arm, take off and reposition through the waypoints, last to first."""
+async def _pilot(stub, handle, waypoints: list[Waypoint], alt_rel_m: float,
+                 observed: Path) -> None:
+    """Once the companion observes (its field log says it connected), arm, take off and
+    reposition through the waypoints, last to first."""
     async with asyncio.timeout(60):
-        # the stub's ground truth has no stream to await: the pilot watches it
+        # neither the field log nor the stub's ground truth has a stream to await: polled
+        while not _connected(observed):  # noqa: ASYNC110
+            await asyncio.sleep(0.05)
         while not _accepts_arm(stub, handle):  # noqa: ASYNC110
             await asyncio.sleep(0.2)
         handle(_command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
@@ -57,6 +61,11 @@ async def _pilot(stub, handle, waypoints: list[Waypoint], alt_rel_m: float) -> N
                 if math.hypot(north, east) < 0.3:
                     break
                 await asyncio.sleep(0.02)
+
+
+def _connected(log_path: Path) -> bool:
+    """Whether the field log says the companion is connected (a few lines: read whole)."""
+    return log_path.exists() and '"connected"' in log_path.read_text()
 
 
 def _accepts_arm(stub, handle) -> bool:
@@ -83,7 +92,7 @@ async def test_observe_measures_as_the_pilot_flies_and_commands_nothing(
     _, waypoints = plan_waypoints(mission, resolve_origin(mission, home), home)
     log_path = tmp_path / "observed.jsonl"
     async with asyncio.TaskGroup() as tg:
-        tg.create_task(_pilot(stub, handle, waypoints, mission.flight.altitude_m))
+        tg.create_task(_pilot(stub, handle, waypoints, mission.flight.altitude_m, log_path))
         summary = await fly(mission, FlightOptions(url=f"udpin://127.0.0.1:{port}",
                                                    log_path=log_path, strategy="CUM",
                                                    reference="DRL", control="observe",

@@ -99,6 +99,17 @@ def _children(pid: int) -> list[psutil.Process]:
     return psutil.Process(pid).children(recursive=True)
 
 
+def _kind(child: psutil.Process) -> str:
+    """What a child of `fly` is, by its command line (multiprocessing's resource tracker,
+    which the estimators' spawned worker brings, is one of the estimators')."""
+    line = " ".join(child.cmdline())
+    for needle, kind in (("sitl_stub", "stub"), ("companion.link.relay", "relay"),
+                         ("resource_tracker", "tracker"), ("multiprocessing", "estimators")):
+        if needle in line:
+            return kind
+    return line
+
+
 def test_ctrl_c_at_the_terminal_stops_a_signed_stub_flight_in_order(tmp_path: Path) -> None:
     """A terminal's Ctrl-C goes to the whole foreground process group: `fly --sitl-stub
     --signing-key` alone gets it, logs its end and stops the relay and the stub itself; none
@@ -114,7 +125,9 @@ def test_ctrl_c_at_the_terminal_stops_a_signed_stub_flight_in_order(tmp_path: Pa
                 start_new_session=True) as proc:  # a shell job: its own process group
             _wait_for_measurements(log_path, 5, proc)
             children = _children(proc.pid)
-            assert len(children) == 2  # the relay and the stub
+            # the relay, the stub, the estimators' worker (and multiprocessing's tracker)
+            kinds = sorted(_kind(c) for c in children)
+            assert [k for k in kinds if k != "tracker"] == ["estimators", "relay", "stub"], kinds
             os.killpg(proc.pid, signal.SIGINT)
             _, stderr = proc.communicate(timeout=30)
         out.seek(0)
