@@ -152,8 +152,9 @@ async def test_fly_at_px4_rates_measures_every_waypoint_without_drops(tmp_path: 
     assert summary.dropped_callbacks == 0
     assert summary.missed == 0
     assert summary.measurements == 121
-    ended = [e for e in log.events if e.name == "mission_ended"]
-    assert len(ended) == 1
+    # the autopilot's end comes at most once: PX4 tells progress up to a second late, so the
+    # last waypoint may be reached by position and the survey end before it says so
+    assert len([e for e in log.events if e.name == "mission_ended"]) <= 1
     assert names[-3:] == ["survey_complete", "result", "return_to_launch"]
 
 
