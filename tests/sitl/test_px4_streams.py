@@ -42,6 +42,7 @@ COUNT_S = 4.0  # wall seconds of counting: 80 simulated seconds at 20x
 RATE_TOLERANCE = 0.1
 
 
+@pytest.mark.throughput
 def test_px4_rates_stream_on_simulated_time(start_cli_stub) -> None:
     stub = start_cli_stub("--stream-rates", "px4", "--speedup", f"{SPEEDUP:g}")
     client = stub.client
