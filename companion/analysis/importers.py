@@ -8,8 +8,10 @@ the readings by travel) and an ``import`` record (rows, lost, below quality, RSS
 the channel is the mission's or to be fitted). Its measurements are the usable readings, with
 WGS84 and ENU positions about ``origin``, the RSSI (dBm, or uncalibrated dB) and the range of
 eq. (1) inverted (metres; NaN when the channel is to be fitted). The truth is unknown
-(``true_range_m`` null), so analysis scores the predicted error. ``flight_distance_m`` is the
-flown path length (3D, metres) from the first row.
+(``true_range_m`` null), so analysis scores the predicted error. Rows logged on the ground
+before take-off and after landing (:mod:`~companion.analysis.ground_rows`) are left out and
+counted. ``flight_distance_m`` is the travel from the first airborne row (metres, horizontal:
+:class:`~companion.localization.binning.Odometer`).
 
 Altitudes: the autopilot logs' altitudes, and ``alt`` of a readings CSV with a mission, are
 metres AMSL on the datum of ``origin.alt_m``. Times: seconds; the RSSI CSV's ``time`` must be
@@ -32,12 +34,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from companion.analysis.ground_rows import ground_rows
 from companion.analysis.readings_csv import read_readings_csv, track_mission
 from companion.config import Mission
 from companion.csv_table import read_csv_table
 from companion.errors import ConfigError, FieldLogError
 from companion.fieldlog import SCHEMA_VERSION, FieldLog, Measurement
 from companion.geo import GeoOrigin, wgs84_to_enu
+from companion.localization.binning import travel_m
 
 log = logging.getLogger(__name__)
 
@@ -89,8 +93,9 @@ def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatA
     """A FieldLog of readings at WGS84 positions (altitude AMSL, metres), RSSI in dBm (or
     uncalibrated dB, ``rssi_unit``), one measurement per usable reading.
 
-    Rows below ``min_quality`` (or without a quality when there is a gate) and lost readings
-    (NaN RSSI) are left out and counted in the header's ``import`` record; ``channel`` is
+    Rows on the ground (before take-off, after landing), rows below ``min_quality`` (or
+    without a quality when there is a gate) and lost readings (NaN RSSI) are left out and
+    counted in the header's ``import`` record, each row once, in that order; ``channel`` is
     ``mission`` (ranges from the mission's eq. 1) or ``fit`` (ranges left NaN: the analysis
     fits the channel). The header's ``sampling: continuous`` makes the analysis bin the
     readings by travel; ``read_as`` says which CSV columns and delimiter were read, ``unplaced``
@@ -99,12 +104,17 @@ def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatA
     # as the live loop: east, north on the origin's level; up is the height above the origin
     enu = wgs84_to_enu(lat_deg, lon_deg, np.full_like(alt_m, origin.alt_m), origin).reshape(-1, 3)
     enu[:, 2] = alt_m - origin.alt_m
-    flown = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(enu, axis=0), axis=1))])
-    lost = ~np.isfinite(rssi_dbm)
+    ground = ground_rows(alt_m)
+    flown = np.zeros(len(enu))
+    flown[~ground] = travel_m(enu[~ground])
+    lost = ~np.isfinite(rssi_dbm) & ~ground
     below = np.zeros(len(rssi_dbm), dtype=bool)
     if min_quality is not None and quality is not None:
-        below = ~(quality >= min_quality)  # NaN quality fails the gate
-    keep = ~lost & ~below
+        below = ~(quality >= min_quality) & ~ground  # NaN quality fails the gate
+    keep = ~lost & ~below & ~ground
+    if ground.any():
+        log.info("%s: %d rows on the ground (before take-off, after landing) dropped", path,
+                 int(np.sum(ground)))
     if lost.any():
         log.info("%s: %d lost readings (no RSSI) skipped", path, int(np.sum(lost)))
     if below.any():
@@ -121,7 +131,7 @@ def readings_log(path: Path, mission: Mission, origin: GeoOrigin, time_s: FloatA
                     flight_distance_m=float(flown[i]))
         for i in np.flatnonzero(keep)]
     imported = {"rows": len(rssi_dbm) + unplaced, "unplaced": unplaced,
-                "lost": int(np.sum(lost & ~below)),
+                "on_ground": int(np.sum(ground)), "lost": int(np.sum(lost & ~below)),
                 "below_quality": int(np.sum(below)), "min_quality": min_quality,
                 "rssi_unit": rssi_unit, "channel": channel, "read_as": read_as}
     return FieldLog(path, _header(mission, origin, source, imported), measurements, [], [], 0,

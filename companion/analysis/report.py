@@ -80,7 +80,9 @@ def channel_text(replay: Replay) -> str | None:
                 f"dropped")
     unplaced = (f", {imp['unplaced']} without a time or position skipped"
                 if imp.get("unplaced") else "")
-    rows = (f"{imp['rows']} rows ({imp.get('lost', 0)} lost{unplaced}{gate}); "
+    ground = (f", {imp['on_ground']} on the ground before take-off or after landing dropped"
+              if imp.get("on_ground") else "")
+    rows = (f"{imp['rows']} rows ({imp.get('lost', 0)} lost{unplaced}{ground}{gate}); "
             if "rows" in imp else "")
     where = (f" (outside the area flown, towards {fit.direction})" if fit.outside else "")
     dc = ("too short a log for a decorrelation distance" if not math.isfinite(

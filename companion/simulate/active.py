@@ -64,7 +64,7 @@ from companion.simulate.monte_carlo import (
     run_chunks,
     target_chunks,
 )
-from companion.simulate.sampling import leg_bins, leg_readings_enu_m, path_readings_enu_m
+from companion.simulate.sampling import EXACT, leg_bins, leg_readings_enu_m, path_readings_enu_m
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -253,7 +253,7 @@ def run_trials(spec: SimulationSpec, setup: ActiveSetup, targets: list[int]) -> 
         reached, every, last_read = at, wp, at
     else:
         every = path_readings_enu_m(wp, sampling.step_m)
-        member = bin_by_travel(every, np.ones(len(every)), sampling.bin_m).member
+        member = bin_by_travel(every, np.ones(len(every)), sampling.bin_m, EXACT).member
         last_read = (np.searchsorted(member, np.arange(m), side="right") - 1)[at]
         arc = flight_distance_m(wp)
         reached = np.searchsorted(arc, last_read * sampling.step_m + 1e-9, side="right") - 1

@@ -5,7 +5,9 @@ The path is the lawnmower polyline from the first waypoint to the last, flown at
 ``flight.speed_m_s``; a reading is taken every speed / rate metres of it (the flight's reader
 runs from the first arrival to the last). Bins are those of
 :func:`companion.localization.binning.bin_by_travel` over the reading positions: reading k
-belongs to bin floor(s_k / bin_m), s_k the travel along the readings. A bin's range is the
+belongs to bin floor(s_k / bin_m), s_k the travel along the readings, every step of it
+counted (``EXACT``: a simulated position has no noise for the flight's dead band to remove, so
+a bin closes up to a metre later in flight). A bin's range is the
 geometric mean of its kept readings' ranges (the dB-mean RSSI through eq. 1), NaN when every
 reading in it is lost.
 
@@ -38,6 +40,10 @@ from companion.mission import flight_distance_m
 from companion.world import WorldDraw
 
 FloatArray = npt.NDArray[np.float64]
+
+EXACT = 0.0
+"""The travel's dead band here (:class:`~companion.localization.binning.Odometer`): none, the
+positions are exact."""
 IntArray = npt.NDArray[np.int64]
 
 BLOCK_READINGS = 4096
@@ -112,10 +118,10 @@ def sample_path(waypoints_enu_m: FloatArray, *, speed_m_s: float, rate_hz: float
     of each bin (all of a bin with fewer), None every reading."""
     step = speed_m_s / rate_hz
     every = path_readings_enu_m(waypoints_enu_m, step)
-    bins = bin_by_travel(every, np.ones(len(every)), bin_m)
+    bins = bin_by_travel(every, np.ones(len(every)), bin_m, EXACT)
     starts = np.searchsorted(bins.member, bins.index).astype(np.int64)
     counts = bins.readings
-    close = travel_m(every)[starts + counts - 1]
+    close = travel_m(every, EXACT)[starts + counts - 1]
     if readings_per_bin is None:
         return PathSampling(readings_enu_m=every, starts=starts, counts=counts,
                             bins_enu_m=bins.positions_enu_m, close_m=close, step_m=step,
@@ -173,9 +179,9 @@ def leg_bins(prefixes_enu_m: Sequence[FloatArray], legs_enu_m: Sequence[FloatArr
     for prefix, leg, ranges in zip(prefixes_enu_m, legs_enu_m, ranges_m, strict=True):
         positions = np.vstack([prefix, leg])
         read = np.concatenate([np.full(len(prefix), np.nan), ranges[:len(leg)]])
-        bins = bin_by_travel(positions, read, bin_m)
+        bins = bin_by_travel(positions, read, bin_m, EXACT)
         last = np.searchsorted(bins.member, bins.index, side="right") - 1
-        out.append((bins, travel_m(positions)[last], last - len(prefix)))
+        out.append((bins, travel_m(positions, EXACT)[last], last - len(prefix)))
     width = max((len(b.ranges_m) for b, _, _ in out), default=0)
     shape = (len(out), width)
     anchors, close = np.full((*shape, 3), np.nan), np.full(shape, np.nan)

@@ -20,6 +20,7 @@ import pytest
 from scipy.optimize import least_squares
 
 from companion.analysis.channel_fit import autocorrelation_along_path, exponential_decorrelation
+from companion.analysis.ground_rows import AIRBORNE_ABOVE_M
 from companion.analysis.importers import import_log
 from companion.analysis.replay import replay_log
 from companion.analysis.synthetic import (
@@ -53,8 +54,9 @@ def test_a_30hz_csv_without_mission_through_the_cli(flight: SyntheticFlight,
          str(LOW_QUALITY), "--out", str(out)],
         cwd=REPO, capture_output=True, text=True, timeout=300, check=False)
     assert (proc.returncode, proc.stderr) == (0, "")
-    assert (f"{flight.rows} rows ({flight.lost - _lost_and_low(flight)} lost, "
-            f"{flight.low_quality} below quality {LOW_QUALITY:g} dropped)") in proc.stdout
+    ground, lost, low = _counts(flight)
+    assert (f"{flight.rows} rows ({lost} lost, {ground} on the ground before take-off or after "
+            f"landing dropped, {low} below quality {LOW_QUALITY:g} dropped)") in proc.stdout
     assert "every strategy's ranges use this fit" in proc.stdout
     with (out / "flight" / "estimates.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if (r["strategy"], r["reference"]) == ("ML", "DRL")]
@@ -68,21 +70,27 @@ def test_a_30hz_csv_without_mission_through_the_cli(flight: SyntheticFlight,
     assert (out / "flight" / "channel_residuals.png").is_file()
     with (out / "flight" / "anchors.csv").open() as f:
         anchors = list(csv.DictReader(f))
-    assert sum(int(a["readings"]) for a in anchors) == (
-        flight.rows - flight.low_quality - (flight.lost - _lost_and_low(flight)))
+    assert sum(int(a["readings"]) for a in anchors) == flight.rows - ground - lost - low
 
 
-def _lost_and_low(flight: SyntheticFlight) -> int:
-    """Rows both lost and below quality (counted once, as below quality)."""
+def _counts(flight: SyntheticFlight) -> tuple[int, int, int]:
+    """The rows left out, each once: on the ground (this flight climbs straight up from its
+    first row: the rows at most AIRBORNE_ABOVE_M above it, before the first above), lost
+    (no RSSI) and below quality among the rest."""
     with flight.path.open() as f:
-        return sum(1 for r in csv.DictReader(f)
-                   if not r["rssi_db"] and float(r["quality"]) < LOW_QUALITY)
+        rows = list(csv.DictReader(f))
+    first = float(rows[0]["alt"])
+    ground = next(i for i, r in enumerate(rows) if float(r["alt"]) > first + AIRBORNE_ABOVE_M)
+    low = [float(r["quality"]) < LOW_QUALITY for r in rows[ground:]]
+    lost = sum(1 for r, bad in zip(rows[ground:], low, strict=True)
+               if not r["rssi_db"] and not bad)
+    return ground, lost, sum(low)
 
 
 def test_the_quality_gate_is_what_makes_the_fit(flight: SyntheticFlight) -> None:
     gated = replay_log(import_log(flight.path, None, None, min_quality=LOW_QUALITY))
     raw = replay_log(import_log(flight.path, None, None))
-    assert gated.imported["below_quality"] == flight.low_quality
+    assert gated.imported["below_quality"] == _counts(flight)[2]
     assert raw.imported["below_quality"] == 0
     assert gated.channel_fit is not None
     assert raw.channel_fit is not None

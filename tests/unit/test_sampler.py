@@ -21,7 +21,7 @@ from companion.flight.sampler import (
     Sampler,
     SamplingSettings,
 )
-from companion.localization.binning import bin_by_travel
+from companion.localization.binning import TRAVEL_STEP_M, bin_by_travel
 from companion.radio.driver import RadioContext, RadioReading
 from companion.radio.simulated import SimulatedRadio
 
@@ -208,8 +208,10 @@ async def test_every_reading_is_paired_with_the_position_at_its_time(tmp_path: P
         assert r.position_age_s <= TELEMETRY_S / 2 + 1e-9
         # no shadowing: the range the radio saw is the distance from the logged position
         assert r.range_m == pytest.approx(r.true_range_m, rel=1e-9)
-        assert r.flight_distance_m == pytest.approx(SPEED_M_S * (r.t_mono_s
-                                                                 - readings[0].t_mono_s))
+        # the travel is counted in steps of at least TRAVEL_STEP_M: behind by at most one
+        # and a reading's step
+        flown_m = SPEED_M_S * (r.t_mono_s - readings[0].t_mono_s)
+        assert flown_m - TRAVEL_STEP_M - SPEED_M_S / 30.0 < r.flight_distance_m <= flown_m + 1e-9
     times = [r.t_mono_s for r in readings]
     assert np.diff(times) == pytest.approx(1 / 30.0)
 

@@ -15,7 +15,7 @@ from companion.mission import area_corners_enu_m, parallel_track_enu_m
 from companion.simulate import experiments
 from companion.simulate.active import run_trials, simulate_active
 from companion.simulate.job import active_setup
-from companion.simulate.sampling import leg_bins, leg_readings_enu_m, path_readings_enu_m
+from companion.simulate.sampling import EXACT, leg_bins, leg_readings_enu_m, path_readings_enu_m
 
 REPO = Path(__file__).resolve().parents[2]
 OUTSIDE_TARGET = (150.0, -110.0, 0.0)  # 110 m south of the 300 x 300 m survey
@@ -38,7 +38,7 @@ def test_a_legs_bins_are_the_flights_binner_on_the_same_readings() -> None:
                               40.0)
     step, bin_m = 10.0 / 30.0, 10.0
     every = path_readings_enu_m(wp, step)
-    member = bin_by_travel(every, np.ones(len(every)), bin_m).member
+    member = bin_by_travel(every, np.ones(len(every)), bin_m, EXACT).member
     prefix = every[:int(np.flatnonzero(member == 78)[-1]) + 1]  # the turn: bin 78's last
     leg = leg_readings_enu_m(prefix, np.array([[200.0, 40.0, 40.0], [120.0, 90.0, 40.0],
                                                [160.0, 130.0, 40.0]]), step)
@@ -46,7 +46,7 @@ def test_a_legs_bins_are_the_flights_binner_on_the_same_readings() -> None:
     ranges = np.exp(rng.normal(4.0, 0.8, len(leg)))
     ranges[rng.random(len(leg)) < 0.1] = np.nan  # dropouts
     ranges[400:500] = np.nan  # a whole bin and more lost: no anchor
-    binner = TravelBinner(bin_m)
+    binner = TravelBinner(bin_m, EXACT)
     for p, r in zip(prefix, np.exp(rng.normal(4.0, 0.8, len(prefix))), strict=True):
         binner.add(p, float(r))
     first_leg_bin = int(binner.travel_m // bin_m) + 1
