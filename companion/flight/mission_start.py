@@ -5,7 +5,8 @@ checks a new mission or before it has a global position, and just after a cold s
 enter Mission mode, say "Mission finished, landed" and stay on the ground until it disarms
 itself. So a start is seen through: Mission mode, armed and, from the ground, in the air. A
 refused start, or one that leaves the vehicle on the ground, is tried again after a backoff,
-and the last failure names the vehicle's own reason (its status texts).
+and the last failure names the vehicle's own reason (its status texts). A start whose
+acknowledgement timed out (a lossy link) is seen through first: the vehicle may have started.
 
 It works through the vehicle adapter's surface (:class:`StartingVehicle`, which
 :class:`~companion.flight.vehicle.MavsdkVehicle` is); no mavsdk import here.
@@ -62,6 +63,8 @@ async def start_mission(vehicle: StartingVehicle, from_ground: bool = False) -> 
         except VehicleError as e:
             if not any(refusal in str(e) for refusal in START_REFUSALS):
                 raise
+            if "TIMEOUT" in str(e) and not await _not_started(vehicle, from_ground, tried_s):
+                return  # its acknowledgement was lost, not the start
             why = f"{e}{its_words(tried_s)}"
         else:
             why = await _not_started(vehicle, from_ground, tried_s)

@@ -29,7 +29,7 @@ import functools
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -338,21 +338,24 @@ class _Flight:
         self.console(progress_line(index, self.plan.planned_waypoints, distance_m, rssi_dbm,
                                    primary, self.truth))
 
-    async def run(self) -> None:
-        """The TaskGroup: position reader, the arrival source of the control mode, the
-        measurement consumer and the estimator behind it.
+    async def run(self, start: Awaitable[None]) -> None:
+        """The TaskGroup: the position reader, then ``start`` (the control mode's: upload, arm,
+        start; the track fills meanwhile, so waypoints passed while a start is retried are
+        measured from it), then the arrival source of the control mode, the measurement
+        consumer and the estimator behind it.
 
         A failure inside is re-raised as itself, not as an ExceptionGroup, so the CLI can turn
         it into one line; the timeout covers the whole group."""
         try:
             async with asyncio.timeout(self.options.mission_timeout_s), \
                     asyncio.TaskGroup() as tg:
-                readers = [tg.create_task(self.read_positions()),
-                           tg.create_task(log_status(self.status, self.writer.write,
-                                                     self.vehicle.heading_deg)),
-                           tg.create_task(watch_link(self._position_seen, self.event,
-                                                     self.status)),
-                           tg.create_task(watch_state(self.vehicle, self.event, self.status))]
+                readers = [tg.create_task(self.read_positions())]
+                await start
+                readers += [tg.create_task(log_status(self.status, self.writer.write,
+                                                      self.vehicle.heading_deg)),
+                            tg.create_task(watch_link(self._position_seen, self.event,
+                                                      self.status)),
+                            tg.create_task(watch_state(self.vehicle, self.event, self.status))]
                 readers += [tg.create_task(task) for task in self.control.tasks()]
                 readers.append(tg.create_task(self.estimate()))
                 if self.sampler is not None:
@@ -424,8 +427,7 @@ async def _fly_vehicle(mission: Mission, options: FlightOptions, console: Callab
             options.on_summary(flight.summary)
         flight.event("connected", url=options.shown_url, autopilot=vehicle.autopilot.value)
         try:
-            await flight.control.start(waypoints)
-            await flight.run()
+            await flight.run(flight.control.start(waypoints))
             flight.summary.waypoints = flight.plan.planned_waypoints
             flight.summary.skipped_waypoints = flight.plan.skipped_waypoints
             flight.summary.dropped_callbacks = vehicle.dropped_callbacks
