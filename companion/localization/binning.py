@@ -3,13 +3,15 @@
 Reading k belongs to bin floor(s_k / bin_m), where s_k is the distance travelled up to it
 (:class:`Odometer`: horizontal, along the positions of the readings, ENU metres, counted in
 steps of at least ``TRAVEL_STEP_M`` so that position noise adds nothing; a simulation, whose
-positions are exact, counts every step: ``step_m=0``). A bin's anchor is the mean position of its
-usable readings and their mean log range: the dB-domain mean of eq. (1), where shadowing is
-Gaussian, so ``exp(mean(ln rho))`` (the geometric mean range). Lost readings (NaN) move the
-travel on but enter no mean; a bin without a usable reading gives no anchor. A bin's span is
-the travel its readings stand for: N usable readings from travel s_first to s_last span
-(s_last - s_first) N / (N - 1) metres (each reading a step of travel; 0 for a single
-reading), which ML-CH's covariance takes (``spans_m``) to treat a bin as the mean of the
+positions are exact, counts every step: ``step_m=0``).
+A bin's anchor is the mean position of its usable readings and their mean log range: the
+dB-domain mean of eq. (1), where shadowing is Gaussian, so ``exp(mean(ln rho))`` (the
+geometric mean range). Lost readings (NaN) move the travel on but enter no mean; a bin without
+a usable reading gives no anchor. A bin's span is the travel its readings stand for: N usable
+readings from path length p_first to p_last span (p_last - p_first) N / (N - 1) metres (each
+reading a step of travel; 0 for a single reading; p the horizontal path length with every step
+counted, as the dead band would shorten a bin of readings closer than a step by up to a step),
+which ML-CH's covariance takes (``spans_m``) to treat a bin as the mean of the
 shadowing over that stretch.
 
 :class:`TravelBinner` does it reading by reading (a live flight: each call O(1));
@@ -97,6 +99,7 @@ class TravelBinner:
         self.bin_m = bin_m
         self.travel_m = 0.0
         self._odometer = Odometer(step_m)
+        self._path = Odometer(0.0)  # every step: the spans
         self._index = 0
         self._sum_position = np.zeros(3)
         self._sum_log_range = 0.0
@@ -107,13 +110,14 @@ class TravelBinner:
         """Take one reading (NaN range = lost); return the bin it closed, if any."""
         position = np.asarray(position_enu_m, dtype=float)
         self.travel_m = self._odometer.add(float(position[0]), float(position[1]))
+        path_m = self._path.add(float(position[0]), float(position[1]))
         index = int(self.travel_m // self.bin_m)
         closed = self.flush() if index != self._index else None
         self._index = index
         if math.isfinite(range_m) and range_m > 0:
             if self._count == 0:
-                self._first_m = self.travel_m
-            self._last_m = self.travel_m
+                self._first_m = path_m
+            self._last_m = path_m
             self._sum_position += position
             self._sum_log_range += math.log(range_m)
             self._count += 1
@@ -173,7 +177,8 @@ def bin_by_travel(positions_enu_m: npt.ArrayLike, ranges_m: npt.ArrayLike,
     log_sum = np.bincount(inverse, np.log(ranges[usable]), len(index))
     first = np.full(len(index), np.inf)
     last = np.full(len(index), -np.inf)
-    np.minimum.at(first, inverse, travel[usable])
-    np.maximum.at(last, inverse, travel[usable])
+    path = travel_m(positions, 0.0)  # every step: the spans (module docstring)
+    np.minimum.at(first, inverse, path[usable])
+    np.maximum.at(last, inverse, path[usable])
     return TravelBins(sums / count[:, None], np.exp(log_sum / count), count.astype(np.int64),
                       index.astype(np.int64), member, _span_m(last - first, count))
