@@ -177,7 +177,8 @@ def bin_by_travel(positions_enu_m: npt.ArrayLike, ranges_m: npt.ArrayLike,
     log_sum = np.bincount(inverse, np.log(ranges[usable]), len(index))
     first = np.full(len(index), np.inf)
     last = np.full(len(index), -np.inf)
-    path = travel_m(positions, 0.0)  # every step: the spans (module docstring)
+    # every step: the spans (module docstring); the travel itself when it counts every step
+    path = travel if step_m <= 0 else travel_m(positions, 0.0)
     np.minimum.at(first, inverse, path[usable])
     np.maximum.at(last, inverse, path[usable])
     return TravelBins(sums / count[:, None], np.exp(log_sum / count), count.astype(np.int64),
