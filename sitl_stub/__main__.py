@@ -102,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     faults.add_argument(
         "--outage", type=_window, metavar="START_S,DURATION_S", help="simulated seconds"
     )
+    faults.add_argument(
+        "--abandon-uploads", type=int, default=0, metavar="N",
+        help="the vehicle gives up the first N mission uploads, as after a silent link")
     sensors = p.add_argument_group("sensor and battery faults")
     sensors.add_argument(
         "--gps-warmup-s",
@@ -170,6 +173,7 @@ def configs_from_args(args: argparse.Namespace) -> list[StubConfig]:
             seed=args.seed + i,
             streams=STREAM_RATES[args.stream_rates],
             mission_check_s=args.mission_check_s,
+            abandon_uploads=args.abandon_uploads,
         )
         connect = str(Endpoint(mode=endpoint.mode, host=endpoint.host, port=endpoint.port + i))
         configs.append(

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .altitude import AltitudeErrors
+from .mission_protocol import ARDUPILOT_UPLOAD, PX4_UPLOAD, UploadTimeouts
 
 
 class Behaviour(enum.Enum):
@@ -100,6 +101,7 @@ class AutopilotProfile:
     hold_after_mission: bool  # PX4 holds when a mission ends; Copter loiters on in AUTO
     global_position_before_fix: bool  # ArduPilot sends lat = lon = 0 before its GPS is ready
     request_with_float: bool  # ArduPilot requests upload items with MISSION_REQUEST
+    upload_timeouts: UploadTimeouts
     gps_warmup_s: float  # simulated s from boot to the 3D fix (home follows 1 s later)
     announces_progress_at_once: bool  # MISSION_CURRENT as progress changes (PX4: on its stream)
     stream_jitter_s: dict[int, float]  # most a stream's interval is lengthened (telemetry.py)
@@ -229,6 +231,7 @@ PX4 = AutopilotProfile(
     hold_after_mission=True,
     global_position_before_fix=False,
     request_with_float=False,
+    upload_timeouts=PX4_UPLOAD,
     gps_warmup_s=PX4_GPS_WARMUP_S,
     announces_progress_at_once=False,
     stream_jitter_s={mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 0.09},  # measured 1.0-1.09 s
@@ -322,6 +325,7 @@ ARDUPILOT = AutopilotProfile(
     hold_after_mission=False,
     global_position_before_fix=True,
     request_with_float=True,
+    upload_timeouts=ARDUPILOT_UPLOAD,
     gps_warmup_s=3.0,
     announces_progress_at_once=True,
     stream_jitter_s={},

@@ -22,8 +22,25 @@ from .mission_items import POSITION_COMMANDS, MissionItem, check_item
 
 logger = logging.getLogger(__name__)
 
-ITEM_TIMEOUT_S = 0.25  # wall seconds before an item is re-requested
-ITEM_RETRIES = 5  # re-requests of one item before the upload is cancelled
+
+
+@dataclass(frozen=True)
+class UploadTimeouts:
+    """How an autopilot waits for upload items, in wall seconds.
+
+    ``resend_s``: an awaited item is re-requested this long after the request (PX4 0.25,
+    ArduPilot 1). ``give_up_s``: with nothing heard from the partner for this long the upload
+    is abandoned; ArduPilot then sends MISSION_ACK MAV_MISSION_OPERATION_CANCELLED
+    (``cancel_ack``), PX4 only a STATUSTEXT "Operation timeout" and the client times out.
+    """
+
+    resend_s: float
+    give_up_s: float
+    cancel_ack: bool
+
+
+PX4_UPLOAD = UploadTimeouts(resend_s=0.25, give_up_s=5.0, cancel_ack=False)
+ARDUPILOT_UPLOAD = UploadTimeouts(resend_s=1.0, give_up_s=8.0, cancel_ack=True)
 # MAVSDK's uploader does not resend its last item when the final MISSION_ACK is lost (it only
 # waits, then reports TIMEOUT), so the vehicle repeats that ACK this many times, spaced by
 # FINAL_ACK_SPACING_S wall seconds, unless the client speaks again first.
@@ -41,7 +58,7 @@ class _Upload:
     count: int
     items: list[MissionItem]
     deadline_wall_s: float
-    retries: int = 0
+    heard_wall_s: float  # the partner's last message of this upload
 
 
 class MissionServer:
@@ -55,6 +72,8 @@ class MissionServer:
         Sends one encoded message.
     request_with_float:
         Request upload items with MISSION_REQUEST (ArduPilot) instead of MISSION_REQUEST_INT.
+    timeouts:
+        Item re-request and give-up times, and how the vehicle says it gave up.
     home_item:
         For ArduPilot: returns the home item that is mission item 0 (None for PX4).
     on_changed:
@@ -63,6 +82,9 @@ class MissionServer:
         Called with a requested current seq; returns False if the vehicle refuses it.
     max_items:
         Largest MISSION_COUNT accepted (more: MAV_MISSION_NO_SPACE).
+    abandon_uploads:
+        A fault: the first this many uploads are given up at their first item, as after a
+        silent link (``timeouts`` says how).
     wall_s:
         Monotonic wall clock in seconds, for the item timeouts.
     """
@@ -73,15 +95,19 @@ class MissionServer:
         mav: mavlink.MAVLink,
         send: Callable[[mavlink.MAVLink_message], None],
         request_with_float: bool,
+        timeouts: UploadTimeouts,
         home_item: Callable[[], MissionItem] | None,
         on_changed: Callable[[tuple[MissionItem, ...]], None],
         on_set_current: Callable[[int], bool],
         max_items: int = DEFAULT_MAX_ITEMS,
+        abandon_uploads: int = 0,
         wall_s: Callable[[], float] = time.monotonic,
     ) -> None:
         self._mav = mav
         self._send = send
         self._request_with_float = request_with_float
+        self._timeouts = timeouts
+        self._abandon_uploads = abandon_uploads
         self._home_item = home_item
         self._on_changed = on_changed
         self._on_set_current = on_set_current
@@ -118,24 +144,30 @@ class MissionServer:
         self._handlers[msg.get_msgId()](msg)
 
     def poll(self) -> None:
-        """Re-request the awaited item after a timeout (cancel after too many retries); repeat
-        the final ACK of a completed upload."""
+        """Re-request the awaited item after a timeout, give the upload up after a silence;
+        repeat the final ACK of a completed upload."""
         now_s = self._wall_s()
         if self._final_acks_left and self._final_ack_to and now_s >= self._final_ack_due_wall_s:
             self._final_acks_left -= 1
             self._final_ack_due_wall_s = now_s + FINAL_ACK_SPACING_S
             self._ack(self._final_ack_to, mavlink.MAV_MISSION_ACCEPTED)
         upload = self._upload
-        if upload is None or now_s < upload.deadline_wall_s:
+        if upload is None:
             return
-        if upload.retries >= ITEM_RETRIES:
+        if now_s - upload.heard_wall_s > self._timeouts.give_up_s:
             logger.warning("mission upload timed out at item %d", len(upload.items))
+            self._give_up(upload)
+        elif now_s >= upload.deadline_wall_s:
+            self.retransmissions += 1
+            self._request(upload)
+
+    def _give_up(self, upload: _Upload) -> None:
+        self._upload = None
+        if self._timeouts.cancel_ack:
             self._ack(upload.partner, mavlink.MAV_MISSION_OPERATION_CANCELLED)
-            self._upload = None
-            return
-        upload.retries += 1
-        self.retransmissions += 1
-        self._request(upload)
+        else:
+            self._send(self._mav.statustext_encode(mavlink.MAV_SEVERITY_CRITICAL,
+                                                   b"Operation timeout", 0, 0))
 
     def stored_items(self) -> tuple[MissionItem, ...]:
         """Items as a client downloads them (ArduPilot: a fresh home at seq 0)."""
@@ -162,7 +194,8 @@ class MissionServer:
         # A new MISSION_COUNT (also mid-transfer) starts the upload over.
         if self._upload is not None:
             logger.info("MISSION_COUNT restarts the upload at item %d", len(self._upload.items))
-        self._upload = _Upload(partner=partner, count=msg.count, items=[], deadline_wall_s=0.0)
+        self._upload = _Upload(partner=partner, count=msg.count, items=[], deadline_wall_s=0.0,
+                               heard_wall_s=self._wall_s())
         self._request(self._upload)
 
     def _on_item(self, msg: mavlink.MAVLink_message) -> None:
@@ -179,6 +212,12 @@ class MissionServer:
         if partner != upload.partner:
             logger.info("mission item %d from %d/%d, not the upload's partner, ignored",
                         msg.seq, *partner)
+            return
+        upload.heard_wall_s = self._wall_s()
+        if self._abandon_uploads:
+            self._abandon_uploads -= 1
+            logger.warning("mission upload abandoned at item %d (fault)", msg.seq)
+            self._give_up(upload)
             return
         expected = len(upload.items)
         if msg.seq < expected:
@@ -208,7 +247,6 @@ class MissionServer:
             self._fail(result)
             return
         upload.items.append(replace(item, mission_type=mavlink.MAV_MISSION_TYPE_MISSION))
-        upload.retries = 0
         if len(upload.items) < upload.count:
             self._request(upload)
             return
@@ -228,7 +266,7 @@ class MissionServer:
         else:
             msg = self._mav.mission_request_int_encode(*upload.partner, seq, 0)
         self._send(msg)
-        upload.deadline_wall_s = self._wall_s() + ITEM_TIMEOUT_S
+        upload.deadline_wall_s = self._wall_s() + self._timeouts.resend_s
 
     def _fail(self, result: int) -> None:
         assert self._upload is not None

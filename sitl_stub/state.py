@@ -40,6 +40,8 @@ class VehicleConfig:
     ``param_overrides`` sets autopilot parameters at boot (e.g. ``{"MPC_XY_CRUISE": 10}``).
     ``mission_check_s`` reproduces PX4 checking a new mission: for that long after an upload a
     switch to the mission mode is ACKed but not made, with a STATUSTEXT saying why.
+    ``abandon_uploads`` is a fault: the first that many mission uploads are given up at their
+    first item, as the autopilot does after a silent link (mission_protocol.UploadTimeouts).
     """
 
     profile: AutopilotProfile
@@ -54,6 +56,7 @@ class VehicleConfig:
     param_overrides: dict[str, float] | None = None
     seed: int = 0
     mission_check_s: float = 0.0
+    abandon_uploads: int = 0
 
 
 @dataclass(frozen=True, kw_only=True)

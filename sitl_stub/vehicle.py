@@ -51,10 +51,12 @@ class Vehicle(VehicleState):
                 mav=mav,
                 send=send,
                 request_with_float=profile.request_with_float,
+                timeouts=profile.upload_timeouts,
                 home_item=functools.partial(home_item, self) if profile.home_at_seq0 else None,
                 on_changed=functools.partial(on_mission_changed, self),
                 on_set_current=functools.partial(set_mission_current, self),
                 max_items=config.max_mission_items,
+                abandon_uploads=config.abandon_uploads,
             ),
             telemetry=TelemetryScheduler(
                 builders={

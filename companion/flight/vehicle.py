@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import re
 import sys
 import time
 from collections.abc import AsyncIterator, Callable, Sequence
@@ -46,6 +47,7 @@ start (docs/sitl_stub.md)."""
 COMMAND_TIMEOUT_S = 30.0
 UPLOAD_TIMEOUT_S = 120.0
 UPLOAD_ATTEMPTS = 3
+_RETRIED_TRANSFER = re.compile(r"\b(TIMEOUT|TRANSFER_CANCELLED)\b")
 FIRST_VALUE_WAIT_S = 3.0
 """How long (wall seconds) :meth:`MavsdkVehicle.first_value` waits for the vehicle's own
 report (armed and mode come in every heartbeat, at least 1 Hz)."""
@@ -157,8 +159,8 @@ class MavsdkVehicle:
                     return value
         except TimeoutError:
             log.info("no %s from the vehicle within %g s", what, timeout_s)
-        except MavsdkError as e:
-            raise VehicleError(f"{what} failed: {e}") from e
+        except MavsdkError as e:  # "RESULT; origin: call(); params: (...)": the result is news
+            raise VehicleError(f"{what} failed: {str(e).split('; origin:')[0]}") from e
         return None
 
     async def _request_streams(self) -> None:
@@ -186,8 +188,8 @@ class MavsdkVehicle:
         try:
             async with asyncio.timeout(timeout_s):
                 return await coro  # type: ignore[misc]
-        except MavsdkError as e:
-            raise VehicleError(f"{what} failed: {e}") from e
+        except MavsdkError as e:  # "RESULT; origin: call(); params: (...)": the result is news
+            raise VehicleError(f"{what} failed: {str(e).split('; origin:')[0]}") from e
         except TimeoutError as e:
             raise VehicleError(f"{what} timed out after {timeout_s:g} s") from e
 
@@ -222,17 +224,17 @@ class MavsdkVehicle:
 
     async def upload(self, waypoints: Sequence[Waypoint], home: Home, speed_m_s: float,
                      acceptance_radius_m: float) -> None:
-        """Upload the survey and check it by downloading it back; a transfer that MAVSDK gives
-        up on (a lossy link) is tried again, UPLOAD_ATTEMPTS times in all."""
+        """Upload the survey and check it by downloading it back; a transfer that MAVSDK or the
+        vehicle gives up on (a lossy link: TIMEOUT, or ArduPilot's TRANSFER_CANCELLED after 8 s
+        without an item) is tried again, UPLOAD_ATTEMPTS times in all."""
         for attempt in range(1, UPLOAD_ATTEMPTS + 1):
             try:
                 await self._upload_once(waypoints, home, speed_m_s, acceptance_radius_m)
                 return
             except VehicleError as e:
-                if "TIMEOUT" not in str(e) or attempt == UPLOAD_ATTEMPTS:
+                if not _RETRIED_TRANSFER.search(str(e)) or attempt == UPLOAD_ATTEMPTS:
                     raise
-                log.warning("mission transfer timed out (attempt %d of %d); retrying", attempt,
-                            UPLOAD_ATTEMPTS)
+                log.warning("%s (attempt %d of %d); retrying", e, attempt, UPLOAD_ATTEMPTS)
 
     async def _upload_once(self, waypoints: Sequence[Waypoint], home: Home, speed_m_s: float,
                            acceptance_radius_m: float) -> None:

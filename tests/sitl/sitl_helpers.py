@@ -256,7 +256,7 @@ class MavClient:
 
     def recv(
         self,
-        msg_type: type[mavlink.MAVLink_message],
+        msg_type: type[mavlink.MAVLink_message] | tuple[type[mavlink.MAVLink_message], ...],
         timeout_s: float = 5.0,
         condition: Callable[[mavlink.MAVLink_message], bool] = lambda _m: True,
     ) -> mavlink.MAVLink_message:
@@ -269,7 +269,9 @@ class MavClient:
                     return msg
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                raise TimeoutError(f"no {msg_type.__name__} within {timeout_s} s")
+                names = " or ".join(t.__name__ for t in (
+                    msg_type if isinstance(msg_type, tuple) else (msg_type,)))
+                raise TimeoutError(f"no {names} within {timeout_s} s")
             self.sock.settimeout(remaining)
             try:
                 data, self._peer = self.sock.recvfrom(65535)

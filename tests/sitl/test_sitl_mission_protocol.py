@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_helpers import HOME, MavClient, lawnmower
@@ -176,3 +178,51 @@ def test_ardupilot_requests_with_mission_request_and_keeps_home_at_seq0(start_cl
         assert (g.seq, g.frame, g.command, g.z) == (i.seq, i.frame, i.command, i.z)
         assert abs(g.x - i.x) <= 50
         assert abs(g.y - i.y) <= 50
+
+
+def test_px4_gives_up_a_silent_upload_with_a_status_text(px4):
+    """PX4 re-requests every 0.25 s and, after 5 s without a word from the client, says
+    "Operation timeout" and stops asking; it sends no MISSION_ACK (MAVSDK times out)."""
+    px4.send(M.MAVLink_mission_count_message(1, 1, 2, 0))
+    started = time.monotonic()
+    text = px4.recv(M.MAVLink_statustext_message, timeout_s=8.0,
+                    condition=lambda m: "Operation timeout" in m.text)
+    assert 4.5 <= time.monotonic() - started <= 7.0
+    assert text.severity == M.MAV_SEVERITY_CRITICAL
+    with pytest.raises(TimeoutError):
+        px4.recv((REQUEST_INT, ACK), timeout_s=1.0)
+    assert upload(px4, items_for(2)) == M.MAV_MISSION_ACCEPTED  # a new upload is served
+
+
+def test_ardupilot_cancels_a_silent_upload(start_cli_stub):
+    """ArduPilot re-requests every second and cancels after 8 s without an item."""
+    client = start_cli_stub("--autopilot", "ardupilot", "--speedup", "10").client
+    client.send(M.MAVLink_mission_count_message(1, 1, 2, 0))
+    started = time.monotonic()
+    requests = 0
+    while True:
+        msg = client.recv((REQUEST, ACK), timeout_s=10.0)
+        if isinstance(msg, ACK):
+            break
+        requests += 1
+    assert msg.type == M.MAV_MISSION_OPERATION_CANCELLED
+    assert 7.5 <= time.monotonic() - started <= 10.0
+    assert 6 <= requests <= 10
+
+
+@pytest.mark.parametrize(("autopilot", "gave_up"), [("px4", None),
+                                                     ("ardupilot", M.MAV_MISSION_OPERATION_CANCELLED)])
+def test_an_abandoned_upload_is_given_up_the_autopilots_way(start_cli_stub, autopilot, gave_up):
+    client = start_cli_stub("--autopilot", autopilot, "--speedup", "10",
+                            "--abandon-uploads", "1").client
+    request = REQUEST if autopilot == "ardupilot" else REQUEST_INT
+    items = items_for(3)
+    client.send(M.MAVLink_mission_count_message(1, 1, 3, 0))
+    assert client.recv(request).seq == 0
+    client.send(items[0])
+    if gave_up is None:
+        client.recv(M.MAVLink_statustext_message,
+                    condition=lambda m: "Operation timeout" in m.text)
+    else:
+        assert client.recv(ACK).type == gave_up
+    assert upload(client, items, request_type=request) == M.MAV_MISSION_ACCEPTED  # once only
