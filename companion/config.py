@@ -29,6 +29,7 @@ from companion.choices import did_you_mean
 from companion.errors import ConfigError
 from companion.localization import STRATEGIES, SolverOptions
 from companion.localization.area import AreaBox
+from companion.localization.plausible_region import SurveyDomain
 from companion.mission import StartCorner, SurveyArea, area_corners_enu_m
 from companion.search import ActiveSearch
 from companion.world import ANTENNAS, SimulatedWorld
@@ -281,6 +282,12 @@ class Mission(_Section):
         continuous sampling, the bins' span (``localization.bin_m``) for ML-CH's covariance."""
         span = self.localization.bin_m if self.radio.sample_rate_hz > 0 else 0.0
         return self.localization.solver(self.survey, span)
+
+    def domain(self) -> SurveyDomain:
+        """Where a stated 95 % region is bounded by this survey's data: the survey rectangle
+        (ENU metres) grown as :meth:`SurveyDomain.around` says, within the geofence."""
+        return SurveyDomain.around(AreaBox.from_corners(area_corners_enu_m(self.survey.area())),
+                                   self.flight.max_distance_from_home_m)
 
 
 def parse_mission(data: Any, source: str = "mission") -> Mission:

@@ -119,6 +119,14 @@ class Estimate:
     covariance come from."""
     crlb_m: float | None = None
     """The CRLB of the anchors the fix used (metres): a floor, never the error bar."""
+    region: str | None = None
+    """The 95 % region called against the survey (``bounded``, ``outside``, ``unbounded``,
+    ``implausible``; docs/localization.md); only a bounded one has a radius. None in older
+    logs."""
+    towards: str | None = None
+    """Compass point where an unbounded region runs out or the emitter lies (outside)."""
+    beyond_m: float | None = None
+    """Outside: the least distance beyond the survey's edge the region allows (metres)."""
 
 
 @dataclass(frozen=True, kw_only=True)

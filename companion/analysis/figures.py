@@ -16,13 +16,13 @@ import numpy.typing as npt
 from matplotlib import colormaps
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.patches import Ellipse
+from matplotlib.patches import Circle, Ellipse
 from matplotlib.ticker import FormatStrFormatter
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
 from companion.analysis.replay import EstimatorTrack, Replay
-from companion.analysis.summary import error_curve
-from companion.analysis.uncertainty import crlb_covariance_m2, ellipse_axes
+from companion.analysis.summary import error_curve, replay_result
+from companion.analysis.uncertainty import ellipse_axes
 from companion.calibrate import PathLossFit, fit_path_loss
 from companion.errors import ConfigError
 from companion.geo import enu_to_wgs84
@@ -30,11 +30,13 @@ from companion.localization import REFERENCES, STRATEGIES
 from companion.localization.metrics import FloatArray
 from companion.localization.strategies import PAPER_STRATEGIES
 from companion.mission import area_corners_enu_m
+from companion.result import state_text
 
 STRATEGY_COLOURS = colormaps["tab20"]
 """One colour per registered strategy (up to 20)."""
-ELLIPSE_SIGMAS = 2.0
-"""Uncertainty ellipses are drawn at two standard deviations of the CRLB covariance."""
+ELLIPSE_SIGMAS = math.sqrt(5.991)
+"""Each final estimate's ellipse is its stated 95 % region: the covariance behind its 95 %
+radius (ML-CH's own, or the posterior's) at sqrt(chi^2_2(0.95)) = 2.45 standard deviations."""
 
 
 def headline_tracks(replay: Replay) -> set[str]:
@@ -112,10 +114,12 @@ def _scale_length_m(span_m: float) -> float:
 def map_figure(replay: Replay) -> Figure:
     """The flight on ENU axes (metres, with latitude and longitude on the opposite axes): the
     survey area, trajectory, measurements coloured by RSSI (dBm), the primary estimate over
-    time and its final position labelled, every final estimate labelled with its CRLB
-    ellipse, the truth where known, the channel fit's position of a continuous log, and a
-    scale bar. The view frames the survey, the anchors, the primary's result, the truth and
-    the channel fit; estimates and ellipses beyond it are cut off and said so."""
+    time and its final position labelled, the result's 95 % circle (the radius the console
+    and the report state; none where the region is not bounded, which the map then says),
+    every final estimate's stated 95 % ellipse, the truth where known, the channel fit's
+    position of a continuous log, and a scale bar. The view frames the survey, the anchors,
+    the primary's result, the truth and the channel fit; estimates and ellipses beyond it are
+    cut off and said so."""
     fig = Figure(figsize=(8.5, 8), layout="constrained")
     ax = fig.add_subplot()
     a = replay.anchors_enu_m
@@ -131,27 +135,26 @@ def map_figure(replay: Replay) -> Figure:
     track = primary.estimate_enu_m
     ax.plot(track[:, 0], track[:, 1], color="tab:red", linewidth=0.8, marker=".",
             markersize=3, label=f"{primary.name} over time", zorder=3)
-    channel = replay.mission.radio.channel()
     finals = np.array([t.estimate_enu_m[-1] for t in replay.tracks])
     ax.scatter(finals[:, 0], finals[:, 1], marker="x", color="black", s=30,
                label="final estimates", zorder=4)
     ellipses = []
     for t in replay.tracks:
-        final = t.estimate_enu_m[-1]
-        if not np.isfinite(final).all() or not t.anchor_indices:
-            continue
-        cov = crlb_covariance_m2(a[list(t.anchor_indices)], final, channel.exponent,
-                                 channel.shadowing_sigma_db)
-        if cov is None:
+        final, cov = t.estimate_enu_m[-1], t.covariance_m2[-1]
+        if not np.isfinite(final).all() or not np.isfinite(cov).all():
             continue
         width, height, angle = ellipse_axes(cov, ELLIPSE_SIGMAS)
         ellipses.append((t.name, final, max(width, height)))
         ax.add_patch(Ellipse((final[0], final[1]), width, height, angle=angle, fill=False,
                              edgecolor="black", linewidth=0.6, alpha=0.6, gid=t.name))
+    result = replay_result(replay)
+    if result.radius_95_m is not None and result.east_m is not None:
+        ax.add_patch(Circle((result.east_m, result.north_m or 0.0), result.radius_95_m,
+                            fill=False, edgecolor="tab:red", linewidth=1.2, gid="result_circle",
+                            label=f"result's 95 % circle ({result.radius_source})", zorder=4))
     shown = [a[:, :2], corners]
-    result = track[-1]
-    if np.isfinite(result).all():
-        shown.append(result[None, :2])
+    if np.isfinite(track[-1]).all() and result.state != "implausible":
+        shown.append(track[-1][None, :2])
     if replay.truth_enu_m is not None:
         ax.scatter([replay.truth_enu_m[0]], [replay.truth_enu_m[1]], marker="*", s=180,
                    color="gold", edgecolor="black", label="truth", zorder=5)
@@ -173,6 +176,8 @@ def map_figure(replay: Replay) -> Figure:
     outside = [t.name for t in replay.tracks if np.isfinite(t.estimate_enu_m[-1]).all()
                and not _within(t.estimate_enu_m[-1], lo, hi)]
     notes = []
+    if result.radius_95_m is None and result.state not in ("no_fix", "converging", "held"):
+        notes.append(f"result: 95 % region not bounded ({state_text(result)})")
     if wide:
         notes.append(f"ellipses wider than the view (cut): {', '.join(wide)}")
     if outside:
@@ -195,7 +200,7 @@ def map_figure(replay: Replay) -> Figure:
     ax.add_artist(AnchoredSizeBar(ax.transData, length, f"{length:g} m", "lower right",
                                   frameon=True, size_vertical=span / 200))
     ax.set_title(f"{replay.log.path.name}: map (ENU about the origin, "
-                 f"ellipses {ELLIPSE_SIGMAS:g} sigma CRLB)")
+                 f"ellipses: each estimator's stated 95 % region)")
     return fig
 
 

@@ -25,6 +25,7 @@ from companion.geo import GeoOrigin
 from companion.localization import REFERENCES, STRATEGIES, Reference
 from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel, travel_m
+from companion.localization.plausible_region import RegionCall
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +43,8 @@ class EstimatorTrack:
     covariance behind it (m^2, NaN where none), ``radius95_m`` (M,) its 95 % radius,
     ``crlb_m`` (M,) the CRLB of the last fix's anchors (a floor), ``predicted_by`` (M,) where
     the prediction comes from (``posterior`` or ``fit``), ``outside`` (M,) the compass point
-    where the estimator found the emitter outside the survey (else None); ``true_error_m`` (M,) the
+    where the estimator found the emitter outside the survey (else None), ``regions`` (M,) the
+    95 % region's call against the survey's domain; ``true_error_m`` (M,) the
     horizontal-and-vertical distance to the truth (NaN without truth or estimate);
     ``anchor_indices`` the anchors of the last fresh fix.
     """
@@ -60,6 +62,7 @@ class EstimatorTrack:
     crlb_m: FloatArray
     predicted_by: tuple[str, ...]
     outside: tuple[str | None, ...]
+    regions: tuple[RegionCall, ...]
 
     @property
     def name(self) -> str:
@@ -261,7 +264,7 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
     primary = (str(primary_cfg.get("strategy", loc.strategy)), reference)
     localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES, primary,
                               mission.solver(), loc.target_up_m, channel.exponent,
-                              channel.shadowing_sigma_db)
+                              channel.shadowing_sigma_db, mission.domain())
     positions, ranges = anchors.positions_enu_m, anchors.range_m
     truth = log_truth(field_log, mission)
     n = len(ranges)
@@ -271,6 +274,7 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
     covariance: dict[tuple[str, Reference], FloatArray] = {}
     predicted_by: dict[tuple[str, Reference], list[str]] = {}
     outside: dict[tuple[str, Reference], list[str | None]] = {}
+    regions: dict[tuple[str, Reference], list[RegionCall]] = {}
     radius: dict[tuple[str, Reference], FloatArray] = {}
     floor: dict[tuple[str, Reference], FloatArray] = {}
     anchors_used: dict[tuple[str, Reference], tuple[int, ...]] = {}
@@ -284,7 +288,7 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                 fresh[key] = np.zeros(n, dtype=bool)
                 predicted[key] = np.full(n, np.nan)
                 covariance[key] = np.full((n, 2, 2), np.nan)
-                predicted_by[key], outside[key] = [], []
+                predicted_by[key], outside[key], regions[key] = [], [], []
                 radius[key] = np.full(n, np.nan)
                 floor[key] = np.full(n, np.nan)
                 is_primary[key] = e.primary
@@ -296,6 +300,7 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
                 covariance[key][i] = e.covariance_m2
             predicted_by[key].append(e.predicted_by)
             outside[key].append(e.outside)
+            regions[key].append(e.region_call)
             if e.radius95_m is not None:
                 radius[key][i] = e.radius95_m
             if e.crlb_m is not None:
@@ -311,7 +316,8 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
         tracks.append(EstimatorTrack(key[0], key[1], is_primary[key],
                                      estimates, fresh[key], predicted[key], error,
                                      anchors_used.get(key, ()), covariance[key], radius[key],
-                                     floor[key], tuple(predicted_by[key]), tuple(outside[key])))
+                                     floor[key], tuple(predicted_by[key]), tuple(outside[key]),
+                                     tuple(regions[key])))
     tracks.sort(key=lambda t: not t.primary)
     if not continuous(field_log):
         _check_against_log(field_log, tracks)

@@ -88,10 +88,11 @@ def replay_result(replay: Replay) -> Result:
         estimator=track.name, estimate_enu_m=track.estimate_enu_m[-1],
         covariance_m2=track.covariance_m2[-1], radius_95_m=float(track.radius95_m[-1]),
         radius_source=track.predicted_by[-1],
-        outside=track.outside[-1], anchors=sum(1 for a in track.anchor_indices if a >= 0),
+        region=track.regions[-1], anchors=sum(1 for a in track.anchor_indices if a >= 0),
         error_m=curve, flight_distance_m=replay.flight_distance_m, error_source=source,
         threshold_m=replay.mission.localization.threshold_m, origin=replay.origin,
-        true_error_m=None if truth is None else _finite(track.true_error_m[-1]))
+        true_error_m=None if truth is None else _finite(track.true_error_m[-1]),
+        radius_curve_m=track.radius95_m)
 
 
 def _num(value: float | None, fmt: str = "8.1f") -> str:

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 
 from companion.choices import one_name
 from companion.config import Link, Mission, load_mission, with_overrides
+from companion.console_legend import LEGEND
 from companion.errors import ConfigError
 from companion.flight.connection_url import check_connection_url
 from companion.flight.stub_process import (
@@ -26,6 +27,7 @@ if TYPE_CHECKING:
 
 NAME = "fly"
 HELP = "fly the survey, measure RSSI at each waypoint and localize live"
+EPILOG = LEGEND
 
 DEFAULT_STUB_HOME = (35.7275, -78.6960, 0.0)
 """Where --sitl-stub puts the vehicle when the mission's origin is its home (NC State, Raleigh)."""

@@ -22,6 +22,7 @@ from companion.localization import (
 )
 from companion.localization.bounds import horizontal_covariance_m2
 from companion.localization.ml import misfit
+from companion.localization.plausible_region import BOUNDED, Region, RegionCall, SurveyDomain
 from companion.localization.strategies import line_spread_m
 from companion.localization.tracker import reference_matters
 from companion.localization.uncertainty import (
@@ -66,10 +67,25 @@ class LiveEstimate:
     """Where ``predicted_error_m`` comes from: ``posterior`` (every reading's posterior about
     the estimate) or ``fit`` (the estimator's own covariance)."""
     outside: str | None = None
-    """The compass point from the survey's centre where the estimator found the emitter
-    outside the survey area (ML-CH), else None."""
+    """The compass point where the emitter is outside the survey (``region`` outside), else
+    None."""
     radius95_m: float | None = None
     crlb_m: float | None = None
+    region: Region = "bounded"
+    """The 95 % region called against the survey's domain
+    (:mod:`~companion.localization.plausible_region`): ``bounded``, ``outside``,
+    ``unbounded`` or ``implausible``; only a region that stands keeps ``radius95_m`` and
+    ``covariance_m2``."""
+    towards: str | None = None
+    """Where a region that is not bounded runs out (compass point), else None."""
+    beyond_m: float | None = None
+    """For ``outside``: the least distance beyond the survey's edge the region allows (m)."""
+
+    @property
+    def region_call(self) -> RegionCall:
+        """``region``, ``towards`` and ``beyond_m`` as one call."""
+        return RegionCall(self.region, self.towards, self.beyond_m,
+                          keeps_radius=self.radius95_m is not None)
 
     @property
     def no_fix_reason(self) -> str | None:
@@ -82,8 +98,10 @@ class LiveLocalizer:
 
     def __init__(self, strategies: tuple[str, ...], references: tuple[Reference, ...],
                  primary: tuple[str, Reference], solver: SolverOptions,
-                 target_up_m: float, exponent: float = 2.0, sigma_db: float = 0.0) -> None:
+                 target_up_m: float, exponent: float = 2.0, sigma_db: float = 0.0,
+                 domain: SurveyDomain | None = None) -> None:
         self.primary = primary
+        self._domain = domain
         self._exponent, self._sigma_db = exponent, sigma_db
         self._solver = solver
         self._predicted: dict[tuple[str, Reference], _Predicted] = {}
@@ -129,13 +147,19 @@ class LiveLocalizer:
             if predicted.get(id(tracker)) is not None:
                 self._predicted[key] = predicted[id(tracker)]  # type: ignore[assignment]
             honest = self._predicted.get(key)
+            cov = None if honest is None else honest.covariance_m2
+            radius = None if honest is None else honest.radius95_m
+            called = tracker.strategy.outside_direction()
+            region = BOUNDED if self._domain is None else self._domain.call(
+                step.estimate_enu_m, cov, radius, called)
             out.append(LiveEstimate(
                 key[0], key[1], key == self.primary, step,
                 None if honest is None else honest.rms_m,
-                None if honest is None else honest.covariance_m2, fit, self.n, spread,
+                cov if region.keeps_radius else None, fit, self.n, spread,
                 "posterior" if honest is None else honest.by,
-                tracker.strategy.outside_direction(),
-                None if honest is None else honest.radius95_m, self._crlb.get(key)))
+                region.towards if region.region == "outside" else None,
+                radius if region.keeps_radius else None, self._crlb.get(key),
+                region.region, region.towards, region.beyond_m))
         return sorted(out, key=lambda e: not e.primary)
 
     def _predict_all(self, history: History,

@@ -22,6 +22,7 @@ from companion.flight.sampler import SampledBin
 from companion.flight.types import Home, Position
 from companion.geo import GeoOrigin, enu_to_wgs84
 from companion.radio import RadioReading
+from companion.result import region_text
 
 TruthEnu = npt.NDArray[np.float64] | None
 """The emitter's ENU position (3,) in metres where the radio knows it, else None."""
@@ -103,14 +104,18 @@ def estimate_record(measurement_index: int, est: LiveEstimate, origin: GeoOrigin
         covariance_m2=(est.covariance_m2.tolist()
                        if has and est.covariance_m2 is not None else None),
         predicted_by=est.predicted_by if has else None,
-        crlb_m=est.crlb_m if has else None)
+        crlb_m=est.crlb_m if has else None, region=est.region if has else None,
+        towards=est.towards if has else None, beyond_m=est.beyond_m if has else None)
 
 
 def progress_line(waypoint_index: int, planned_waypoints: int, distance_m: float,
-                  rssi_dbm: float, primary: LiveEstimate, truth_enu_m: TruthEnu) -> str:
-    """The console line of a measurement: waypoint, flight distance (m), RSSI (dBm), the
-    primary's estimate (ENU m), its error where the truth is known, its 95 % radius (``r95``,
-    ``fit`` for ML-CH's own covariance) and the CRLB of its fix (``crlb``, a floor)."""
+                  rssi_dbm: float, primary: LiveEstimate, truth_enu_m: TruthEnu, *,
+                  bin_number: int | None = None) -> str:
+    """The console line of a measurement: waypoint (with continuous sampling the bin, 1-based,
+    and the waypoint flown towards), flight distance (m), RSSI (dBm), the primary's estimate
+    (ENU m), its error where the truth is known, its 95 % radius (``r95``, ``fit`` for
+    ML-CH's own covariance), the CRLB of its fix (``crlb``, a floor) and what a region that
+    is not bounded says (docs/localization.md, "Reading the console")."""
     position = primary.step.estimate_enu_m
     has = bool(np.isfinite(position).all())
     true_error = true_error_m(primary, truth_enu_m)
@@ -120,11 +125,20 @@ def progress_line(waypoint_index: int, planned_waypoints: int, distance_m: float
     bound = "" if primary.radius95_m is None else f" r95 {primary.radius95_m:5.1f} m{source}"
     if primary.crlb_m is not None:
         bound += f" crlb {primary.crlb_m:5.1f} m"
-    outside = ("" if primary.outside is None
-               else f" outside the survey, towards {primary.outside}")
-    return (f"wp {waypoint_index + 1:4d}/{planned_waypoints} {distance_m:7.0f} m  "
+    where = (f"wp {waypoint_index + 1:4d}/{planned_waypoints}" if bin_number is None else
+             f"bin {bin_number:5d} to wp {waypoint_index + 1}/{planned_waypoints}")
+    return (f"{where} {distance_m:7.0f} m  "
             f"RSSI {rssi_dbm:6.1f} dBm  {primary.strategy}/{primary.reference} "
-            f"{est}{err}{bound}{outside}")
+            f"{est}{err}{bound}{region_words(primary) if has else ''}")
+
+
+def region_words(primary: LiveEstimate) -> str:
+    """What the console adds for a region that is not bounded: `` r95 not bounded, outside
+    the survey or at its edge, towards N`` (result.region_text)."""
+    if primary.region == "bounded":
+        return ""
+    unbounded = "" if primary.radius95_m is not None else " r95 not bounded,"
+    return f"{unbounded} {region_text(primary.region, primary.towards, primary.beyond_m)}"
 
 
 PHASE_LINES = {"connected": "autopilot found: {autopilot} on {url}",

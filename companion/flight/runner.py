@@ -336,7 +336,8 @@ class _Flight:
                        measurement_index=measurement_index, error_m=error, threshold_m=threshold,
                        source=source, flight_distance_m=distance_m)
         self.console(progress_line(index, self.plan.planned_waypoints, distance_m, rssi_dbm,
-                                   primary, self.truth))
+                                   primary, self.truth, bin_number=None if self.sampler is None
+                                   else measurement_index + 1))
 
     async def run(self, start: Awaitable[None]) -> None:
         """The TaskGroup: the position reader, then ``start`` (the control mode's: upload, arm,
@@ -375,7 +376,8 @@ def live_localizer(mission: Mission, options: FlightOptions) -> Callable[[], Liv
     loc, channel = mission.localization, mission.radio.channel()
     return functools.partial(LiveLocalizer, tuple(STRATEGIES), REFERENCES,
                              (options.strategy, options.reference), mission.solver(),
-                             loc.target_up_m, channel.exponent, channel.shadowing_sigma_db)
+                             loc.target_up_m, channel.exponent, channel.shadowing_sigma_db,
+                             mission.domain())
 
 
 def radio_for(mission: Mission) -> RadioDriver:

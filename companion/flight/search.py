@@ -23,6 +23,7 @@ import numpy.typing as npt
 from companion.flight.localizer import LiveEstimate
 from companion.geo import GeoOrigin, enu_to_wgs84
 from companion.localization.area import AreaBox
+from companion.result import region_text
 from companion.search import ActiveSearch, Pattern, left_pattern, plan_pattern, should_replan
 
 FloatArray = npt.NDArray[np.float64]
@@ -192,7 +193,7 @@ class SearchPlan:
             "pattern_length_m": float(new.distance_m[-1] - distance),
         }
         where = ("" if primary.outside is None
-                 else f" outside the survey, towards {primary.outside}")
+                 else f" {region_text('outside', primary.outside, primary.beyond_m)}")
         line = (f"search: re-planned at wp {trigger + 1} (r95 "
                 f"{primary.radius95_m:.1f} m < {self.params.trigger_error_m:g} m, crlb "
                 f"{primary.crlb_m if primary.crlb_m is not None else math.nan:.1f} m): "

@@ -58,6 +58,7 @@ class ResultFollower:
     def __init__(self, origin: GeoOrigin, threshold_m: float, truth_enu_m: TruthEnu) -> None:
         self._origin, self._threshold_m, self._truth = origin, threshold_m, truth_enu_m
         self._errors: list[float] = []
+        self._radii: list[float] = []
         self._flown: list[float] = []
         self._anchors = 0
 
@@ -65,6 +66,7 @@ class ResultFollower:
         """The result after the measurement the primary estimate ``primary`` took in."""
         error, source = threshold_error_m(primary, self._truth)
         self._errors.append(math.nan if error is None else error)
+        self._radii.append(math.nan if primary.radius95_m is None else primary.radius95_m)
         self._flown.append(flight_distance_m)
         if bool(primary.step.fix.ok):
             sel = primary.step.selection
@@ -74,10 +76,10 @@ class ResultFollower:
             estimator=f"{primary.strategy}/{primary.reference}",
             estimate_enu_m=primary.step.estimate_enu_m, covariance_m2=primary.covariance_m2,
             radius_95_m=primary.radius95_m, radius_source=primary.predicted_by,
-            outside=primary.outside,
+            region=primary.region_call,
             anchors=self._anchors, error_m=self._errors, flight_distance_m=self._flown,
             error_source=source, threshold_m=self._threshold_m, origin=self._origin,
-            true_error_m=true_error_m(primary, self._truth))
+            true_error_m=true_error_m(primary, self._truth), radius_curve_m=self._radii)
 
 
 def _table(estimates: list[LiveEstimate]) -> list[str]:
@@ -95,7 +97,9 @@ def _table(estimates: list[LiveEstimate]) -> list[str]:
             p = est.step.estimate_enu_m
             where = (f"{p[0]:8.1f} {p[1]:8.1f}" if np.isfinite(p).all()
                      else f"{'-':>8} {'-':>8}")
-            state = "fix" if est.step.fix.ok else ("held" if np.isfinite(p).all() else "no fix")
+            state = ("no fix" if not np.isfinite(p).all() else
+                     "implausible" if est.region == "implausible" else
+                     "fix" if est.step.fix.ok else "held")
             mark = "*" if est.primary else " "
             lines.append(f"  {est.strategy:8} {est.reference:4}{'':9} {where} {state:>10} "
                          f"{mark}".rstrip())

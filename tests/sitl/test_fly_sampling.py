@@ -108,7 +108,11 @@ def test_fly_sitl_stub_samples_continuously(tmp_path: Path,
     check_sampled_log(log, log_path)
     assert all(r.kept for r in log.readings if r.position_age_s <= 0.1 / SPEEDUP)
     out = capsys.readouterr().out.splitlines()
-    assert sum(line.startswith("wp ") for line in out) == len(log.measurements)
+    # one line per bin, numbered as bins (with the waypoint flown towards), not as waypoints
+    bins = [line for line in out if line.startswith("bin ")]
+    assert [int(line.split()[1]) for line in bins] == list(range(1, len(log.measurements) + 1))
+    assert all(" to wp " in line for line in bins)
+    assert not any(line.startswith("wp ") for line in out)
     assert (f"measurements: {len(log.measurements)} bins of {len(log.readings)} readings over "
             "12 waypoints") in out
     # companion analyze replays the bins like waypoint measurements

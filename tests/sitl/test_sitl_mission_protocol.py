@@ -210,8 +210,8 @@ def test_ardupilot_cancels_a_silent_upload(start_cli_stub):
     assert 6 <= requests <= 10
 
 
-@pytest.mark.parametrize(("autopilot", "gave_up"), [("px4", None),
-                                                     ("ardupilot", M.MAV_MISSION_OPERATION_CANCELLED)])
+@pytest.mark.parametrize(("autopilot", "gave_up"), [
+    ("px4", None), ("ardupilot", M.MAV_MISSION_OPERATION_CANCELLED)])
 def test_an_abandoned_upload_is_given_up_the_autopilots_way(start_cli_stub, autopilot, gave_up):
     client = start_cli_stub("--autopilot", autopilot, "--speedup", "10",
                             "--abandon-uploads", "1").client

@@ -6,7 +6,6 @@ from __future__ import annotations
 import csv
 import itertools
 import json
-import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -27,12 +26,10 @@ from companion.analysis.figures import (
 )
 from companion.analysis.pipeline import analyze_logs
 from companion.analysis.summary import replay_result
-from companion.analysis.uncertainty import crlb_covariance_m2
 from companion.config import Mission, load_mission, with_overrides
 from companion.fieldlog import FieldLogWriter, Measurement, read_field_log
 from companion.geo import GeoOrigin, enu_to_wgs84
 from companion.localization import REFERENCES, STRATEGIES, History, Tracker, make_strategy
-from companion.localization.bounds import horizontal_crlb_m
 from companion.localization.strategies import PAPER_STRATEGIES
 from companion.mission import flight_distance_m, parallel_track_enu_m
 
@@ -176,19 +173,17 @@ def test_the_maps_points_are_the_logged_ones(flight_log: Path) -> None:
     np.testing.assert_array_equal(_artist(ax, "final estimates").get_offsets(), finals)
     over_time = _artist(ax, "CUM/DRL over time").get_xydata()
     np.testing.assert_array_equal(over_time, replay.primary.estimate_enu_m[:, :2])
-    ellipses = [p for p in ax.patches if p.get_gid()]
-    assert {e.get_gid() for e in ellipses} <= {t.name for t in replay.tracks}
-    assert ellipses, "final estimates have CRLB ellipses"
-
-
-def test_the_crlb_ellipse_matches_the_scalar_bound(lawnmower: np.ndarray) -> None:
-    target = np.array([140.0, 160.0, 0.0])
-    cov = crlb_covariance_m2(lawnmower[:30], target, 2.0, 3.0)
-    assert cov is not None
-    assert math.sqrt(np.trace(cov)) == pytest.approx(
-        horizontal_crlb_m(lawnmower[:30], target, 2.0, 3.0), rel=1e-9)
-    # target on the anchors' line: every gradient points along it, F is singular
-    assert crlb_covariance_m2(lawnmower[:5], [200.0, 0.0, 0.0], 2.0, 3.0) is None
+    names = {t.name for t in replay.tracks}
+    ellipses = [p for p in ax.patches if p.get_gid() in names]
+    assert ellipses, "final estimates have their stated 95 % ellipses"
+    for e in ellipses:  # each the 95 % contour of its track's own covariance
+        track = next(t for t in replay.tracks if t.name == e.get_gid())
+        semi_axes = np.sqrt(5.991 * np.linalg.eigvalsh(track.covariance_m2[-1]))
+        assert sorted([e.width / 2, e.height / 2]) == pytest.approx(semi_axes, rel=1e-3)
+    result = replay_result(replay)
+    (circle,) = [p for p in ax.patches if p.get_gid() == "result_circle"]
+    assert circle.radius == pytest.approx(result.radius_95_m)
+    assert circle.center == pytest.approx((result.east_m, result.north_m))
 
 
 def test_rssi_figure_draws_the_fitted_path_loss(tmp_path: Path) -> None:

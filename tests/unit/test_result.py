@@ -14,6 +14,7 @@ from scipy import integrate, stats
 
 from companion.geo import GeoOrigin, enu_to_wgs84
 from companion.localization.circular_error import circle_radius_m, ellipse, inside_ellipse
+from companion.localization.plausible_region import BOUNDED, RegionCall
 from companion.result import make_result, mgrs_reference, result_text
 
 ORIGIN = GeoOrigin(lat_deg=35.7275, lon_deg=-78.696, alt_m=0.0)
@@ -106,13 +107,13 @@ def test_mgrs_reference_is_the_librarys_spaced() -> None:
     assert mgrs_reference(0.0, 0.0) == "31N AA 66021 00000"
 
 
-def result(curve: list[float], *, outside: str | None = None, estimate=(150.0, 150.0, 0.0),
+def result(curve: list[float], *, region: RegionCall = BOUNDED, estimate=(150.0, 150.0, 0.0),
            source: str = "fit", error_source: str = "predicted"):
     flown = [30.0 * i for i in range(len(curve))]
     cov = np.diag([16.0, 9.0])
     return make_result(estimator="ML-CH/SRL", estimate_enu_m=estimate, covariance_m2=cov,
                        radius_95_m=float(circle_radius_m(cov)), radius_source=source,
-                       outside=outside, anchors=len(curve), error_m=curve,
+                       region=region, anchors=len(curve), error_m=curve,
                        flight_distance_m=flown, error_source=error_source, threshold_m=20.0,
                        origin=ORIGIN)
 
@@ -142,10 +143,31 @@ def test_held_since_the_last_drop_below_theta() -> None:
                            f"({mgrs_reference(float(lat), float(lon))}), ")
 
 
-def test_outside_the_survey_names_the_direction() -> None:
-    r = result([30.0, 10.0], outside="S")
-    assert r.state == "outside"
-    assert result_text(r).splitlines()[0].endswith(", outside the survey, towards S")
+def test_outside_the_survey_names_the_direction_and_the_least_distance() -> None:
+    at_edge = result([30.0, 10.0], region=RegionCall("outside", "S", 0.0, keeps_radius=False))
+    assert at_edge.state == "outside"
+    assert (at_edge.radius_95_m, at_edge.ellipse_95) == (None, None)
+    head = result_text(at_edge).splitlines()[0]
+    assert head.endswith(", 95 %: not bounded, outside the survey or at its edge, towards S")
+    beyond = result([30.0, 10.0], region=RegionCall("outside", "NE", 42.4))
+    assert beyond.radius_95_m is not None  # a region bounded beyond the edge keeps its radius
+    assert result_text(beyond).splitlines()[0].endswith(
+        ", outside the survey, towards NE, at least 42 m beyond its edge")
+
+
+def test_an_unbounded_region_states_no_radius_and_where_to_fly() -> None:
+    r = result([30.0, 10.0], region=RegionCall("unbounded", "N", keeps_radius=False))
+    assert (r.state, r.radius_95_m, r.towards) == ("unbounded", None, "N")
+    assert result_text(r).splitlines()[0].endswith(
+        "95 %: not bounded, unbounded: the readings do not close the region towards N; "
+        "fly that way")
+
+
+def test_an_implausible_estimate_is_no_fix() -> None:
+    r = result([30.0, 10.0], region=RegionCall("implausible", "E", keeps_radius=False))
+    assert r.state == "implausible"
+    assert result_text(r).splitlines()[0] == (
+        "Emitter: no plausible fix (the estimate lies far beyond the survey, towards E)")
 
 
 def test_the_stated_radius_and_its_source_are_shown() -> None:
@@ -165,3 +187,22 @@ def test_record_carries_the_text_and_the_ellipse() -> None:
     assert record["ellipse_semi_major_m"] == pytest.approx(
         math.sqrt(16 * stats.chi2.ppf(0.95, 2)))
     assert "judged on the true error (simulated radio)" in record["text"]
+
+
+def test_a_rehearsal_says_what_a_real_flight_would_beside_the_truth() -> None:
+    flown = [30.0 * i for i in range(5)]
+    common = dict(estimator="ML-CH/SRL", estimate_enu_m=(150.0, 150.0, 0.0),
+                  covariance_m2=np.diag([16.0, 9.0]), radius_95_m=9.0, radius_source="fit",
+                  region=BOUNDED, anchors=5, error_m=[30.0, 12.0, 8.0, 6.0, 5.0],
+                  flight_distance_m=flown, error_source="truth", threshold_m=20.0,
+                  origin=ORIGIN)
+    held = make_result(**common, radius_curve_m=[90.0, 60.0, 30.0, 15.0, 9.0])
+    assert (held.held_since_m, held.radius_held_since_m) == (30.0, 90.0)
+    assert result_text(held).splitlines()[-1] == (
+        "  without the truth (the 95 % radius, as a real flight judges): held below 20 m "
+        "since 90 m")
+    never = make_result(**common, radius_curve_m=[171.0] * 5)
+    assert result_text(never).splitlines()[-1].endswith(": not held below 20 m")
+    # judged on the radius already: no second line
+    assert "without the truth" not in result_text(make_result(
+        **{**common, "error_source": "predicted"}, radius_curve_m=[9.0] * 5))

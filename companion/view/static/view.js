@@ -311,8 +311,11 @@ function drawFacts() {
   const p = S.primary;
   $("primary").textContent = !p ? "no fix yet" : (p.strategy + "/" + p.reference + " " +
     (p.east_m === null ? "no fix yet" : `(${p.east_m.toFixed(1)}, ${p.north_m.toFixed(1)}) m, ${p.lat_deg.toFixed(5)}, ${p.lon_deg.toFixed(5)}`));
-  $("radius").textContent = p && p.radius95_m !== null && p.radius95_m !== undefined
-    ? `${p.radius95_m.toFixed(1)} m (${p.predicted_by})` + (p.crlb_m ? `, CRLB floor ${p.crlb_m.toFixed(1)} m` : "") : "-";
+  const bounded = p && p.radius95_m !== null && p.radius95_m !== undefined;
+  const region = p && p.region && p.region !== "bounded" ? `${p.region}, towards ${p.towards}` : "";
+  $("radius").textContent = bounded
+    ? `${p.radius95_m.toFixed(1)} m (${p.predicted_by})` + (p.crlb_m ? `, CRLB floor ${p.crlb_m.toFixed(1)} m` : "") + (region ? `; ${region}` : "")
+    : (region ? `not bounded: ${region}` : "-");
   $("threshold").textContent = S.threshold
     ? `reached at measurement ${S.threshold.measurement_index + 1} (${S.threshold.flight_distance_m.toFixed(0)} m flown, ${S.threshold.source})` : "not reached";
   $("phase").textContent = S.phase;
