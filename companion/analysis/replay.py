@@ -237,10 +237,12 @@ def sampled_channel_fit(field_log: FieldLog, mission: Mission) -> ChannelFit | N
 
 
 def replay_log(field_log: FieldLog, bin_m: float | None = None,
-               progress: Progress = no_progress) -> Replay:
-    """Re-run every registered strategy x reference over the log's anchors: its measurements,
-    or for a continuous log its readings binned by ``bin_m`` metres of travel (default the
-    mission's ``localization.bin_m``) with the channel fitted (:func:`binned_anchors`).
+               progress: Progress = no_progress,
+               strategies: tuple[str, ...] | None = None) -> Replay:
+    """Re-run every registered strategy (or ``strategies``, which must hold the log's
+    primary) x reference over the log's anchors: its measurements, or for a continuous log
+    its readings binned by ``bin_m`` metres of travel (default the mission's
+    ``localization.bin_m``) with the channel fitted (:func:`binned_anchors`).
 
     Raises FieldLogError when the log has no measurement.
     """
@@ -262,7 +264,7 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
     reference: Reference = ("SRL" if primary_cfg.get("reference", loc.reference) == "SRL"
                             else "DRL")
     primary = (str(primary_cfg.get("strategy", loc.strategy)), reference)
-    localizer = LiveLocalizer(tuple(STRATEGIES), REFERENCES, primary,
+    localizer = LiveLocalizer(strategies or tuple(STRATEGIES), REFERENCES, primary,
                               mission.solver(), loc.target_up_m, channel.exponent,
                               channel.shadowing_sigma_db, mission.domain())
     positions, ranges = anchors.positions_enu_m, anchors.range_m
