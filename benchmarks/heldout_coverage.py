@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -33,13 +32,11 @@ from pathlib import Path
 
 import numpy as np
 import pymap3d
+from heldout_worlds import World, draw_world, write_world_csv  # benchmarks/, the script's own
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from heldout_worlds import World, draw_world, write_world_csv  # noqa: E402
-
-from companion.analysis.importers import import_log  # noqa: E402
-from companion.errors import FieldLogError  # noqa: E402
-from companion.analysis.replay import replay_log  # noqa: E402
+from companion.analysis.importers import import_log
+from companion.analysis.replay import replay_log
+from companion.errors import FieldLogError
 
 CHECKPOINTS = (0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 COMPASS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
@@ -108,7 +105,8 @@ def report(worlds: list[World], results: list[list[Checkpoint]]) -> None:
         ratio = float(np.median(radii) / np.median(errors)) if len(radii) else math.nan
         false_out = float(np.mean([c.region == "outside" for c in end]))
         print(f"inside worlds: {len(inside)}")
-        print(f"  bounded at the end             {np.mean([c.region == 'bounded' for c in end]):6.2f}")
+        bounded = np.mean([c.region == "bounded" for c in end])
+        print(f"  bounded at the end             {bounded:6.2f}")
         print(f"  coverage at the end            {np.mean(covered):6.2f}   goal 0.90-0.98: "
               f"{_goal(0.90 <= np.mean(covered) <= 0.98)}")
         print(f"  coverage from mid-flight on    {np.mean(covered_mid):6.2f}   goal 0.90-0.98: "

@@ -25,6 +25,7 @@ Frames: ENU metres about the take-off point, WGS84 through pymap3d (not the proj
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,7 +130,7 @@ def flight_path(world: World) -> FloatArray:
     points: list[FloatArray] = [np.zeros((int(GROUND_S / dt), 3))]
     climb = np.arange(0.0, world.altitude_m, CLIMB_M_S * dt)
     points.append(np.column_stack([np.zeros_like(climb), np.zeros_like(climb), climb]))
-    for p, q in zip(xy[:-1], xy[1:], strict=True):
+    for p, q in itertools.pairwise(xy):
         length = float(np.hypot(*(q - p)))
         s, travelled = [], 0.0
         while travelled < length:

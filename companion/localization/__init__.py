@@ -6,6 +6,7 @@ on its own.
 """
 
 from companion.localization import estimators as estimators  # registers WLLS, ML, ...
+from companion.localization import kernel_cache as kernel_cache  # drops stale numba caches
 from companion.localization.fix import BatchFix, NoFix, SolverOptions
 from companion.localization.lls import locate_set
 from companion.localization.reference import REFERENCES, Reference
