@@ -49,8 +49,10 @@ def test_fly_ends_with_the_result(flight: tuple[list[str], Path]) -> None:
     assert lines[2:4] == ["mission uploaded and verified: 121 waypoints",
                           "armed; taking off and flying the survey"]
     assert lines[4].startswith("wp    1/121")
-    match = HEAD.match(lines[-3])
-    assert match, lines[-3:]
+    start = max(i for i, line in enumerate(lines) if line.startswith("Emitter: "))
+    block = lines[start:]
+    match = HEAD.match(block[0])
+    assert match, block
     lat = float(match[1]) * (1 if match[2] == "N" else -1)
     lon = float(match[3]) * (1 if match[4] == "E" else -1)
     log = read_field_log(log_path)
@@ -69,14 +71,18 @@ def test_fly_ends_with_the_result(flight: tuple[list[str], Path]) -> None:
     assert event.detail["radius_source"] == "posterior"
     assert float(match[6].replace(",", "")) == pytest.approx(event.detail["radius_95_m"],
                                                              abs=0.051)
-    assert event.detail["text"].splitlines() == lines[-3:]
+    assert event.detail["text"].splitlines() == block
+    # a simulated radio judges on the truth; the block also says what the radius alone would
+    assert event.detail["error_source"] == "truth"
+    assert block[-1].startswith("  without the truth (the 95 % radius, as a real flight judges): ")
+    assert len(block) == 4
     assert event.detail["measurements"] == len(log.measurements)
     threshold = next((e for e in log.events if e.name == "threshold_reached"), None)
     if event.detail["state"] == "held":
         assert threshold is not None
         assert event.detail["held_since_m"] >= threshold.detail["flight_distance_m"]
         assert match[7].startswith("held below 20 m since ")
-    assert lines[-4].split()[0] == "HYBRID"  # the table stays, above the result
+    assert lines[start - 1].split()[0] == "HYBRID"  # the table stays, above the result
 
 
 def _on_the_legs(log: FieldLog) -> list[int]:
