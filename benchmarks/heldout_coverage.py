@@ -92,54 +92,64 @@ def _goal(ok: bool) -> str:
 
 
 def report(worlds: list[World], results: list[list[Checkpoint]]) -> None:
-    inside = [(w, r) for w, r in zip(worlds, results, strict=True) if w.inside]
-    outside = [(w, r) for w, r in zip(worlds, results, strict=True) if not w.inside]
+    """The table of the module docstring."""
+    pairs = list(zip(worlds, results, strict=True))
+    inside = [r for w, r in pairs if w.inside]
+    outside = [(w, r[-1]) for w, r in pairs if not w.inside]
     if inside:
-        end = [r[-1] for _, r in inside]
-        pooled = [c for _, r in inside for c in r]
-        covered = [c.region in ("bounded", "outside") and c.error_m <= c.radius_m for c in end]
-        covered_mid = [c.region in ("bounded", "outside") and c.error_m <= c.radius_m
-                       for c in pooled]
-        radii = np.array([c.radius_m for c in end if np.isfinite(c.radius_m)])
-        errors = np.array([c.error_m for c in end])
-        ratio = float(np.median(radii) / np.median(errors)) if len(radii) else math.nan
-        false_out = float(np.mean([c.region == "outside" for c in end]))
-        print(f"inside worlds: {len(inside)}")
-        bounded = np.mean([c.region == "bounded" for c in end])
-        print(f"  bounded at the end             {bounded:6.2f}")
-        print(f"  coverage at the end            {np.mean(covered):6.2f}   goal 0.90-0.98: "
-              f"{_goal(0.90 <= np.mean(covered) <= 0.98)}")
-        print(f"  coverage from mid-flight on    {np.mean(covered_mid):6.2f}   goal 0.90-0.98: "
-              f"{_goal(0.90 <= np.mean(covered_mid) <= 0.98)}")
-        for k, f in enumerate(CHECKPOINTS):
-            at = [r[k] for _, r in inside]
-            held = [c for c in at if np.isfinite(c.radius_m)]
-            print(f"    at {f:4.0%} of the bins: {len(held)} of {len(at)} with a radius, "
-                  f"{sum(c.error_m <= c.radius_m for c in held)} of them holding the truth; "
-                  + ", ".join(f"{name} {sum(c.region == name for c in at)}"
-                              for name in ("outside", "unbounded", "implausible", "refused")
-                              if any(c.region == name for c in at)))
-        print(f"  median error / radius (m)      {np.median(errors):6.1f} / "
-              f"{np.median(radii) if len(radii) else math.nan:.1f}")
-        print(f"  median radius / median error   {ratio:6.2f}   goal <= 3: {_goal(ratio <= 3)}")
-        largest = float(radii.max()) if len(radii) else math.nan
-        print(f"  largest radius (m)             {largest:6.0f}   goal <= 1000: "
-              f"{_goal(not largest > 1000)}")
-        print(f"  called outside (false)         {false_out:6.2f}   goal <= 0.05: "
-              f"{_goal(false_out <= 0.05)}")
+        _report_inside(inside)
     if outside:
-        end = [(w, r[-1]) for w, r in outside]
-        called = [c.region == "outside" for _, c in end]
-        right = [_near(c.towards, w.compass()) for w, c in end if c.region == "outside"]
-        share = float(np.mean(called))
-        print(f"outside worlds: {len(outside)} (50-200 m beyond the edge)")
-        print(f"  called outside at the end      {share:6.2f}   goal >= 0.90: "
-              f"{_goal(share >= 0.90)}")
-        print(f"  of those, direction right      {np.mean(right) if right else math.nan:6.2f}")
-        other = {}
-        for _, c in end:
-            other[c.region] = other.get(c.region, 0) + 1
-        print("  calls: " + ", ".join(f"{k} {v}" for k, v in sorted(other.items())))
+        _report_outside(outside)
+
+
+def _covers(c: Checkpoint) -> bool:
+    return c.region in ("bounded", "outside") and c.error_m <= c.radius_m
+
+
+def _report_inside(inside: list[list[Checkpoint]]) -> None:
+    end = [r[-1] for r in inside]
+    covered = float(np.mean([_covers(c) for c in end]))
+    covered_mid = float(np.mean([_covers(c) for r in inside for c in r]))
+    radii = np.array([c.radius_m for c in end if np.isfinite(c.radius_m)])
+    errors = np.array([c.error_m for c in end])
+    ratio = float(np.median(radii) / np.median(errors)) if len(radii) else math.nan
+    false_out = float(np.mean([c.region == "outside" for c in end]))
+    bounded = float(np.mean([c.region == "bounded" for c in end]))
+    print(f"inside worlds: {len(inside)}")
+    print(f"  bounded at the end             {bounded:6.2f}")
+    print(f"  coverage at the end            {covered:6.2f}   goal 0.90-0.98: "
+          f"{_goal(0.90 <= covered <= 0.98)}")
+    print(f"  coverage from mid-flight on    {covered_mid:6.2f}   goal 0.90-0.98: "
+          f"{_goal(0.90 <= covered_mid <= 0.98)}")
+    for k, f in enumerate(CHECKPOINTS):
+        at = [r[k] for r in inside]
+        held = [c for c in at if np.isfinite(c.radius_m)]
+        print(f"    at {f:4.0%} of the bins: {len(held)} of {len(at)} with a radius, "
+              f"{sum(c.error_m <= c.radius_m for c in held)} of them holding the truth; "
+              + ", ".join(f"{name} {sum(c.region == name for c in at)}"
+                          for name in ("outside", "unbounded", "implausible", "refused")
+                          if any(c.region == name for c in at)))
+    print(f"  median error / radius (m)      {np.median(errors):6.1f} / "
+          f"{np.median(radii) if len(radii) else math.nan:.1f}")
+    print(f"  median radius / median error   {ratio:6.2f}   goal <= 3: {_goal(ratio <= 3)}")
+    largest = float(radii.max()) if len(radii) else math.nan
+    print(f"  largest radius (m)             {largest:6.0f}   goal <= 1000: "
+          f"{_goal(not largest > 1000)}")
+    print(f"  called outside (false)         {false_out:6.2f}   goal <= 0.05: "
+          f"{_goal(false_out <= 0.05)}")
+
+
+def _report_outside(outside: list[tuple[World, Checkpoint]]) -> None:
+    share = float(np.mean([c.region == "outside" for _, c in outside]))
+    right = [_near(c.towards, w.compass()) for w, c in outside if c.region == "outside"]
+    print(f"outside worlds: {len(outside)} (50-200 m beyond the edge)")
+    print(f"  called outside at the end      {share:6.2f}   goal >= 0.90: "
+          f"{_goal(share >= 0.90)}")
+    print(f"  of those, direction right      {np.mean(right) if right else math.nan:6.2f}")
+    calls: dict[str, int] = {}
+    for _, c in outside:
+        calls[c.region] = calls.get(c.region, 0) + 1
+    print("  calls: " + ", ".join(f"{k} {v}" for k, v in sorted(calls.items())))
 
 
 def main() -> None:
