@@ -146,10 +146,13 @@ def fit_channel(anchor_enu_m: FloatArray, anchor_rssi_db: FloatArray,
     first = fit_ml_channel(anchor_enu_m, ranges, start, target_up_m, area=area,
                            covariance=False)
     if not bool(first.ok):
+        reason = NoFix(int(first.no_fix))
+        why = ("the readings do not fall off with distance from any point in or near the "
+               "area flown: the emitter may lie far outside it, or the RSSI column is not "
+               "the emitter's" if reason is NoFix.CHANNEL_UNIDENTIFIED else
+               "too few, or on one line")
         raise FieldLogError(f"{len(anchor_rssi_db)} travel bins give no channel fit "
-                            f"({NoFix(int(first.no_fix)).name}: too few, on one line, or the "
-                            f"readings do not "
-                            f"fall off with distance; check --min-quality, --bin-m or the RSSI "
+                            f"({reason.name}: {why}; check --min-quality, --bin-m or the RSSI "
                             f"column)")
     # dc from every reading's residual at the first fit, then the fit again with it: the
     # covariance and the outside test depend on the correlation, the estimate hardly at all
