@@ -151,7 +151,7 @@ class LiveLocalizer:
             radius = None if honest is None else honest.radius95_m
             called = tracker.strategy.outside_direction()
             region = BOUNDED if self._domain is None else self._domain.call(
-                step.estimate_enu_m, cov, radius, called)
+                step.estimate_enu_m, cov, radius, called, tracker.strategy.tests_outside())
             out.append(LiveEstimate(
                 key[0], key[1], key == self.primary, step,
                 None if honest is None else honest.rms_m,

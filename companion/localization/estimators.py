@@ -220,6 +220,10 @@ class MaximumLikelihoodChannel(_EveryAnchor):
             return None
         return np.asarray(self.fit.covariance_m2)
 
+    def tests_outside(self) -> bool:
+        """With the area constraint: its edge fits are tested (ml_channel, "Outside")."""
+        return self._options.area is not None
+
     def outside_direction(self) -> str | None:
         """The compass point from the survey's centre of the newest fit where it lies outside
         the survey: found so by the test, or fitted without the area since (live only)."""

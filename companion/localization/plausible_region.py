@@ -16,7 +16,9 @@ never past the geofence):
   test), or the whole region lies beyond one side, or the region leaves the domain through a
   side the estimate lies beyond or within ``EDGE_BAND_FRACTION`` of the shorter side of: the
   emitter is at or beyond that edge. ``towards`` is the compass point, ``beyond_m`` the least
-  distance beyond the edge the region allows (0: it reaches back to the edge).
+  distance beyond the edge the region allows (0: it reaches back to the edge). An estimator
+  that tests outside itself (ML-CH held to the area, whose edge fits are tested) is not
+  second-guessed so: its edge fit with a region running out is ``unbounded``.
 - ``unbounded``: the region leaves the domain elsewhere (the anchors do not yet surround the
   emitter); ``towards`` is where it runs out: the way to fly.
 - ``bounded``: the region lies in the domain; the radius stands.
@@ -102,10 +104,12 @@ class SurveyDomain:
         return normals, offsets
 
     def call(self, estimate_enu_m: npt.ArrayLike, covariance_m2: npt.ArrayLike | None,
-             radius_95_m: float | None, outside_towards: str | None = None) -> RegionCall:
+             radius_95_m: float | None, outside_towards: str | None = None,
+             tested: bool = False) -> RegionCall:
         """Call the estimate's 95 % region (the ellipse of ``covariance_m2`` (2, 2), m^2, or
         else the circle of ``radius_95_m``) against the domain (module docstring);
-        ``outside_towards`` is the estimator's own outside call, if it made one."""
+        ``outside_towards`` is the estimator's own outside call, if it made one, and
+        ``tested`` whether it tests outside at all."""
         centre = np.asarray(estimate_enu_m, dtype=float)[:2]
         if not np.isfinite(centre).all():
             return BOUNDED
@@ -130,7 +134,7 @@ class SurveyDomain:
             return BOUNDED
         band = EDGE_BAND_FRACTION * min(self.area.width_m, self.area.height_m)
         at_edge = (exceed > 0) & (beyond >= -band)  # leaving through the edge it is at
-        if at_edge.any():
+        if at_edge.any() and not tested:
             return RegionCall("outside", _towards(normals, np.where(at_edge, beyond + band, 0.0)),
                               least_beyond, keeps_radius=False)
         return RegionCall("unbounded", _towards(normals, exceed), keeps_radius=False)

@@ -115,6 +115,11 @@ class Strategy(ABC):
         None."""
         return None
 
+    def tests_outside(self) -> bool:
+        """Whether this estimator tests an edge fit for an emitter outside the survey (ML-CH
+        with the area constraint): then its test, not the region's shape, says outside."""
+        return False
+
 
 STRATEGIES: dict[str, type[Strategy]] = {}
 

@@ -70,3 +70,13 @@ def test_an_estimate_far_beyond_the_survey_is_implausible() -> None:
 
 def test_no_estimate_is_no_call() -> None:
     assert DOMAIN.call((math.nan, math.nan), None, None).region == "bounded"
+
+
+def test_an_estimator_that_tests_outside_is_not_second_guessed_at_the_edge() -> None:
+    # ML-CH held to the area: an edge fit its own test kept inside, early in a flight, its
+    # region running out: unbounded (fly on), not a false "outside"
+    cov = np.array([[42_675.0 ** 2 / 5.991, 0.0], [0.0, 213_821.0 ** 2 / 5.991]])
+    call = DOMAIN.call((147.0, 0.0), cov, 172_120.0, tested=True)
+    assert (call.region, call.keeps_radius) == ("unbounded", False)
+    # its own outside call still stands
+    assert DOMAIN.call((147.0, -60.0), cov, 172_120.0, "S", tested=True).region == "outside"
