@@ -66,9 +66,6 @@ class LiveEstimate:
     predicted_by: str = "posterior"
     """Where ``predicted_error_m`` comes from: ``posterior`` (every reading's posterior about
     the estimate) or ``fit`` (the estimator's own covariance)."""
-    outside: str | None = None
-    """The compass point where the emitter is outside the survey (``region`` outside), else
-    None."""
     radius95_m: float | None = None
     crlb_m: float | None = None
     region: Region = "bounded"
@@ -80,6 +77,12 @@ class LiveEstimate:
     """Where a region that is not bounded runs out (compass point), else None."""
     beyond_m: float | None = None
     """For ``outside``: the least distance beyond the survey's edge the region allows (m)."""
+
+    @property
+    def outside(self) -> str | None:
+        """The compass point where the emitter is outside the survey (``region`` outside),
+        else None."""
+        return self.towards if self.region == "outside" else None
 
     @property
     def region_call(self) -> RegionCall:
@@ -157,7 +160,6 @@ class LiveLocalizer:
                 None if honest is None else honest.rms_m,
                 cov if region.keeps_radius else None, fit, self.n, spread,
                 "posterior" if honest is None else honest.by,
-                region.towards if region.region == "outside" else None,
                 radius if region.keeps_radius else None, self._crlb.get(key),
                 region.region, region.towards, region.beyond_m))
         return sorted(out, key=lambda e: not e.primary)

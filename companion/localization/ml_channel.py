@@ -68,7 +68,7 @@ import numpy.typing as npt
 
 from companion.localization import ml_channel_kernel as kernel
 from companion.localization.anchor_arrays import AnchorArrays, kernel_array
-from companion.localization.area import AreaBox
+from companion.localization.area import COMPASS_POINTS, AreaBox
 from companion.localization.fix import NoFix
 from companion.localization.ml_channel_region import grow_rows
 from companion.localization.ml_channel_sandwich import sandwich_rows
@@ -90,7 +90,6 @@ emitter on an edge the ratio follows 1/2 chi^2_0 + 1/2 chi^2_1 (Self & Liang 198
 exceeds 5.41 with probability 1 %."""
 EDGE_TOLERANCE_M = 1e-3
 """A constrained estimate within this of the area's boundary sits on it (metres)."""
-COMPASS_POINTS = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
 
 
 @dataclass(frozen=True)
