@@ -35,8 +35,10 @@ def test_nearest_and_wraparound() -> None:
     assert found.enu_m == (20.0, 0.0, 20.0)
     assert found.distance_m == pytest.approx(19.0)
     found = track.nearest((49.0, 0.0, 20.0))
-    assert found is not None
-    assert found.report.t_mono_s == 5.0
+    assert found is not None  # on the line from 40 m (t 4) to 50 m (t 5): its closest approach
+    assert found.report.t_mono_s == pytest.approx(4.9)
+    assert found.enu_m == pytest.approx((49.0, 0.0, 20.0))
+    assert found.distance_m == pytest.approx(0.0)
 
 
 def test_nearest_since_a_time() -> None:
@@ -48,10 +50,10 @@ def test_nearest_since_a_time() -> None:
         track.append(_report(i), (10.0 * (10 - i), 0.0, 20.0))  # 40, 30 m on the way back
     found = track.nearest((31.0, 0.0, 20.0))
     assert found is not None
-    assert found.report.t_mono_s == 3.0  # the first pass
+    assert found.report.t_mono_s == pytest.approx(3.1)  # the first pass
     found = track.nearest((31.0, 0.0, 20.0), since_s=6.0)
     assert found is not None
-    assert found.report.t_mono_s == 7.0  # only the way back counts
+    assert found.report.t_mono_s == pytest.approx(6.9)  # only the way back counts
     assert track.nearest((31.0, 0.0, 20.0), since_s=9.0) is None
 
 
@@ -73,8 +75,9 @@ async def test_a_climbing_vehicle_is_read_at_the_waypoints_altitude() -> None:
     assert found is not None
     assert found.enu_m == (4.0, 0.0, 19.8)  # not the one 3.5 m below it, nearer in 3D
     nearest = track.nearest((0.0, 0.0, 20.0))
-    assert nearest is not None
-    assert nearest.report.alt_rel_m == 16.5
+    assert nearest is not None  # at any height: on the climb's line from 16.5 m up to 19.8 m
+    assert 16.5 < nearest.report.alt_rel_m < 19.8
+    assert nearest.distance_m < 3.5
 
 
 async def test_a_waypoint_at_its_altitude_is_read_at_once() -> None:
@@ -111,3 +114,32 @@ async def test_an_origin_below_home_changes_nothing() -> None:
     assert found is not None
     assert found.enu_m == (0.3, 0.0, 34.6)
     assert found.distance_m == pytest.approx(0.5)
+
+
+def test_a_pass_with_reports_dropped_is_placed_where_it_was() -> None:
+    """A 10 m/s pass 1.5 m north of the waypoint with the reports of 0.6 s dropped (a loaded
+    link): the measurement is at the closest approach on the line between the reports around
+    the gap (0.0, 1.5), not at a report 3 m along the track; its time and WGS84 position are
+    interpolated with it."""
+    track = PositionTrack()
+    for k, east in enumerate((-9.0, -6.0, -3.0, 3.0, 6.0, 9.0)):  # -3 m to 3 m: 0.6 s lost
+        track.append(Position(lat_deg=1.5e-5, lon_deg=east * 1e-5, alt_amsl_m=20.0,
+                              alt_rel_m=20.0, t_mono_s=k * 0.3), (east, 1.5, 20.0))
+    found = track.nearest((0.0, 0.0, 20.0))
+    assert found is not None
+    assert found.enu_m == pytest.approx((0.0, 1.5, 20.0))
+    assert found.distance_m == pytest.approx(1.5)
+    assert found.report.t_mono_s == pytest.approx(0.75)
+    assert found.report.lon_deg == pytest.approx(0.0)
+
+
+def test_reports_an_outage_apart_are_not_joined() -> None:
+    """Two reports 40 m apart (a link outage across a turn) are not a straight line: the pass
+    is the nearer report, and the miss is logged as far as it was."""
+    track = PositionTrack()
+    track.append(_report(0), (-20.0, 0.0, 20.0))
+    track.append(_report(1), (20.0, 0.0, 20.0))
+    found = track.nearest((0.0, 0.0, 20.0))
+    assert found is not None
+    assert found.distance_m == pytest.approx(20.0)
+    assert found.report.t_mono_s == 0.0

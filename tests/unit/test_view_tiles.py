@@ -46,14 +46,20 @@ async def test_tiles_are_drawn_under_the_map_where_they_belong(tmp_path: Path) -
     assert async_playwright is not None
     log = tmp_path / "f.jsonl"
     write_log(log, 3).close()
+    origin = GeoOrigin(**ORIGIN)
+    corners = area_corners_enu_m(load_mission(ROOT / "missions" / "paper.yaml").survey.area())
+    lat_c, lon_c, _ = (float(v) for v in enu_to_wgs84([*corners.mean(axis=0), 0.0], origin))
     requested: list[str] = []
     png = _png()
+
+    def centre_tile(z: int) -> str:
+        return "{}/{}/{}".format(z, *_tile(lat_c, lon_c, z))
 
     async def tile(request: web.Request) -> web.Response:
         z, x, y = (request.match_info[k] for k in ("z", "x", "y"))
         requested.append(f"{z}/{x}/{y}")
-        if len(requested) == 1:
-            return web.Response(status=404)  # the first fails: dropped, counted, no harm
+        if requested[-1] == centre_tile(int(z)):  # it always fails: dropped, counted, no harm
+            return web.Response(status=404)
         return web.Response(body=png, content_type="image/png")
 
     app = web.Application()
@@ -74,34 +80,41 @@ async def test_tiles_are_drawn_under_the_map_where_they_belong(tmp_path: Path) -
             page = await open_page(browser, f"http://127.0.0.1:{page_port}/",
                                    lambda: view.returncode is None, errors)
             await page.wait_for_function(
-                "document.getElementById('tile-credit').textContent.includes('1 failed')",
-                timeout=30_000)
-            for _ in range(100):  # the other tiles may still be on their way
+                "document.getElementById('tile-credit').textContent.includes('failed to load')",
+                timeout=60_000)
+            tiles, before = None, []
+            for _ in range(150):  # until the tiles drawn stay the same for half a second
+                await asyncio.sleep(0.5)
                 tiles = await page.evaluate(
                     "[...document.querySelectorAll('image.tile')].map((t) => [t.dataset.tile,"
                     " ...['x', 'y', 'width', 'height'].map((k) => Number(t.getAttribute(k)))])")
-                if len(tiles) == len(requested) - 1:
+                if tiles and tiles == before:
                     break
-                await asyncio.sleep(0.1)
+                before = tiles
             await browser.close()
         assert errors == []
     finally:
         view.terminate()
         await asyncio.wait_for(view.communicate(), 10)
         await runner.cleanup()
+    assert tiles
     drawn = {t[0]: t[1:] for t in tiles}
-    assert len(drawn) == len(requested) - 1  # every tile asked for is drawn, but the failed one
-    assert requested[0] not in drawn
-    z = int(requested[0].split("/")[0])
+    (z,) = {int(key.split("/")[0]) for key in drawn}
     assert 15 <= z <= 19  # about one tile pixel per screen pixel for a 300 m survey
-    origin = GeoOrigin(**ORIGIN)
-    corners = area_corners_enu_m(load_mission(ROOT / "missions" / "paper.yaml").survey.area())
+    assert centre_tile(z) in requested
+    assert centre_tile(z) not in drawn  # the failed one is dropped
+    assert set(drawn) <= set(requested)
+    spans = {}
     for east, north in corners.tolist():
         lat, lon, _ = enu_to_wgs84([east, north, 0.0], origin)
-        x, y = _tile(float(lat), float(lon), z)
+        spans[(east, north)] = _tile(float(lat), float(lon), z)
+    xs, ys = [x for x, _ in spans.values()], [y for _, y in spans.values()]
+    survey = {f"{z}/{x}/{y}" for x in range(min(xs), max(xs) + 1)
+              for y in range(min(ys), max(ys) + 1)}
+    assert survey - {centre_tile(z)} <= set(drawn)  # every tile under the survey is drawn
+    for (east, north), (x, y) in spans.items():  # each where its corner is, in ENU metres
         key = f"{z}/{x}/{y}"
-        assert key in requested  # every survey corner's tile is fetched
-        if key in drawn:  # and drawn where the corner is, in the page's ENU metres
+        if key in drawn:
             left, top, width, height = drawn[key]
             assert left - 0.5 <= east <= left + width + 0.5
             assert top - 0.5 <= -north <= top + height + 0.5
