@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.link.signing import generate_key, timestamp_now, write_key_file
+from companion.link.key_file import generate_key, write_key_file
+from companion.link.signing import timestamp_now
 
 TELEMETRY_HZ = 50.0
 COMMAND_HZ = 10.0

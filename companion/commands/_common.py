@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
-from companion.config import Mission
+from typing import TYPE_CHECKING
+
 from companion.errors import ConfigError
-from companion.flight.types import Home
+
+if TYPE_CHECKING:
+    from companion.config import Mission
+    from companion.flight.types import Home
 
 
 def parse_home(text: str) -> tuple[float, float, float]:
@@ -25,6 +29,8 @@ def parse_home(text: str) -> tuple[float, float, float]:
 def mission_home(mission: Mission, home_text: str | None) -> Home:
     """The vehicle home for planning without a vehicle: ``--home`` if given, else the mission's
     origin (which must then be a WGS84 point, not the vehicle's home)."""
+    from companion.flight.types import Home
+
     o = mission.origin
     if home_text:
         lat, lon, alt = parse_home(home_text)

@@ -11,9 +11,12 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from companion.errors import ConfigError, FieldLogError
-from companion.fieldlog import FieldLog, read_field_log
+
+if TYPE_CHECKING:
+    from companion.fieldlog import FieldLog
 
 NAME = "analyze"
 HELP = "replay every strategy over flight logs: summary table, figures, HTML report, exports"
@@ -56,6 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _reader(args: argparse.Namespace) -> Callable[[Path], FieldLog]:
     """Path -> FieldLog: the field log reader for .jsonl, an importer (with the mission and
     origin, checked here once) for the rest."""
+    from companion.fieldlog import read_field_log
+
     if all(p.suffix.lower() == ".jsonl" for p in args.logs):
         return read_field_log
     from companion.analysis.importers import import_log

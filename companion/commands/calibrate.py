@@ -7,7 +7,6 @@ import argparse
 import math
 from pathlib import Path
 
-from companion.channel import free_space_path_loss_db
 from companion.errors import ConfigError
 
 NAME = "calibrate"
@@ -45,6 +44,7 @@ def _target(value: str | None) -> tuple[float, float, float] | None:
 
 def run(args: argparse.Namespace) -> int:
     from companion.calibrate import fit_path_loss, read_csv, read_flight, write_radio_section
+    from companion.channel import free_space_path_loss_db
 
     if not 0 < args.confidence < 1:
         raise ConfigError("--confidence", "must be between 0 and 1")

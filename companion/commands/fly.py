@@ -8,8 +8,6 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from companion.choices import one_name
-from companion.config import Link, Mission, load_mission, with_overrides
 from companion.console_legend import LEGEND
 from companion.errors import ConfigError
 from companion.flight.connection_url import check_connection_url
@@ -19,10 +17,9 @@ from companion.flight.stub_process import (
     MIN_SPEEDUP,
     stub_speedup,
 )
-from companion.link.signing import read_key_file
-from companion.localization import REFERENCES, STRATEGIES
 
 if TYPE_CHECKING:
+    from companion.config import Link, Mission
     from companion.radio import RadioDriver
 
 NAME = "fly"
@@ -114,6 +111,8 @@ def _vehicle_url(args: argparse.Namespace) -> str | None:
 def signing_options(args: argparse.Namespace, mission: Mission) -> Link:
     """The link section with the command line's --signing-key and --require-signed over the
     mission's; the key file is read here, so a bad one is refused before anything starts."""
+    from companion.link.key_file import read_key_file
+
     key_file = args.signing_key or mission.link.signing_key_file
     if args.require_signed and key_file is None:
         raise ConfigError("--require-signed", "needs a key: --signing-key KEYFILE or the "
@@ -139,6 +138,8 @@ def _radio(args: argparse.Namespace, mission: Mission, log_path: Path) -> RadioD
 
 
 def run(args: argparse.Namespace) -> int:
+    from companion.choices import one_name
+    from companion.config import load_mission, with_overrides
     from companion.cot import parse_cot_url
     from companion.flight.options import FlightOptions
     from companion.flight.runner import fly
@@ -151,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
     from companion.link.probe import LOOK_TIMEOUT_S, refuse_signed_link
     from companion.link.process import SigningRelay
     from companion.live_views import live_views
+    from companion.localization import REFERENCES, STRATEGIES
     from companion.view.server import parse_serve, parse_tiles
 
     speedup = _speedup(args)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from companion.link.signing import KEY_BYTES, generate_key, write_key_file
+from companion.link.key_file import KEY_BYTES, generate_key, write_key_file
 
 NAME = "keygen"
 HELP = f"write a new {KEY_BYTES}-byte MAVLink 2 signing key (mode 0600; never overwrites)"

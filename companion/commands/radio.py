@@ -13,8 +13,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from companion.errors import ConfigError
 
 NAME = "radio"
@@ -54,6 +52,8 @@ def parse_options(pairs: list[str]) -> dict[str, Any]:
 
 
 def _value(text: str) -> Any:
+    import yaml
+
     for number in (int, float):
         try:
             return number(text)

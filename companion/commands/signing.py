@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 
 from companion.errors import ConfigError
-from companion.link.signing import read_key_file
 
 NAME = "signing"
 HELP = "MAVLink 2 signing: install a key on the vehicle over a trusted link (docs/security.md)"
@@ -25,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from companion.link.key_file import read_key_file
     from companion.link.setup import install_key
 
     if not args.i_am_on_usb:

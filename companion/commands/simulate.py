@@ -12,10 +12,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from companion.choices import names
-from companion.config import load_mission, with_overrides
 from companion.errors import ConfigError, TerminatedError
-from companion.localization import REFERENCES, STRATEGIES
 
 if TYPE_CHECKING:
     from tqdm import tqdm
@@ -60,6 +57,9 @@ def run(args: argparse.Namespace) -> int:
     started_s = time.monotonic()
     from tqdm import tqdm
 
+    from companion.choices import names
+    from companion.config import load_mission, with_overrides
+    from companion.localization import REFERENCES, STRATEGIES
     from companion.simulate.job import default_strategies, run_simulate_job
 
     overrides: dict[str, Any] = {

@@ -7,7 +7,6 @@ import asyncio
 from pathlib import Path
 
 from companion.errors import FieldLogError
-from companion.fieldlog import parse_line
 
 NAME = "view"
 HELP = "serve the live web page of a field log (follows it while another process writes it)"
@@ -29,6 +28,8 @@ def add_arguments(view: argparse.ArgumentParser) -> None:
 def _mission_name(log_path: Path) -> str:
     """The header's mission name (the CoT uids' prefix, as fly uses it); the file's stem
     when the first line is not a header yet."""
+    from companion.fieldlog import parse_line
+
     with log_path.open(encoding="utf-8", errors="replace") as f:
         first = f.readline()
     try:

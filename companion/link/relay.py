@@ -44,7 +44,8 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.errors import CompanionError
-from companion.link.signing import SigningClock, Verifier, read_key_file, sign_frame
+from companion.link.key_file import read_key_file
+from companion.link.signing import SigningClock, Verifier, sign_frame
 from companion.link.transport import LinkUrl, Peer, Transport, open_transport
 
 REPORT_INTERVAL_S = 1.0

@@ -1,4 +1,5 @@
-"""MAVLink 2 message signing: key files, the signing clock, signing a frame and checking one.
+"""MAVLink 2 message signing: the signing clock, signing a frame and checking one (the key
+files: :mod:`~companion.link.key_file`).
 
 The signature (mavlink.io, "Message Signing") is 13 bytes appended to a MAVLink 2 frame whose
 incompatibility flags carry 0x01: the link id (1 byte), a 48-bit timestamp in 10 microsecond
@@ -18,19 +19,13 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-import os
-import stat
 import struct
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Literal
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.errors import ConfigError
-
-KEY_BYTES = 32
 SIGNATURE_BYTES = 13
 IFLAG_SIGNED = 0x01
 MAVLINK2_STX = 0xFD
@@ -45,49 +40,6 @@ MAX_TIMESTAMP = (1 << 48) - 1
 Verdict = Literal["ok", "unsigned", "bad_signature", "replay", "old_stream"]
 """What a check found: accepted, or why not (``old_stream``: a new stream whose first
 timestamp is more than NEW_STREAM_WINDOW_S behind the receiver's clock)."""
-
-
-def generate_key() -> bytes:
-    """A new 32-byte secret from the operating system's random source."""
-    return os.urandom(KEY_BYTES)
-
-
-def write_key_file(path: str | Path, key: bytes) -> Path:
-    """Write ``key`` to a new file readable by its owner only (mode 0600); never overwrites."""
-    p = Path(path)
-    if len(key) != KEY_BYTES:
-        raise ValueError(f"a signing key is {KEY_BYTES} bytes, got {len(key)}")
-    try:
-        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    except FileExistsError:
-        raise ConfigError(str(p), "already exists; a key file is never overwritten (remove it "
-                                  "first if you mean to replace the key)") from None
-    except OSError as e:
-        raise ConfigError(str(p), f"cannot create the key file ({e.strerror})") from None
-    with os.fdopen(fd, "wb") as f:
-        f.write(key)
-        f.flush()
-        os.fsync(f.fileno())
-    return p
-
-
-def read_key_file(path: str | Path, field: str = "--signing-key") -> bytes:
-    """The 32-byte key in ``path``; a ConfigError naming ``field`` if it is missing, the wrong
-    size, or readable by anyone but its owner (as ssh refuses such a private key)."""
-    p = Path(path)
-    try:
-        mode = p.stat().st_mode
-        data = p.read_bytes()
-    except OSError as e:
-        raise ConfigError(field, f"cannot read the key file {p} ({e.strerror}); "
-                                 f"make one with `companion keygen {p}`") from None
-    if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise ConfigError(field, f"{p} is readable by others (mode {stat.S_IMODE(mode):04o}); "
-                                 f"run `chmod 600 {p}`")
-    if len(data) != KEY_BYTES:
-        raise ConfigError(field, f"{p} holds {len(data)} bytes, a signing key is {KEY_BYTES} "
-                                 f"(make one with `companion keygen`)")
-    return data
 
 
 def timestamp_now(unix_s: float | None = None) -> int:

@@ -19,7 +19,7 @@ import pytest
 
 from companion.fieldlog import FieldLog, read_field_log
 from companion.flight.stub_process import StubProcess
-from companion.link.signing import generate_key, write_key_file
+from companion.link.key_file import generate_key, write_key_file
 
 pytestmark = pytest.mark.sitl
 

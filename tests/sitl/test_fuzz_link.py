@@ -52,8 +52,8 @@ from companion.config import load_mission, with_overrides
 from companion.fieldlog import read_field_log
 from companion.flight.options import FlightOptions
 from companion.flight.runner import fly
+from companion.link.key_file import generate_key, write_key_file
 from companion.link.process import SigningRelay
-from companion.link.signing import generate_key, write_key_file
 
 pytestmark = pytest.mark.sitl
 

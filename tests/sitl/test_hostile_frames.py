@@ -14,8 +14,8 @@ from fuzz_frames import unknown_v2
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sitl_helpers import MavClient, mav_client
 
+from companion.link.key_file import generate_key
 from companion.link.relay import Relay
-from companion.link.signing import generate_key
 from companion.link.transport import LinkUrl, open_transport
 from sitl_stub import PX4
 

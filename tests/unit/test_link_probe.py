@@ -14,8 +14,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.errors import NeedsOptionError
 from companion.flight.stub_process import free_udp_port
+from companion.link.key_file import generate_key
 from companion.link.probe import Heard, first_heartbeat, refuse_signed_link
-from companion.link.signing import generate_key, timestamp_now
+from companion.link.signing import timestamp_now
 
 SEND_INTERVAL_S = 0.05
 

@@ -14,19 +14,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.cli import main
 from companion.config import parse_mission
 from companion.errors import ConfigError
+from companion.link.key_file import KEY_BYTES, generate_key, read_key_file, write_key_file
 from companion.link.relay import MAX_REPORT_KEYS, RejectionReport
 from companion.link.signing import (
-    KEY_BYTES,
     NEW_STREAM_WINDOW_S,
     TICKS_PER_S,
     SigningClock,
     Verifier,
-    generate_key,
-    read_key_file,
     sign_frame,
     signature_of,
     timestamp_now,
-    write_key_file,
 )
 from companion.link.transport import LinkUrl, open_transport
 
