@@ -106,15 +106,22 @@ def sandwich_rows(anchors: FloatArray, spans: FloatArray, log_range: FloatArray,
         if dc > 0.0:
             span_factors(sp, index[:n], dc, own, apart)
             for k in range(n):
+                # g = sum over m > k of R_km J_m, then J_k g^T + g J_k^T: 4 products a pair
+                g0 = g1 = g2 = g3 = 0.0
                 for m in range(k + 1, n):
                     h = distance(an[index[k]], an[index[m]])
                     if h > 40.0 * dc:
                         continue  # exp(-40) of a term: nothing
                     rho = anchor_correlation(h, sp[index[k]], sp[index[m]], dc, own[k],
                                              own[m], apart[k], apart[m])
-                    for p in range(4):
-                        for q in range(4):
-                            b_mat[p, q] += rho * (jac[k, p] * jac[m, q] + jac[m, p] * jac[k, q])
+                    g0 += rho * jac[m, 0]
+                    g1 += rho * jac[m, 1]
+                    g2 += rho * jac[m, 2]
+                    g3 += rho * jac[m, 3]
+                g = (g0, g1, g2, g3)
+                for p in range(4):
+                    for q in range(4):
+                        b_mat[p, q] += jac[k, p] * g[q] + g[p] * jac[k, q]
         # degrees of freedom of the residuals: tr((I - P) R) = n - tr(A^-1 B) (n - 4 when
         # independent; fewer when correlated, where the fit absorbs part of the shadowing)
         dof = float(n)
