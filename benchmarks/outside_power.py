@@ -170,7 +170,7 @@ class InstrumentedProblem(ChannelProblem):
         sandwich_rows(self._anchors, self._spans, self._log_range, self._weight, self.z_t,
                       self.count, kernel_array(out), kernel_array(dc),
                       np.require(edge, requirements=["C", "W"]), cov_c, info_c,
-                      np.full(rows, np.nan))
+                      np.full(rows, np.nan), np.empty(0), np.array([np.nan, 0.0]))
         return {"edge": edge, "tried": tried, "identified": identified,
                 "ratio": 2.0 * (cost - free[:, 5]), "free_north": free[:, 1],
                 "at_free": at_free, "at_constrained": _divisor(info_c, cov_c)}

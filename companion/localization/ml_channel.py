@@ -84,6 +84,9 @@ MIN_EXPONENT_RATIO = 0.1
 """b = n / alpha at or below this is no fix: the signal does not fall with distance."""
 MAX_EXPONENT_RATIO = 5.0
 """b at or above this is no fix (an exponent of 10 at alpha = 2: the fit has run away)."""
+MAX_CACHED_PAIRS = 20_000_000
+"""Anchor pairs whose correlation a one-row problem keeps (160 MB: about 6,300 anchors, a
+two-hour log in 10 m bins); beyond, each sandwich computes them afresh."""
 OUTSIDE_THRESHOLD = 5.41
 """The adjusted likelihood ratio above which an edge estimate is reported outside: for an
 emitter on an edge the ratio follows 1/2 chi^2_0 + 1/2 chi^2_1 (Self & Liang 1987), which
@@ -150,7 +153,27 @@ class ChannelFit:
 
 class ChannelProblem(AnchorArrays):
     """A batch of ML-CH problems as the compiled solver takes them (:class:`~companion.
-    localization.anchor_arrays.AnchorArrays`)."""
+    localization.anchor_arrays.AnchorArrays`). A one-row problem keeps the shadowing's
+    correlation between its anchors from one sandwich to the next while dc stands
+    (:func:`~companion.localization.ml_channel_sandwich.sandwich_rows`' ``rho_cache``)."""
+
+    def __init__(self, anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
+                 z_t: FloatArray, batch: tuple[int, ...], count: int) -> None:
+        super().__init__(anchors, log_range, weight, z_t, batch, count)
+        self._rho = np.empty(0)
+        self._rho_state = np.array([np.nan, 0.0])
+
+    def _pair_cache(self) -> tuple[FloatArray, FloatArray]:
+        """The correlation cache and its state, grown (doubling) to hold every pair; empty
+        (no cache) for a batch or beyond ``MAX_CACHED_PAIRS``."""
+        pairs = self.count * (self.count - 1) // 2
+        if len(self.z_t) != 1 or pairs > MAX_CACHED_PAIRS:
+            return np.empty(0), self._rho_state
+        if len(self._rho) < max(pairs, 1):
+            grown = np.empty(min(max(2 * pairs, 1024), MAX_CACHED_PAIRS))
+            grown[:len(self._rho)] = self._rho
+            self._rho = grown
+        return self._rho, self._rho_state
 
     def solve(self, starts_enu_m: Sequence[FloatArray], *, area: AreaBox | None = None,
               scale_starts_ln: FloatArray | None = None, covariance: bool = True,
@@ -245,7 +268,8 @@ class ChannelProblem(AnchorArrays):
         used = np.full(rows, np.nan)
         dc = np.full(rows, np.nan if decorrelation_m is None else float(decorrelation_m))
         sandwich_rows(self._anchors, self._spans, self._log_range, self._weight, self.z_t,
-                      self.count, kernel_array(fit), dc, _flags(active), cov, info, used)
+                      self.count, kernel_array(fit), dc, _flags(active), cov, info, used,
+                      *self._pair_cache())
         return cov, info, used
 
     def grown(self, fit: FloatArray, cov: FloatArray, bounded: npt.NDArray[np.bool_],

@@ -32,7 +32,7 @@ def sandwich_rows(anchors: FloatArray, spans: FloatArray, log_range: FloatArray,
                   weight: FloatArray,
                   z_t: FloatArray, count: int, fit: FloatArray, decorrelation_m: FloatArray,
                   active: npt.NDArray[np.bool_], cov: FloatArray, info: FloatArray,
-                  used_dc: FloatArray) -> None:
+                  used_dc: FloatArray, rho_cache: FloatArray, rho_state: FloatArray) -> None:
     """The sandwich covariance A^-1 B A^-1 (B, 4, 4) of (x, y, a, b) of every ``active`` row's
     ``fit`` (B, >= 5: x, y, a, b, scale), and the reduced Huber information ``info`` (B, 2, 2)
     of the position (1/m^2, the curvature of sum rho(r / s)).
@@ -47,6 +47,11 @@ def sandwich_rows(anchors: FloatArray, spans: FloatArray, log_range: FloatArray,
     (B,) gives dc; 0 = independent, NaN = estimated from the psi-scores
     (``DC_SAFETY_FACTOR`` x :func:`correlogram_decorrelation_m`), the value used into
     ``used_dc``.
+
+    ``rho_cache`` (>= count (count - 1) / 2, or empty: none) keeps R_ij of a one-row problem
+    whose anchors are only ever appended, packed by anchor index (pair i < j at j (j - 1) / 2
+    + i), for the dc and anchor count in ``rho_state`` (2,): a later call at the same dc
+    computes only the new anchors' pairs (O(anchors) exponentials, not O(anchors^2)).
     """
     size = log_range.shape[1]
     jac = np.empty((size, 4))
@@ -105,23 +110,33 @@ def sandwich_rows(anchors: FloatArray, spans: FloatArray, log_range: FloatArray,
                     b_mat[p, q] += jac[k, p] * jac[k, q]
         if dc > 0.0:
             span_factors(sp, index[:n], dc, own, apart)
-            for k in range(n):
-                # g = sum over m > k of R_km J_m, then J_k g^T + g J_k^T: 4 products a pair
+            caching = rho_cache.shape[0] > 0 and log_range.shape[0] == 1
+            known = int(rho_state[1]) if caching and rho_state[0] == dc else 0
+            for m in range(n):
+                # g = sum over k < m of R_km J_k, then J_m g^T + g J_m^T: 4 products a pair
+                j = index[m]
+                column = j * (j - 1) // 2
                 g0 = g1 = g2 = g3 = 0.0
-                for m in range(k + 1, n):
-                    h = distance(an[index[k]], an[index[m]])
-                    if h > 40.0 * dc:
-                        continue  # exp(-40) of a term: nothing
-                    rho = anchor_correlation(h, sp[index[k]], sp[index[m]], dc, own[k],
-                                             own[m], apart[k], apart[m])
-                    g0 += rho * jac[m, 0]
-                    g1 += rho * jac[m, 1]
-                    g2 += rho * jac[m, 2]
-                    g3 += rho * jac[m, 3]
+                for k in range(m):
+                    i = index[k]
+                    if j < known:
+                        rho = rho_cache[column + i]
+                    else:
+                        h = distance(an[i], an[j])
+                        rho = 0.0 if h > 40.0 * dc else anchor_correlation(  # exp(-40): nothing
+                            h, sp[i], sp[j], dc, own[k], own[m], apart[k], apart[m])
+                        if caching:
+                            rho_cache[column + i] = rho
+                    g0 += rho * jac[k, 0]
+                    g1 += rho * jac[k, 1]
+                    g2 += rho * jac[k, 2]
+                    g3 += rho * jac[k, 3]
                 g = (g0, g1, g2, g3)
                 for p in range(4):
                     for q in range(4):
-                        b_mat[p, q] += jac[k, p] * g[q] + g[p] * jac[k, q]
+                        b_mat[p, q] += jac[m, p] * g[q] + g[p] * jac[m, q]
+            if caching:
+                rho_state[0], rho_state[1] = dc, count
         # degrees of freedom of the residuals: tr((I - P) R) = n - tr(A^-1 B) (n - 4 when
         # independent; fewer when correlated, where the fit absorbs part of the shadowing)
         dof = float(n)
