@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +31,10 @@ from companion.localization.plausible_region import RegionCall
 log = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
+
+POSTERIOR_THREADS = 2
+"""Threads a replay runs the error models' posteriors on, side by side (post-flight, the
+machine is the analyst's; a flight's estimator runs them one after the other)."""
 
 
 @dataclass(frozen=True)
@@ -264,9 +269,17 @@ def replay_log(field_log: FieldLog, bin_m: float | None = None,
     reference: Reference = ("SRL" if primary_cfg.get("reference", loc.reference) == "SRL"
                             else "DRL")
     primary = (str(primary_cfg.get("strategy", loc.strategy)), reference)
-    localizer = LiveLocalizer(strategies or tuple(STRATEGIES), REFERENCES, primary,
-                              mission.solver(), loc.target_up_m, channel.exponent,
-                              channel.shadowing_sigma_db, mission.domain())
+    with ThreadPoolExecutor(POSTERIOR_THREADS) as pool:
+        localizer = LiveLocalizer(strategies or tuple(STRATEGIES), REFERENCES, primary,
+                                  mission.solver(), loc.target_up_m, channel.exponent,
+                                  channel.shadowing_sigma_db, mission.domain(), pool)
+        return _replay(field_log, mission, localizer, anchors, bin_m, fit, fitted, progress)
+
+
+def _replay(field_log: FieldLog, mission: Mission, localizer: LiveLocalizer,
+            anchors: Anchors, bin_m: float | None, fit: ChannelFit | None, fitted: bool,
+            progress: Progress) -> Replay:
+    """Every anchor through ``localizer``, the tracks gathered (:func:`replay_log`)."""
     positions, ranges = anchors.positions_enu_m, anchors.range_m
     truth = log_truth(field_log, mission)
     n = len(ranges)

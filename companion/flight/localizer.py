@@ -6,6 +6,7 @@ arrival. A waypoint without a usable reading never enters the history.
 
 from __future__ import annotations
 
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,7 @@ from companion.localization.strategies import line_spread_m
 from companion.localization.tracker import reference_matters
 from companion.localization.uncertainty import (
     ErrorModel,
+    PredictedError,
     error_model,
     own_error,
     shared_predicted_error,
@@ -102,8 +104,12 @@ class LiveLocalizer:
     def __init__(self, strategies: tuple[str, ...], references: tuple[Reference, ...],
                  primary: tuple[str, Reference], solver: SolverOptions,
                  target_up_m: float, exponent: float = 2.0, sigma_db: float = 0.0,
-                 domain: SurveyDomain | None = None) -> None:
+                 domain: SurveyDomain | None = None, executor: Executor | None = None) -> None:
+        """``executor``: where the posteriors of different error models run side by side (a
+        thread pool: their kernels release the GIL), or None, one after the other (a live
+        flight's estimator process, which leaves the other core to telemetry)."""
         self.primary = primary
+        self._executor = executor
         self._domain = domain
         self._exponent, self._sigma_db = exponent, sigma_db
         self._solver = solver
@@ -183,10 +189,13 @@ class LiveLocalizer:
             elif np.isfinite(step.estimate_enu_m).all():
                 model = error_model(self._exponent, self._sigma_db, tracker.strategy)
                 groups.setdefault(model, []).append(tid)
-        for model, ids in groups.items():
-            error = shared_predicted_error(
-                history, np.array([steps[tid].estimate_enu_m for tid in ids]), self._solver,
-                model)
+        def posterior(model: ErrorModel) -> PredictedError:
+            estimates = np.array([steps[tid].estimate_enu_m for tid in groups[model]])
+            return shared_predicted_error(history, estimates, self._solver, model)
+
+        errors = (self._executor.map(posterior, groups) if self._executor is not None
+                  and len(groups) > 1 else map(posterior, groups))
+        for ids, error in zip(groups.values(), errors, strict=True):
             for row, tid in enumerate(ids):
                 finite = bool(np.isfinite(error.radius95_m[row]))
                 out[tid] = None if not finite else _Predicted(
