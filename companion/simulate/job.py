@@ -26,6 +26,7 @@ from companion.simulate.monte_carlo import (
     SimulationResult,
     SimulationSpec,
     simulate_experiments,
+    simulation_workers,
     target_chunks,
 )
 from companion.simulate.output import (
@@ -129,7 +130,9 @@ def run_simulate_job(
     if mission.search.mode == "active":
         check_strategy(primary or mission.localization.strategy)
     out_dir.mkdir(parents=True, exist_ok=True)
-    total = sum(len(target_chunks(len(s.targets_enu_m))) for s in specs.values())
+    chunked = simulation_workers(specs, workers)  # the active search keeps ``workers``
+    total = sum(len(target_chunks(len(s.targets_enu_m), s.trials, chunked))
+                for s in specs.values())
     done = 0
 
     def progress(_: int, __: int) -> None:
@@ -138,7 +141,7 @@ def run_simulate_job(
         if on_chunk:
             on_chunk(done, total)
 
-    results = simulate_experiments(specs, workers, progress)
+    results = simulate_experiments(specs, chunked, progress)
     active = None
     if mission.search.mode == "active":
         setup = active_setup(mission, primary or mission.localization.strategy)

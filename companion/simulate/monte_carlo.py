@@ -17,6 +17,7 @@ anchor set that needs it has no fix (the estimate is held), and LLS-CUM leaves i
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -44,6 +45,16 @@ FloatArray = npt.NDArray[np.float64]
 Key = tuple[str, Reference]
 
 TARGETS_PER_CHUNK = 8
+"""Targets a chunk holds at least, unless that would leave a worker without a chunk."""
+ROWS_PER_CHUNK = 1600
+"""Target x trial rows a chunk holds at least when the trials are few (8 targets at 200
+trials): a chunk's fixed cost is its trackers' per-waypoint updates, whatever its rows, so
+``--trials 5`` in chunks of 8 targets paid that 17 times over for the paper's grid."""
+MIN_ROWS_FOR_WORKERS = 3200
+"""Below this many target x trial rows in all the experiments, ``companion simulate`` runs them
+in its own process (:func:`simulation_workers`): a spawned worker takes about 2 s to start
+(imports, numba's kernels), more than it saves (the paper's grid: one process is faster up to
+about 30 trials, two from 50)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -178,10 +189,13 @@ def _simulate_chunk(spec: SimulationSpec, targets: list[int]) -> _ChunkSums:
     return sums
 
 
-def target_chunks(n_targets: int) -> list[list[int]]:
-    """Target indices in the chunks that run as one task each (TARGETS_PER_CHUNK at most)."""
-    return [list(range(i, min(i + TARGETS_PER_CHUNK, n_targets)))
-            for i in range(0, n_targets, TARGETS_PER_CHUNK)]
+def target_chunks(n_targets: int, trials: int = 0, workers: int = 1) -> list[list[int]]:
+    """Target indices in the chunks that run as one task each: ``TARGETS_PER_CHUNK``, or with
+    ``trials`` given enough targets for ``ROWS_PER_CHUNK`` rows, but never so many that one of
+    ``workers`` is left without a chunk."""
+    size = max(TARGETS_PER_CHUNK, ROWS_PER_CHUNK // trials) if trials > 0 else TARGETS_PER_CHUNK
+    size = max(1, min(size, math.ceil(n_targets / max(workers, 1))))
+    return [list(range(i, min(i + size, n_targets))) for i in range(0, n_targets, size)]
 
 
 class _Totals:
@@ -258,7 +272,7 @@ def simulate_experiments(
     a small experiment does not leave a core idle); ``on_chunk(done, total)`` reports progress."""
     totals = {label: _Totals(spec) for label, spec in specs.items()}
     tasks = [(label, spec, targets) for label, spec in specs.items()
-             for targets in target_chunks(len(spec.targets_enu_m))]
+             for targets in target_chunks(len(spec.targets_enu_m), spec.trials, workers)]
 
     def merge(i: int, part: _ChunkSums) -> None:
         label, _, targets = tasks[i]
@@ -267,6 +281,13 @@ def simulate_experiments(
     run_chunks(_simulate_chunk, [(spec, targets) for _, spec, targets in tasks], workers, merge,
                on_chunk)
     return {label: t.result() for label, t in totals.items()}
+
+
+def simulation_workers(specs: Mapping[str, SimulationSpec], workers: int) -> int:
+    """The worker processes ``specs`` run on: ``workers``, or one below
+    ``MIN_ROWS_FOR_WORKERS`` rows."""
+    rows = sum(len(s.targets_enu_m) * s.trials for s in specs.values())
+    return workers if rows >= MIN_ROWS_FOR_WORKERS else 1
 
 
 def simulate(

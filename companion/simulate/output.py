@@ -13,9 +13,9 @@ import math
 from collections.abc import Iterable
 from dataclasses import astuple, dataclass, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from companion.localization.bounds import crlb_m
 from companion.localization.metrics import (
@@ -25,6 +25,9 @@ from companion.localization.metrics import (
     required_flight_distance_m,
 )
 from companion.simulate.monte_carlo import SimulationResult, channel_bound_applies
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 PANELS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("LLS-CON, CON-I, CON-II", ("CON", "CON-I", "CON-II")),
@@ -188,6 +191,8 @@ def _panels(result: SimulationResult, threshold_m: float, both_references: bool)
     panels = [(title, members) for title, members in grouped if members]
     if others:
         panels.append(("Other", others))
+    from matplotlib.figure import Figure  # here: --no-figures never loads matplotlib
+
     fig = Figure(figsize=(4.2 * len(panels), 3.8), layout="constrained")
     axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)
     references = sorted({r for _, r in result.curves})
@@ -215,6 +220,8 @@ def _panels(result: SimulationResult, threshold_m: float, both_references: bool)
 
 def _cdf_figure(result: SimulationResult) -> Figure:
     """CDF over targets of the long-term RMSE of every strategy (DRL where evaluated)."""
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(6, 4), layout="constrained")
     ax = fig.subplots()
     references = {r for _, r in result.curves}

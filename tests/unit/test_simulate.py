@@ -9,7 +9,12 @@ import pytest
 from companion.config import parse_mission
 from companion.localization import History, SolverOptions, Tracker, make_strategy
 from companion.simulate.job import experiments
-from companion.simulate.monte_carlo import draw_ranges_m, simulate
+from companion.simulate.monte_carlo import (
+    draw_ranges_m,
+    simulate,
+    simulation_workers,
+    target_chunks,
+)
 
 MISSION = parse_mission({
     "origin": {"lat_deg": 35.7, "lon_deg": -78.7},
@@ -70,3 +75,23 @@ def test_a_strategy_the_reference_cannot_change_is_tracked_once() -> None:
     for name in ("CON", "CLS", "ML"):
         srl, drl = result.curves[(name, "SRL")], result.curves[(name, "DRL")]
         np.testing.assert_array_equal(srl.rmse_m, drl.rmse_m)
+
+
+@pytest.mark.parametrize(("trials", "workers", "sizes"), [
+    (5, 2, [61, 60]),  # few trials: one chunk a worker, not 16 chunks of 8
+    (200, 2, [8] * 15 + [1]),  # the old chunks of 8 targets
+    (1000, 1, [8] * 15 + [1]),
+    (0, 1, [8] * 15 + [1]),  # trials unknown: chunks of 8
+])
+def test_chunks_hold_every_target_once_sized_by_their_rows(trials: int, workers: int,
+                                                            sizes: list[int]) -> None:
+    chunks = target_chunks(121, trials, workers)
+    assert [len(c) for c in chunks] == sizes
+    assert [t for c in chunks for t in c] == list(range(121))
+
+
+def test_a_small_run_stays_in_one_process() -> None:
+    few = experiments(MISSION, STRATEGIES)  # 9 targets x 12 trials
+    assert simulation_workers(few, 2) == 1
+    many = {k: type(s)(**{**s.__dict__, "trials": 400}) for k, s in few.items()}
+    assert simulation_workers(many, 2) == 2
