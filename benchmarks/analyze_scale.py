@@ -2,7 +2,7 @@
 at about 5,000, 20,000 and 108,000 rows (a one-hour log at 30 Hz), against a plain scipy fit of
 the same rows measured in the same run. Prints figures, not a test.
 
-    python benchmarks/analyze_scale.py [--sizes 5k,20k,108k]
+    python benchmarks/analyze_scale.py [--sizes 5k,20k,108k] [--smoke]
 
 Each CSV comes from ``companion.analysis.synthetic`` (30 Hz lawnmower, n = 4, 7 dB shadowing
 correlated over 30 m, 10 % lost, 30 % below quality 0.5) and is analysed as a team would,
@@ -79,6 +79,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", default="5k,20k,108k")
     p.add_argument("--baseline", type=Path, help=argparse.SUPPRESS)
+    p.add_argument("--smoke", action="store_true", help="the smallest log only, to check it runs")
     args = p.parse_args()
     if args.baseline:
         baseline(args.baseline)
@@ -87,7 +88,7 @@ def main() -> None:
 
     print("rows     bins   analyze s   peak MB   baseline s   ratio   s per 1,000 rows")
     with tempfile.TemporaryDirectory() as tmp:
-        for size in args.sizes.split(","):
+        for size in ("5k",) if args.smoke else args.sizes.split(","):
             side, spacing, target = SIZES[size]
             path = Path(tmp) / f"flight{size}.csv"
             flight = write_flight_csv(path, width_m=side, height_m=side, spacing_m=spacing,

@@ -1,7 +1,7 @@
 """How long the command line takes to answer ``--help`` (issue 24's goal: < 0.3 s), against a
 bare interpreter start measured in the same run, pair by pair. Prints figures, not a test.
 
-    python benchmarks/cli_start.py [--repeats 7]
+    python benchmarks/cli_start.py [--repeats 7] [--smoke]
 
 The console script beside this interpreter is run (``companion``, as pip installs it; else
 ``python -m companion.cli``), each command's help in turn alternated with ``python -c pass``;
@@ -31,16 +31,20 @@ def _seconds(argv: list[str]) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--smoke", action="store_true", help="one pair of two commands, to check "
+                                                        "it runs")
     args = p.parse_args()
+    commands = ("", "fly") if args.smoke else COMMANDS
+    repeats = 1 if args.smoke else args.repeats
     script = Path(sys.executable).parent / "companion"
     cli = [str(script)] if script.exists() else [sys.executable, "-m", "companion.cli"]
     bare = [sys.executable, "-c", "pass"]
-    print(f"{' '.join(cli)} COMMAND --help, median of {args.repeats}, against {' '.join(bare)}")
+    print(f"{' '.join(cli)} COMMAND --help, median of {repeats}, against {' '.join(bare)}")
     worst = 0.0
-    for command in COMMANDS:
+    for command in commands:
         argv = [*cli, *([command] if command else []), "--help"]
         help_s, bare_s = [], []
-        for _ in range(args.repeats):
+        for _ in range(repeats):
             help_s.append(_seconds(argv))
             bare_s.append(_seconds(bare))
         h, b = statistics.median(help_s), statistics.median(bare_s)
