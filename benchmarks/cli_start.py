@@ -17,8 +17,8 @@ import sys
 import time
 from pathlib import Path
 
-COMMANDS = ("", "analyze", "calibrate", "fly", "keygen", "plan", "radio", "radios", "signing",
-            "simulate", "sweep", "view")
+from companion.cli import command_modules
+
 GOAL_S = 0.3
 
 
@@ -34,7 +34,7 @@ def main() -> None:
     p.add_argument("--smoke", action="store_true", help="one pair of two commands, to check "
                                                         "it runs")
     args = p.parse_args()
-    commands = ("", "fly") if args.smoke else COMMANDS
+    commands = ("", "fly") if args.smoke else ("", *(m.NAME for m in command_modules()))
     repeats = 1 if args.smoke else args.repeats
     script = Path(sys.executable).parent / "companion"
     cli = [str(script)] if script.exists() else [sys.executable, "-m", "companion.cli"]

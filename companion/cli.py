@@ -11,9 +11,18 @@ import logging
 import pkgutil
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
 import companion.commands
 from companion.errors import CompanionError
+
+
+def command_modules() -> list[ModuleType]:
+    """The modules of companion.commands that are commands (not ``_private``), by name."""
+    return [importlib.import_module(f"companion.commands.{info.name}")
+            for info in sorted(pkgutil.iter_modules(companion.commands.__path__),
+                               key=lambda m: m.name)
+            if not info.name.startswith("_")]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,10 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="UAV flight companion for RF signal-source search and localization.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", required=True)
-    for info in sorted(pkgutil.iter_modules(companion.commands.__path__), key=lambda m: m.name):
-        if info.name.startswith("_"):
-            continue
-        module = importlib.import_module(f"companion.commands.{info.name}")
+    for module in command_modules():
         command = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP,
                                  epilog=getattr(module, "EPILOG", None),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
