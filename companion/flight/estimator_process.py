@@ -11,15 +11,19 @@ as its position and range, the estimates come back pickled (about 8 kB, under a 
 
 The worker ignores SIGINT, as it was started with it ignored: Ctrl-C at the terminal reaches
 the whole process group, and the flight, not the worker, decides how to stop (the worker ends
-with it). A worker that dies is one :class:`~companion.errors.WorkerError`.
+with it). A worker that dies is one :class:`~companion.errors.WorkerError`; a worker whose
+flight process died (SIGKILL, the out-of-memory killer) exits within ``PARENT_POLL_S``, as it
+would otherwise live on holding its memory (its call queue never closes: it holds both ends).
 """
 
 from __future__ import annotations
 
 import asyncio
 import multiprocessing
+import os
 import signal
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -29,16 +33,30 @@ from companion.errors import WorkerError
 from companion.flight.localizer import LiveEstimate, LiveLocalizer
 from companion.localization import warmup
 
+PARENT_POLL_S = 1.0
+"""How often the worker checks that the flight process that started it is alive, seconds."""
+
 _localizer: LiveLocalizer | None = None
 """The worker's localizer (set by :func:`_start` in the worker process only)."""
 
 
 def _start(make: Callable[[], LiveLocalizer]) -> None:
-    """In the worker: the localizer, and every compiled solver loaded before the first
-    measurement."""
+    """In the worker: the watch on the flight process, the localizer, and every compiled
+    solver loaded before the first measurement."""
     global _localizer
+    parent = os.getppid()
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True,
+                     name="parent-watch").start()
     warmup.warm_up()
     _localizer = make()
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Exit this worker once ``parent`` is no longer its parent (it died; the worker was
+    re-parented)."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    os._exit(0)
 
 
 def _ready() -> bool:

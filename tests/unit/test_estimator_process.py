@@ -6,6 +6,9 @@ from __future__ import annotations
 import functools
 import os
 import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +16,7 @@ import pytest
 
 from companion.config import load_mission
 from companion.errors import WorkerError
-from companion.flight.estimator_process import EstimatorProcess
+from companion.flight.estimator_process import PARENT_POLL_S, EstimatorProcess
 from companion.flight.localizer import LiveLocalizer
 from companion.localization import REFERENCES, STRATEGIES
 from companion.mission import parallel_track_enu_m
@@ -61,3 +64,44 @@ async def test_a_worker_that_dies_is_one_error() -> None:
         os.kill(pid, signal.SIGKILL)
         with pytest.raises(WorkerError, match="the estimators' worker process died"):
             await worker.add((30.0, 0.0, 30.0), 190.0)
+
+
+_FLIGHT = """
+import asyncio, functools, sys
+sys.path.insert(0, {tests!r})
+from test_estimator_process import _make
+from companion.flight.estimator_process import PARENT_POLL_S, EstimatorProcess
+
+async def main():
+    async with EstimatorProcess(_make()) as worker:
+        await worker.add((0.0, 0.0, 30.0), 200.0)
+        (pid,) = [p.pid for p in worker._pool._processes.values()]
+        print(pid, flush=True)
+        await asyncio.sleep(60)
+
+asyncio.run(main())
+"""
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, dead but not yet reaped by init, counts as gone)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+def test_the_worker_exits_when_its_flight_process_is_killed() -> None:
+    with subprocess.Popen(
+            [sys.executable, "-c", _FLIGHT.format(tests=str(Path(__file__).parent))],
+            stdout=subprocess.PIPE, text=True, cwd=REPO) as flight:
+        assert flight.stdout is not None
+        worker = int(flight.stdout.readline())
+        assert _alive(worker)
+        flight.kill()  # SIGKILL: no __aexit__, no atexit
+        flight.wait(10)
+    deadline = time.monotonic() + 10 * PARENT_POLL_S
+    while _alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(worker), "the worker outlived its flight process"
