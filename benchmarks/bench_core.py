@@ -9,6 +9,11 @@
 2. The batched solver against a straightforward per-estimate `np.linalg.lstsq` loop on the same
    anchor sets, both measured in this run (goal: >= 50x).
 3. LLS-CUM's update cost at N = 100 and N = 10,000 anchors (goal: ratio <= 2).
+4. simulate against a plain vectorised numpy version of the paper's DRL LLS over every anchor so
+   far (CUM; eqs. (6)-(7), written here for the benchmark: at each waypoint one batched
+   normal-equation solve over all targets x trials), on the same drawn ranges, in this run:
+   the paper grid's eight strategies x SRL and DRL against it (goal: >= 3x), and like with like,
+   simulate's CUM/DRL alone against it (its RMSE curves checked equal first). One process each.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import resource
 import time
 
 import numpy as np
+import numpy.typing as npt
 
 from companion.config import load_mission, with_overrides
 from companion.localization import (
@@ -29,7 +35,9 @@ from companion.localization import (
 )
 from companion.localization.strategies import PAPER_STRATEGIES
 from companion.simulate.job import experiments
-from companion.simulate.monte_carlo import draw_ranges_m, simulate
+from companion.simulate.monte_carlo import SimulationSpec, draw_ranges_m, simulate
+
+FloatArray = npt.NDArray[np.float64]
 
 
 def full_run(trials: int, workers: int) -> float:
@@ -105,6 +113,61 @@ def cum_update_cost(large: int = 10_000) -> None:
           f"N = {large:,}, ratio {cost[large] / cost[100]:.2f} (goal <= 2 at N = 10,000)")
 
 
+def numpy_drl_cum_rmse_m(spec: SimulationSpec) -> FloatArray:
+    """The reference: RMSE (targets, N) over the trials of LLS-CUM with the dynamic reference
+    (the smallest measured range, first of ties), metres; NaN before three anchors span the
+    plane. Eqs. (6)-(7): 2 (p_i - p_r) . x = h_r - h_i + |p_i|^2 - |p_r|^2 with
+    h_i = max(d_i^2 - (z_i - z_t)^2, 0), solved as the normal equations of all trials x
+    targets at once (the reference's own row is zero and drops out)."""
+    ranges = np.stack([draw_ranges_m(spec, t) for t in range(len(spec.targets_enu_m))])
+    truth = spec.targets_enu_m[:, None, :2]
+    wp = spec.waypoints_enu_m
+    h_all = np.maximum(ranges**2 - (wp[:, 2] - spec.targets_enu_m[:, None, None, 2]) ** 2, 0.0)
+    rows = ranges.shape[0] * ranges.shape[1]
+    flat_h, flat_d = h_all.reshape(rows, -1), ranges.reshape(rows, -1)
+    rmse = np.full((ranges.shape[0], len(wp)), np.nan)
+    for n in range(3, len(wp) + 1):
+        p, h = wp[:n, :2], flat_h[:, :n]
+        r = np.argmin(flat_d[:, :n], axis=1)
+        a = 2.0 * (p[None] - p[r][:, None])                                  # (rows, n, 2)
+        b = (h[np.arange(rows), r][:, None] - h + (p**2).sum(1)[None]
+             - (p[r] ** 2).sum(1)[:, None])                                  # (rows, n)
+        ata = np.einsum("tni,tnj->tij", a, a)
+        atb = np.einsum("tni,tn->ti", a, b)
+        det = ata[:, 0, 0] * ata[:, 1, 1] - ata[:, 0, 1] ** 2
+        singular = det <= 1e-9 * (ata[:, 0, 0] + ata[:, 1, 1]) ** 2
+        ata[singular] = np.eye(2)
+        x = np.linalg.solve(ata, atb[..., None])[..., 0]
+        x[singular] = np.nan
+        err_sq = ((x.reshape(ranges.shape[:2] + (2,)) - truth) ** 2).sum(-1)
+        rmse[:, n - 1] = np.sqrt(np.nanmean(err_sq, axis=1)) if not singular.all() else np.nan
+    return rmse
+
+
+def vs_numpy_reference(trials: int) -> None:
+    """simulate (one process) against :func:`numpy_drl_cum_rmse_m` on the paper grid."""
+    mission = with_overrides(load_mission("missions/paper.yaml"),
+                             {"simulation.trials": trials, "simulation.targets": "grid"})
+    grid = experiments(mission, PAPER_STRATEGIES, REFERENCES)["grid"]
+    cum = experiments(mission, ("CUM",), ("DRL",))["grid"]
+    t0 = time.perf_counter()
+    reference = numpy_drl_cum_rmse_m(cum)
+    t_reference = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ours = simulate(cum, 1).curves[("CUM", "DRL")].rmse_m
+    t_cum = time.perf_counter() - t0
+    spanned = ~np.isnan(reference)
+    np.testing.assert_allclose(ours[spanned], reference[spanned], rtol=1e-6, atol=1e-9)
+    t0 = time.perf_counter()
+    simulate(grid, 1)
+    t_grid = time.perf_counter() - t0
+    print(f"paper grid, {trials} trials x {len(grid.targets_enu_m)} targets x "
+          f"{len(grid.waypoints_enu_m)} waypoints, one process each: the numpy DRL LLS "
+          f"reference (CUM) {t_reference:.1f} s; simulate CUM/DRL alone {t_cum:.1f} s "
+          f"({t_reference / t_cum:.1f}x, same RMSE curves); simulate's {len(grid.keys)} "
+          f"strategy-references {t_grid:.1f} s ({t_reference / t_grid:.2f}x, goal >= 3x)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=1000)
@@ -119,6 +182,7 @@ def main() -> None:
     cum_update_cost(1_000 if args.smoke else 10_000)
     rate = full_run(trials, args.workers)
     batched_vs_loop(min(trials, 200), rate)
+    vs_numpy_reference(4 if args.smoke else 200)
 
 
 if __name__ == "__main__":
