@@ -213,19 +213,22 @@ async def test_a_failing_radio_loses_only_its_readings(tmp_path: Path) -> None:
 
 
 async def test_packet_loss_and_an_outage_lose_no_measurement_taken(tmp_path: Path) -> None:
-    mission = paper_mission()
+    # four tracks of the paper's (44 waypoints): the upload and its check are most of the time,
+    # each lost item waiting for MAVSDK's 0.5 s retry (the whole survey took 70 s, this 25 s)
+    mission = paper_mission(**{"survey.height_m": 90.0,
+                               "radio.simulated_target_enu_m": (150.0, 45.0, 0.0)})
+    waypoints = len(experiments(mission, ("CUM",))["fixed"].waypoints_enu_m)
     log_path = tmp_path / "flight.jsonl"
     # 10 % loss each way and a 5 s (vehicle time) outage in the middle of the survey
-    # (the upload and its check take most of the time: each lost item waits for MAVSDK's retry)
-    faults = ("--loss-pct", "10", "--outage", "150,5", "--seed", "3")
+    faults = ("--loss-pct", "10", "--outage", "60,5", "--seed", "3")
     await fly_stub(mission, log_path, stub={"speedup": 20, "extra_args": faults},
                    mission_timeout_s=240.0)
     log = read_field_log(log_path)
     assert log.damaged_lines == 0
     measured = [m.waypoint_index for m in log.measurements]
     missed = [e.detail["waypoint_index"] for e in log.events if e.name == "waypoint_missed"]
-    assert sorted(measured + missed) == list(range(121))  # every waypoint accounted for
-    assert len(measured) >= 115
+    assert sorted(measured + missed) == list(range(waypoints))  # every waypoint accounted for
+    assert len(measured) >= waypoints - 3
     assert len(log.estimates) == len(measured) * len(STRATEGIES) * len(REFERENCES)
     assert [e.name for e in log.events][-3:] == ["survey_complete", "result", "return_to_launch"]
 

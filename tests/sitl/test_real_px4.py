@@ -1,8 +1,7 @@
 """The paper survey flown against real PX4 v1.16 SITL (SIH quadrotor, headless) at 10x, in
 mission and guided control, and an active search's mid-flight re-upload: every waypoint
 measured where the vehicle passed it. Skipped in one line where ../shared/px4-sitl is absent
-(a plain clone); CI has it and runs these idle (benchmarks/real_autopilot.py flies PX4 under
-stress-ng)."""
+(a plain clone); CI has it and runs these idle and again under stress-ng --cpu 2."""
 
 from __future__ import annotations
 
