@@ -23,9 +23,9 @@ import zmq
 from companion.channel import PathLossModel
 from companion.cli import main
 from companion.errors import ConfigError, ReceiverError
-from companion.radio import zmq_sub, zmq_wire
 from companion.radio.driver import RadioContext
-from companion.radio.zmq_sub import ZmqIqRadio, ZmqPowerRadio, from_options
+from companion.radio.gnuradio_zmq import driver, wire
+from companion.radio.gnuradio_zmq.driver import ZmqIqRadio, ZmqPowerRadio, from_options
 
 FS_HZ = 256e3
 TONE_HZ = 40e3
@@ -395,10 +395,10 @@ def test_the_tag_header_is_skipped_exactly() -> None:
     header = tag_header(4096, [(0, RX_TIME), (7, RX_FREQ), (100, TAPS)])
     items = np.arange(6, dtype="<f4")
     message = memoryview(header + items.tobytes())
-    assert zmq_wire.skip_tag_header(message) == len(header)
-    assert zmq_wire.items(message, np.dtype("<f4"), pass_tags=True).tolist() == items.tolist()
-    with pytest.raises(zmq_wire.WireError, match="cut short"):
-        zmq_wire.skip_tag_header(memoryview(header[:-1]))
+    assert wire.skip_tag_header(message) == len(header)
+    assert wire.items(message, np.dtype("<f4"), pass_tags=True).tolist() == items.tolist()
+    with pytest.raises(wire.WireError, match="cut short"):
+        wire.skip_tag_header(memoryview(header[:-1]))
 
 
 GOOD = {"address": "tcp://127.0.0.1:5555", "format": "float32", "scale": "db"}
@@ -448,7 +448,7 @@ def test_radio_measure_prints_the_power_and_the_quality(
 
 
 def test_status_names_pyzmq() -> None:
-    usable, reason = zmq_sub.status()
+    usable, reason = driver.status()
     assert usable
     assert reason.startswith(f"pyzmq {zmq.__version__} (libzmq {zmq.zmq_version()})")
 

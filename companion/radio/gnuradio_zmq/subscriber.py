@@ -19,8 +19,8 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.errors import ConfigError, ReceiverError
+from companion.radio.gnuradio_zmq.wire import WireError, items
 from companion.radio.iq_power import missing_package
-from companion.radio.zmq_wire import WireError, items
 
 if TYPE_CHECKING:
     import zmq

@@ -1,8 +1,8 @@
 """The ``zmq`` driver: readings from a GNU Radio flowgraph through its ZMQ PUB Sink.
 
-What the sink sends is read by :mod:`companion.radio.zmq_wire` and its socket drained by
-:mod:`companion.radio.zmq_subscriber`; this module holds the two drivers over them and their
-options.
+What the sink sends is read by :mod:`~companion.radio.gnuradio_zmq.wire` and its socket
+drained by :mod:`~companion.radio.gnuradio_zmq.subscriber`; this module holds the two drivers
+over them and their options.
 
 Options (mission ``radio.options``): ``address`` (required: the sink's address as this
 machine reaches it, e.g. ``tcp://127.0.0.1:5555``), ``format`` (required: ``complex64`` for
@@ -34,8 +34,8 @@ import numpy.typing as npt
 
 from companion.errors import ConfigError
 from companion.radio.driver import RadioContext, RadioReading
+from companion.radio.gnuradio_zmq.subscriber import Subscriber, import_zmq
 from companion.radio.iq_power import IqCapture, MeasureSettings, band_to_noise_db
-from companion.radio.zmq_subscriber import Subscriber, import_zmq
 
 log = logging.getLogger(__name__)
 
