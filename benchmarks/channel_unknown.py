@@ -11,7 +11,7 @@ optionally 10 % of the anchors in runs of three read 30 dB low (an obstacle). An
 at the 121 waypoints (30 m apart) or as 10 m bins of continuous readings every metre of the
 path (``binning.bin_by_travel``, 361 bins, their spans passed as ``spans_m``). Per case, over
 a 5 x 5 grid of interior targets (shifted by ``--target-offset-m`` east and north: with another
-seed, the held-out check of ``ml_channel_correlogram.DC_SAFETY_FACTOR``, fitted at seed 1,
+seed, the held-out check of ``ml_channel.correlogram.DC_SAFETY_FACTOR``, fitted at seed 1,
 offset 0):
 
 * RMSE of ML (PL0 and exponent assumed), ML-PL0 and ML-CH (dc given, and estimated from
@@ -49,7 +49,7 @@ from companion.localization.circular_error import inside_ellipse
 from companion.localization.fix import SolverOptions
 from companion.localization.ml import refine_ml
 from companion.localization.ml_channel import ChannelProblem, fit_channel
-from companion.localization.ml_channel_correlogram import DC_SAFETY_FACTOR
+from companion.localization.ml_channel.correlogram import DC_SAFETY_FACTOR
 from companion.localization.strategies import History, make_strategy
 from companion.localization.tracker import Tracker
 from companion.mission import SurveyArea, area_corners_enu_m, parallel_track_enu_m

@@ -11,7 +11,7 @@ trials whose true error lies inside the 95 % ellipse of:
 * the sandwich (dc estimated, as flown), and by quarter of its predicted error;
 * the sandwich with the world's dc (30 m) given;
 * the sandwich with its Jacobian at the true position ((a, b) and the scale as fitted);
-* the region grown where the cost is not quadratic (ml_channel_region, as ML-CH reports);
+* the region grown where the cost is not quadratic (ml_channel.region, as ML-CH reports);
 
 and the share of trials whose profile likelihood ratio at the true position, over the mean
 eigenvalue of C V (the outside test's adjustment), is within chi^2_2's 95 % point: the
@@ -29,11 +29,10 @@ from realistic import CHECKPOINTS_M, MISSION, checkpoint_indices
 
 from companion.config import load_mission, with_overrides
 from companion.localization import History, Tracker, make_strategy
-from companion.localization import ml_channel_kernel as kernel
 from companion.localization.anchor_arrays import kernel_array
 from companion.localization.area import AreaBox
 from companion.localization.circular_error import chi2_2_quantile, inside_ellipse
-from companion.localization.ml_channel import ChannelFit, ChannelProblem, fit_channel
+from companion.localization.ml_channel import ChannelFit, ChannelProblem, fit_channel, kernel
 from companion.simulate import draw_ranges_m, experiments
 
 FloatArray = npt.NDArray[np.float64]

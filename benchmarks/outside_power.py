@@ -36,7 +36,6 @@ import numpy.typing as npt
 from channel_unknown import DECORRELATION_M, SIGMA_DB, SURVEY, readings
 from scipy.stats import norm
 
-from companion.localization import ml_channel_kernel as kernel
 from companion.localization.anchor_arrays import kernel_array
 from companion.localization.area import AreaBox
 from companion.localization.fix import NoFix
@@ -47,8 +46,9 @@ from companion.localization.ml_channel import (
     ChannelProblem,
     _box,
     _identified,
+    kernel,
 )
-from companion.localization.ml_channel_sandwich import sandwich_rows
+from companion.localization.ml_channel.sandwich import sandwich_rows
 from companion.mission import area_corners_enu_m
 
 FloatArray = npt.NDArray[np.float64]

@@ -1,8 +1,9 @@
 """Anchors and log ranges laid out as the compiled ML solvers take them (:mod:`ml_kernel`,
-:mod:`ml_channel_kernel`): anchors (ENU metres) shared by the batch (1, S, 3) or one set per
-row (B, S, 3), each anchor's span (1 or B, S: the metres of travel its reading averages, 0 = a
-point reading), ln of the measured ranges and 0/1 weights (B, S), the known target altitude
-(B,, ENU up metres); rows B = prod(batch), every array float64, C-contiguous and writable.
+:mod:`~companion.localization.ml_channel.kernel`): anchors (ENU metres) shared by the batch
+(1, S, 3) or one set per row (B, S, 3), each anchor's span (1 or B, S: the metres of travel
+its reading averages, 0 = a point reading), ln of the measured ranges and 0/1 weights (B, S),
+the known target altitude (B,, ENU up metres); rows B = prod(batch), every array float64,
+C-contiguous and writable.
 
 Built whole (:meth:`AnchorArrays.of`) or grown one anchor at a time (:meth:`AnchorArrays.
 growing`, :meth:`AnchorArrays.add`), as the estimators do over a flight: each new reading's log

@@ -1,7 +1,7 @@
 """Gudmundson's exponential shadowing correlation between anchors that are points or averages
 over a span of travel (metres): the compiled helpers ML-CH's sandwich covariance
-(:mod:`~companion.localization.ml_channel_sandwich`) and its correlogram
-(:mod:`~companion.localization.ml_channel_correlogram`) share. docs/channel.md gives the model."""
+(:mod:`~companion.localization.ml_channel.sandwich`) and its correlogram
+(:mod:`~companion.localization.ml_channel.correlogram`) share. docs/channel.md gives the model."""
 
 from __future__ import annotations
 

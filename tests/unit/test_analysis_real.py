@@ -33,7 +33,7 @@ from companion.cli import main
 from companion.config import load_mission
 from companion.geo import GeoOrigin
 from companion.localization.binning import bin_by_travel
-from companion.localization.ml_channel_kernel import HUBER_K
+from companion.localization.ml_channel.kernel import HUBER_K
 
 REPO = Path(__file__).resolve().parents[2]
 MAX_ERROR_M = 60.0

@@ -30,6 +30,27 @@ def test_a_change_to_any_source_drops_every_cache(tmp_path: Path) -> None:
     assert not refresh_kernel_caches(tmp_path)
 
 
+def test_a_subpackage_is_watched_with_its_parent(tmp_path: Path) -> None:
+    """A kernel moved into a subpackage (ml_channel/) keeps the rule: its change drops the
+    parent's caches and its own, and a change beside it drops its caches too."""
+    sub = tmp_path / "ml_channel"
+    sub.mkdir()
+    (tmp_path / "ml_kernel.py").write_text("MIN = 1.0\n")
+    (sub / "kernel.py").write_text("from ml_kernel import MIN\n")
+    assert refresh_kernel_caches(tmp_path)
+    (sub / "__pycache__").mkdir()
+    parent_code = _cached(tmp_path, "ml_kernel.f-3.py311.nbi")
+    sub_code = _cached(sub, "kernel.f-3.py311.nbi")
+    assert not refresh_kernel_caches(tmp_path)
+    (tmp_path / "ml_kernel.py").write_text("MIN = 2.0\n")
+    assert refresh_kernel_caches(tmp_path)
+    assert (parent_code.exists(), sub_code.exists()) == (False, False)
+    sub_code = _cached(sub, "kernel.f-3.py311.nbi")
+    (sub / "kernel.py").write_text("from ml_kernel import MIN  # changed\n")
+    assert refresh_kernel_caches(tmp_path)
+    assert not sub_code.exists()
+
+
 def test_the_package_digest_is_current_after_import() -> None:
     import companion.localization as localization
 

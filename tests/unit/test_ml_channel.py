@@ -13,14 +13,13 @@ from scipy.optimize import least_squares
 
 from companion.channel import PathLossModel
 from companion.localization import History, NoFix, SolverOptions, Tracker, make_strategy
-from companion.localization import ml_channel_kernel as kernel
 from companion.localization.area import AreaBox
 from companion.localization.binning import bin_by_travel
 from companion.localization.bounds import channel_crlb_m, crlb_m
-from companion.localization.ml_channel import ChannelProblem, fit_channel
-from companion.localization.ml_channel_correlogram import DC_SAFETY_FACTOR
-from companion.localization.ml_channel_region import grow_rows
-from companion.localization.ml_channel_sandwich import sandwich_rows
+from companion.localization.ml_channel import ChannelProblem, fit_channel, kernel
+from companion.localization.ml_channel.correlogram import DC_SAFETY_FACTOR
+from companion.localization.ml_channel.region import grow_rows
+from companion.localization.ml_channel.sandwich import sandwich_rows
 from companion.localization.shadowing_correlation import segment_covariance
 from companion.localization.warmup import warm_up
 from companion.mission import SurveyArea, area_corners_enu_m, parallel_track_enu_m

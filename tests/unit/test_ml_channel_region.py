@@ -1,5 +1,5 @@
 """ML-CH's 95 % region grown beyond the sandwich where the likelihood is not quadratic
-(ml_channel_region): unchanged where the cost is quadratic, never inside the sandwich's
+(ml_channel.region): unchanged where the cost is quadratic, never inside the sandwich's
 ellipse, and covering the error early in a flight, where the sandwich alone does not."""
 
 from __future__ import annotations

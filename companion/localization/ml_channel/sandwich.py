@@ -1,6 +1,6 @@
 """ML-CH's predicted error: the sandwich covariance of a robust fit's (x, y, a, b) with the
 shadowing's correlation between anchors, and the reduced Huber information of the position
-(compiled; :func:`sandwich_rows`). Arrays as in :mod:`~companion.localization.ml_channel_kernel`."""
+(compiled; :func:`sandwich_rows`). Arrays as in :mod:`~companion.localization.ml_channel.kernel`."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization.ml_channel_correlogram import (
+from companion.localization.ml_channel.correlogram import (
     DC_SAFETY_FACTOR,
     correlogram_decorrelation_m,
 )
-from companion.localization.ml_channel_kernel import HUBER_K, row_spans, schur
+from companion.localization.ml_channel.kernel import HUBER_K, row_spans, schur
 from companion.localization.ml_kernel import MIN_DISTANCE_SQ_M2, _row_anchors
 from companion.localization.shadowing_correlation import (
     anchor_correlation,

@@ -1,6 +1,6 @@
 """ML-CH's 95 % region where the likelihood is not quadratic: the sandwich covariance's ellipse
 grown along rays to where the profile likelihood says the region reaches (compiled;
-:func:`grow_rows`). Arrays as in :mod:`~companion.localization.ml_channel_kernel`.
+:func:`grow_rows`). Arrays as in :mod:`~companion.localization.ml_channel.kernel`.
 
 The sandwich A^-1 B A^-1 is the covariance of a fit whose cost is quadratic in the position
 over the region; its ellipse is taken with the Jacobian at the estimate. Early in a flight
@@ -30,7 +30,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization.ml_channel_kernel import _huber_weights, _ln_distance
+from companion.localization.ml_channel.kernel import _huber_weights, _ln_distance
 from companion.localization.ml_kernel import _row_anchors
 
 FloatArray = npt.NDArray[np.float64]

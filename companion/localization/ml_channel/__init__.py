@@ -36,12 +36,12 @@ kappa the mean squared psi-score (n - 4 degrees of freedom) and R_ij = exp(-|p_i
 Gudmundson's correlation of the shadowing between anchors p_i and p_j (``decorrelation_m``
 given, or estimated from the residual scores' correlogram over pairwise distance, the fit's
 absorption of the shadowing accounted for:
-``ml_channel_correlogram.correlogram_decorrelation_m``). It
+``ml_channel.correlogram.correlogram_decorrelation_m``). It
 covers the error under mismatch (the exponent is fitted), outliers (psi bounded) and
 correlation, where the i.i.d. CRLB at the assumed exponent does not. Where the cost is not
 quadratic over the sandwich's 95 % ellipse (early in a flight: the estimate pulled towards the
 anchors flown, the cost far flatter beyond them), the covariance is grown along rays to the
-region the profile likelihood gives (:mod:`~companion.localization.ml_channel_region`; the
+region the profile likelihood gives (:mod:`~companion.localization.ml_channel.region`; the
 sandwich's own where the cost is quadratic). The fit is O(anchors) per pass; the covariance
 O(anchors^2) pairs (compiled), computed only where asked; its growth O(anchors) per ray step.
 
@@ -55,6 +55,12 @@ sandwich covariance, floored at 1: correlated readings inflate LR by about that 
 Rotnitzky & Jewell 1990), exceeds ``OUTSIDE_THRESHOLD`` = 5.41. For an emitter on an edge
 (inside) the ratio follows 1/2 chi^2_0 + 1/2 chi^2_1 (a parameter on the boundary of its
 space, Self & Liang 1987), so 1 % of such fits are called outside (more at a corner).
+
+The package: this module states the problem and its fit (:class:`ChannelProblem`,
+:func:`fit_channel`, :class:`ChannelFit`); :mod:`.kernel` is the compiled fit,
+:mod:`.sandwich` its covariance under correlated shadowing, :mod:`.correlogram` the
+decorrelation distance estimated from the residuals, :mod:`.region` the 95 % region grown where
+the cost is not quadratic.
 """
 
 from __future__ import annotations
@@ -66,12 +72,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization import ml_channel_kernel as kernel
 from companion.localization.anchor_arrays import AnchorArrays, kernel_array
 from companion.localization.area import COMPASS_POINTS, AreaBox
 from companion.localization.fix import NoFix
-from companion.localization.ml_channel_region import grow_rows
-from companion.localization.ml_channel_sandwich import sandwich_rows
+from companion.localization.ml_channel import kernel
+from companion.localization.ml_channel.region import grow_rows
+from companion.localization.ml_channel.sandwich import sandwich_rows
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -155,7 +161,7 @@ class ChannelProblem(AnchorArrays):
     """A batch of ML-CH problems as the compiled solver takes them (:class:`~companion.
     localization.anchor_arrays.AnchorArrays`). A one-row problem keeps the shadowing's
     correlation between its anchors from one sandwich to the next while dc stands
-    (:func:`~companion.localization.ml_channel_sandwich.sandwich_rows`' ``rho_cache``)."""
+    (:func:`~companion.localization.ml_channel.sandwich.sandwich_rows`' ``rho_cache``)."""
 
     def __init__(self, anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
                  z_t: FloatArray, batch: tuple[int, ...], count: int) -> None:
@@ -188,7 +194,7 @@ class ChannelProblem(AnchorArrays):
         estimated from the residuals); ``only`` (batch; None = all) fits only the rows where
         it is True, the others left unfitted (no fix, ``NoFix.TOO_FEW_ANCHORS``, NaN);
         ``region`` grows each covariance to the profile likelihood's 95 % region
-        (:mod:`~companion.localization.ml_channel_region`; False: the sandwich alone, and
+        (:mod:`~companion.localization.ml_channel.region`; False: the sandwich alone, and
         the growth's cost saved); the fit keeps the sandwich before growth either way."""
         rows = len(self.z_t)
         starts = np.stack([*(np.broadcast_to(s[..., :2], (*self.batch, 2)).reshape(-1, 2)
@@ -276,7 +282,7 @@ class ChannelProblem(AnchorArrays):
               area: AreaBox | None) -> FloatArray:
         """The covariances ``cov`` (B, 2, 2), metres^2, grown to the profile likelihood's
         95 % region at the kernel's ``fit`` rows (B, >= 5: x, y, a, b, scale;
-        :mod:`~companion.localization.ml_channel_region`), the rays of the rows ``bounded``
+        :mod:`~companion.localization.ml_channel.region`), the rays of the rows ``bounded``
         (B,) stopping at the ``area``; NaN rows stay NaN; ``cov`` itself is left as it was."""
         grown = kernel_array(np.array(cov, dtype=float))
         grow_rows(self._anchors, self._log_range, self._weight, self.z_t, self.count,

@@ -1,6 +1,6 @@
 """The compiled core of :mod:`companion.localization.ml_channel`: the robust fit of position and
 channel, one batch row at a time (its covariance:
-:mod:`~companion.localization.ml_channel_sandwich`).
+:mod:`~companion.localization.ml_channel.sandwich`).
 
 Arrays as in :mod:`~companion.localization.ml_kernel`: anchors ``(A, S, 3)`` ENU metres (A = 1
 shared by the batch, or one set per row), log measured ranges ``y_i = ln rho_i`` and 0/1 weights
