@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import logging
 import pkgutil
 import sys
@@ -31,6 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="companion",
         description="UAV flight companion for RF signal-source search and localization.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    parser.add_argument("--version", action="version",
+                        version=f"%(prog)s {importlib.metadata.version('sssl-companion')}")
     sub = parser.add_subparsers(dest="command", required=True)
     for module in command_modules():
         command = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP,

@@ -45,3 +45,12 @@ def test_help_imports_nothing_heavy(command: str) -> None:
     out, heavy = _help(*([command] if command else []))
     assert "usage: companion" in out
     assert heavy == []
+
+
+def test_version_is_the_installed_one_and_imports_nothing_heavy() -> None:
+    from importlib.metadata import version
+
+    r = subprocess.run([sys.executable, "-c", PROBE.format(heavy=HEAVY), "--version"],
+                       cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert r.stdout.strip() == f"companion {version('sssl-companion')}"
+    assert json.loads(r.stderr.strip().splitlines()[-1]) == []
