@@ -2,7 +2,7 @@
 # 4 dB of log-normal shadowing (typical of open terrain at 2.4 GHz; field values run 2 to 8 dB),
 # the maximum-likelihood estimator as the primary and the active search on. benchmarks/goals.py
 # scores the estimators and the search at this noise level and at the paper's.
-# Copy this file and edit it for your own mission; every key is documented in README.md.
+# Copy this file and edit it for your own mission; every key is documented in docs/mission.md.
 name: field
 origin:                      # WGS84 position of the ENU origin (survey's south-west corner)
   lat_deg: 35.7275

@@ -3,7 +3,7 @@
 # (121 waypoints), 2.4 GHz / 20 MHz, free-space path loss (alpha = 2) with log-normal shadowing.
 # The paper leaves the UAV altitude and the shadowing sigma open; the values below are the ones
 # that best reproduce its Table I (docs/reproduction.md shows how they were chosen).
-# Copy this file and edit it for your own mission; every key is documented in README.md.
+# Copy this file and edit it for your own mission; every key is documented in docs/mission.md.
 name: paper
 origin:                      # WGS84 position of the ENU origin (survey's south-west corner)
   lat_deg: 35.7275

@@ -43,7 +43,7 @@ DEFAULT_STRATEGIES: tuple[str, ...] = (*PAPER_STRATEGIES, "ML")
 """What ``companion simulate`` evaluates unless told otherwise (with the mission's own
 ``localization.strategy``): the paper's eight and ML, the estimator that reaches the CRLB. WLLS,
 ML-PL0, ML-CH and HYBRID are ``--strategies all`` away; with them (ML-CH most) the paper run
-takes many minutes (README.md)."""
+takes many minutes (docs/simulate.md)."""
 
 STREAMS = {"grid": 0, "fixed": 1}
 """Noise stream per experiment, so the fixed target and grid target 0 draw different noise."""

@@ -89,14 +89,14 @@ def test_a_strategy_name_is_read_in_any_case(written: str) -> None:
     assert m.localization.strategy == "ML-CH"
 
 
-def test_every_mission_key_is_in_the_readme_key_table() -> None:
-    """README's table of mission keys names every key a mission file accepts."""
+def test_every_mission_key_is_in_the_key_table() -> None:
+    """docs/mission.md's table of mission keys names every key a mission file accepts."""
     rows = {line.split("|")[1].strip(" `"): line for line in
-            (REPO / "README.md").read_text().splitlines() if line.startswith("| `")}
+            (REPO / "docs" / "mission.md").read_text().splitlines() if line.startswith("| `")}
     for section, info in Mission.model_fields.items():
         model = info.annotation
         if not (isinstance(model, type) and issubclass(model, BaseModel)):
             continue
-        assert section in rows, f"README has no row for {section}"
+        assert section in rows, f"docs/mission.md has no row for {section}"
         for key in model.model_fields:
-            assert f"`{key}`" in rows[section], f"README's {section} row leaves out {key}"
+            assert f"`{key}`" in rows[section], f"docs/mission.md's {section} row leaves out {key}"
