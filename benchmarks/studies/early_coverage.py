@@ -2,7 +2,7 @@
 section 2): its coverage taken apart at the checkpoints of benchmarks/realistic.py. Prints
 figures, not a test.
 
-    python benchmarks/early_coverage.py [--trials 40] [--isotropic] [--smoke]
+    python benchmarks/studies/early_coverage.py [--trials 40] [--isotropic] [--smoke]
 
 missions/realistic.yaml, its 9 interior targets of the 5 x 5 grid (seed 1, the draws of
 realistic.py), ML-CH's tracker and at each checkpoint the refit of realistic.py. The share of
@@ -21,11 +21,11 @@ likelihood's own region, which no region grown from the estimate can exceed by m
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-from goals import on_boundary
-from realistic import CHECKPOINTS_M, MISSION, checkpoint_indices
 
 from companion.config import load_mission, with_overrides
 from companion.localization import History, Tracker, make_strategy
@@ -34,6 +34,10 @@ from companion.localization.area import AreaBox
 from companion.localization.circular_error import chi2_2_quantile, inside_ellipse
 from companion.localization.ml_channel import ChannelFit, ChannelProblem, fit_channel, kernel
 from companion.simulate import draw_ranges_m, experiments
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # goals.py, realistic.py
+from goals import on_boundary
+from realistic import CHECKPOINTS_M, MISSION, checkpoint_indices
 
 FloatArray = npt.NDArray[np.float64]
 WORLD_DC_M = 30.0

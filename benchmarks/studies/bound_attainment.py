@@ -2,7 +2,7 @@
 likelihood and against both bounds, at the mission's shadowing and at less. Prints figures, not
 a test (docs/realistic.md, section 1).
 
-    python benchmarks/bound_attainment.py [--trials 40] [--sigmas 7 3.5 1.75] [--smoke]
+    python benchmarks/studies/bound_attainment.py [--trials 40] [--sigmas 7 3.5 1.75] [--smoke]
 
 missions/realistic.yaml's 9 interior targets of the 5 x 5 grid, seed 1, the draws of
 benchmarks/realistic.py (its 361 bins of 10 m), with the dipole and with an isotropic receiving
@@ -31,12 +31,13 @@ from __future__ import annotations
 import argparse
 import itertools
 import math
+import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-from goals import on_boundary
 from scipy.linalg import cho_factor, cho_solve
 from scipy.optimize import minimize
 
@@ -48,6 +49,9 @@ from companion.simulate import SimulationSpec, draw_ranges_m, experiments
 from companion.simulate.channel_bound import JITTER, anchor_correlation
 from companion.simulate.monte_carlo import crlb_column_m
 from companion.world import ANTENNAS
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # goals.py, realistic.py
+from goals import on_boundary
 
 FloatArray = npt.NDArray[np.float64]
 MISSION = "missions/realistic.yaml"
