@@ -1,7 +1,8 @@
 """ML-CH (channel unknown) in a mismatched, correlated world: its error, the error it predicts
 for itself and how often the truth falls inside its 95 % region. Prints figures, not a test.
 
-    python benchmarks/studies/channel_unknown.py [--trials 100] [--seed 1] [--target-offset-m 0] [--smoke]
+    python benchmarks/studies/channel_unknown.py [--trials 100] [--seed 1]
+        [--target-offset-m 0] [--smoke]
 
 The world is :class:`companion.world.SimulatedWorld` (the draws ``companion simulate`` makes):
 the paper's survey at 20 m, a true exponent of 4 while the estimators assume 2, the true PL0

@@ -1,8 +1,9 @@
 """Why ML-CH's outside test has little power in the correlated world of
-benchmarks/studies/channel_unknown.py (docs/localization.md, "Outside the survey"). Prints figures, not
-a test.
+benchmarks/studies/channel_unknown.py (docs/localization.md, "Outside the survey"). Prints
+figures, not a test.
 
-    python benchmarks/studies/outside_power.py [--trials 500] [--null-trials 2000] [--seed 1] [--smoke]
+    python benchmarks/studies/outside_power.py [--trials 500] [--null-trials 2000] [--seed 1]
+        [--smoke]
 
 The world is channel_unknown.py's: the paper's survey at 20 m, n = 4 where alpha = 2 is
 assumed, 7 dB of shadowing correlated over 30 m; emitters 30-300 m south of the survey's

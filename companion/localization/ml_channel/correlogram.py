@@ -33,8 +33,8 @@ DC_SAFETY_FACTOR = 1.5
 """An estimated dc is used at this multiple of the correlogram's (a calibrated factor, the last
 resort issue 13 allows): one survey's estimate errs short exactly where the error is large
 (the fit absorbs the slow part of the field), so the region at the estimate covers 0.86-0.89.
-Fitted on benchmarks/studies/channel_unknown.py seed 1 (40 trials x 25 targets, six worlds: 1.5 gives
-0.930-0.963) and checked on held-out seeds and targets (docs/localization.md)."""
+Fitted on benchmarks/studies/channel_unknown.py seed 1 (40 trials x 25 targets, six worlds: 1.5
+gives 0.930-0.963) and checked on held-out seeds and targets (docs/localization.md)."""
 GOLDEN_STEPS = 20
 """Golden-section steps refining log dc (the bracket shrinks 0.618^20 ~ 7e-5 of a grid step)."""
 
