@@ -40,8 +40,13 @@ from companion.view.follower import Line, LogFollower
 
 log = logging.getLogger(__name__)
 
-VEHICLE_TYPE = "a-f-A-M-F-Q"
-"""Friendly, air, military, fixed wing, drone (MIL-STD-2525 via the CoT type tree)."""
+VEHICLE_TYPE = "a-f-A-M-H-Q"
+"""Friendly, air, military, rotary wing, drone (MIL-STD-2525 via the CoT type tree): the PX4 and
+ArduCopter multicopters the companion flies (a fixed wing would be ``a-f-A-M-F-Q``)."""
+VEHICLE_HOW = "m-g"
+"""The vehicle's position: machine, GPS-derived."""
+ESTIMATE_HOW = "m-f"
+"""The emitter's position: machine, fused (computed from many RSSI readings, not measured)."""
 ESTIMATE_TYPE = "a-u-G"
 """Unknown, ground: the emitter as found, not yet identified."""
 VEHICLE_STALE_S = 30.0
@@ -92,7 +97,7 @@ def _iso(t: datetime) -> str:
     return t.astimezone(UTC).strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
 
 
-def cot_event(*, uid: str, cot_type: str, lat_deg: float, lon_deg: float, hae_m: float,
+def cot_event(*, uid: str, cot_type: str, how: str, lat_deg: float, lon_deg: float, hae_m: float,
               ce_m: float | None, stale_s: float, callsign: str, remarks: str = "",
               course_deg: float | None = None, speed_m_s: float | None = None,
               now: datetime | None = None) -> bytes:
@@ -100,7 +105,7 @@ def cot_event(*, uid: str, cot_type: str, lat_deg: float, lon_deg: float, hae_m:
     95 % circular error in metres or None for unknown), valid for ``stale_s`` seconds from
     ``now``; optional track ``course_deg`` (clockwise from true north) and ``speed_m_s``."""
     t = now or datetime.now(UTC)
-    event = ET.Element("event", version="2.0", uid=uid, type=cot_type, how="m-g",
+    event = ET.Element("event", version="2.0", uid=uid, type=cot_type, how=how,
                        time=_iso(t), start=_iso(t), stale=_iso(t + timedelta(seconds=stale_s)))
     ET.SubElement(event, "point", lat=f"{lat_deg:.7f}", lon=f"{lon_deg:.7f}",
                   hae=f"{hae_m:.1f}",
@@ -157,7 +162,7 @@ class CotFeed:
 
     def _vehicle(self, m: dict[str, Any], course: float | None, speed: float | None,
                  remarks: str) -> bytes:
-        return cot_event(uid=f"{self.uid}-vehicle", cot_type=VEHICLE_TYPE,
+        return cot_event(uid=f"{self.uid}-vehicle", cot_type=VEHICLE_TYPE, how=VEHICLE_HOW,
                          lat_deg=m["lat_deg"], lon_deg=m["lon_deg"],
                          hae_m=self._home_alt_m + m["alt_rel_m"], ce_m=None,
                          stale_s=VEHICLE_STALE_S, callsign=f"{self.uid} UAV",
@@ -165,7 +170,7 @@ class CotFeed:
 
     def _emitter(self, e: dict[str, Any]) -> bytes:
         radius = e.get("radius95_m")
-        return cot_event(uid=f"{self.uid}-emitter", cot_type=ESTIMATE_TYPE,
+        return cot_event(uid=f"{self.uid}-emitter", cot_type=ESTIMATE_TYPE, how=ESTIMATE_HOW,
                          lat_deg=e["lat_deg"], lon_deg=e["lon_deg"],
                          hae_m=self._origin_alt_m + (e.get("up_m") or 0.0), ce_m=radius,
                          stale_s=ESTIMATE_STALE_S, callsign=f"{self.uid} emitter",

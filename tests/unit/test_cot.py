@@ -70,7 +70,8 @@ async def test_udp_listener_receives_the_vehicle_and_the_estimate(tmp_path: Path
     assert uids == ["paper-vehicle", "paper-emitter", "paper-vehicle", "paper-emitter",
                     "paper-emitter"]  # the non-primary estimates send nothing
     vehicle, emitter = got[2], got[1]
-    assert vehicle.get("type") == VEHICLE_TYPE
+    assert vehicle.get("type") == VEHICLE_TYPE == "a-f-A-M-H-Q"  # a multicopter: rotary wing
+    assert vehicle.get("how") == "m-g"  # its GPS position
     point = vehicle.find("point")
     assert point is not None
     m = measurement(1)
@@ -82,6 +83,7 @@ async def test_udp_listener_receives_the_vehicle_and_the_estimate(tmp_path: Path
     assert float(track.get("course", "")) == pytest.approx(90.0)  # 30 m east in 1 s
     assert float(track.get("speed", "")) == pytest.approx(30.0)
     assert emitter.get("type") == ESTIMATE_TYPE
+    assert emitter.get("how") == "m-f"  # computed from the readings, not a GPS fix
     epoint = emitter.find("point")
     assert epoint is not None
     assert float(epoint.get("ce", "")) == pytest.approx(12.5)  # the 95 % radius, not the CRLB
