@@ -51,9 +51,16 @@ class FieldLogError(CompanionError):
 
 
 class VehicleError(CompanionError):
-    """The vehicle link or a vehicle command failed; the message carries the vehicle's reason."""
+    """The vehicle link or a vehicle command failed; the message carries the vehicle's reason,
+    and ``result`` the MAVSDK result of a command the vehicle or MAVSDK refused (its enum name:
+    ``DENIED``, ``BUSY``, ``TIMEOUT``, ``UNSUPPORTED``...; None for anything else, a timeout of
+    our own included)."""
 
     exit_code = 3
+
+    def __init__(self, message: str = "", result: str | None = None) -> None:
+        super().__init__(message)
+        self.result = result
 
 
 class NeedsOptionError(VehicleError):

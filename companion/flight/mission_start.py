@@ -61,9 +61,9 @@ async def start_mission(vehicle: StartingVehicle, from_ground: bool = False) -> 
         try:
             await vehicle.call("mission start", start())
         except VehicleError as e:
-            if not any(refusal in str(e) for refusal in START_REFUSALS):
+            if e.result not in START_REFUSALS:
                 raise
-            if "TIMEOUT" in str(e) and not await _not_started(vehicle, from_ground, tried_s):
+            if e.result == "TIMEOUT" and not await _not_started(vehicle, from_ground, tried_s):
                 return  # its acknowledgement was lost, not the start
             why = f"{e}{its_words(tried_s)}"
         else:

@@ -77,6 +77,15 @@ NEEDED_RATES_HZ = {"position": 10.0, "health": 2.0, "home": 1.0, "landed_state":
 them): positions 1 m apart at 10 m/s for the track, the rest for the watchers and health."""
 
 
+def _refused(what: str, error: MavsdkError) -> VehicleError:
+    """A MAVSDK plugin's error as a VehicleError carrying its result's name (a plugin error
+    holds its result enum; its text is "RESULT; origin: call(); params: (...)")."""
+    result = getattr(getattr(error, "result", None), "name", None)
+    if not isinstance(result, str):
+        result = str(error).split(";", 1)[0].strip() or None
+    return VehicleError(f"{what} failed: {str(error).split('; origin:')[0]}", result=result)
+
+
 class MavsdkVehicle:
     """One autopilot over MAVSDK; an async context manager (``async with``)."""
 
@@ -159,8 +168,8 @@ class MavsdkVehicle:
                     return value
         except TimeoutError:
             log.info("no %s from the vehicle within %g s", what, timeout_s)
-        except MavsdkError as e:  # "RESULT; origin: call(); params: (...)": the result is news
-            raise VehicleError(f"{what} failed: {str(e).split('; origin:')[0]}") from e
+        except MavsdkError as e:
+            raise _refused(what, e) from e
         return None
 
     async def _request_streams(self) -> None:
@@ -176,7 +185,7 @@ class MavsdkVehicle:
             try:
                 await self.call(f"set {name} rate", setter(hz))
             except VehicleError as e:  # MAVSDK answers UNSUPPORTED for some on ArduPilot
-                level = logging.INFO if "UNSUPPORTED" in str(e) else logging.WARNING
+                level = logging.INFO if e.result == "UNSUPPORTED" else logging.WARNING
                 log.log(level, "%s; that stream stays as the vehicle sends it", e)
 
     async def __aexit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
@@ -188,8 +197,8 @@ class MavsdkVehicle:
         try:
             async with asyncio.timeout(timeout_s):
                 return await coro  # type: ignore[misc]
-        except MavsdkError as e:  # "RESULT; origin: call(); params: (...)": the result is news
-            raise VehicleError(f"{what} failed: {str(e).split('; origin:')[0]}") from e
+        except MavsdkError as e:
+            raise _refused(what, e) from e
         except TimeoutError as e:
             raise VehicleError(f"{what} timed out after {timeout_s:g} s") from e
 
