@@ -367,9 +367,9 @@ def comparison_figure(replays: list[Replay]) -> Figure:
     return fig
 
 
-FIGURES = {"error_vs_distance": error_figure, "error_vs_distance_others": other_errors_figure,
-           "map": map_figure, "rssi_vs_distance": rssi_figure}
-"""Every figure of a flight, by file stem."""
+FIGURES = {"map": map_figure, "error_vs_distance": error_figure,
+           "error_vs_distance_others": other_errors_figure, "rssi_vs_distance": rssi_figure}
+"""Every figure of a flight, by file stem, in the report's order (the map first)."""
 CHANNEL_FIGURES = {"channel_residuals": residual_figure}
 """The figures of a continuous log's channel fit, by file stem."""
 

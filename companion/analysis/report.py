@@ -1,6 +1,7 @@
 """The self-contained HTML report: first each log's result (where the emitter is and how sure
-we are, :func:`companion.result.result_text`), then every log's summary table, figures inline
-as base64 PNG, damaged lines and events; several logs side by side (one column each)."""
+we are, :func:`companion.result.result_text`), then each log's column (its map first, figures
+inline as base64 PNG, damaged lines and events; several logs side by side), and last, behind a
+fold, the summary table of every strategy x reference."""
 
 from __future__ import annotations
 
@@ -133,22 +134,25 @@ STYLE = ("body{font-family:sans-serif;margin:1em}table{border-collapse:collapse;
 
 def render_report(analyses: list[LogAnalysis], comparison: Path | None = None,
                   title: str = "companion analyze") -> str:
-    """The whole report as one HTML document (no external resources); ``comparison`` is the
-    figure of several logs together, shown above their columns."""
+    """The whole report as one HTML document (no external resources): the result first, then
+    ``comparison`` (the figure of several logs together), each log's column (its map first),
+    and the table of every strategy x reference behind a fold."""
     rows = [r for a in analyses for r in a.rows]
     return ("<!DOCTYPE html><html><head><meta charset=\"utf-8\">"
             f"<title>{html.escape(title)}</title><style>{STYLE}</style></head><body>"
             f"<h1>{html.escape(title)}</h1>"
             f"{results_section(analyses)}"
+            f"{'' if comparison is None else _image(comparison)}"
+            f'<div class="logs">{"".join(_column(a) for a in analyses)}</div>'
+            f'<details id="strategies"><summary>Every strategy x reference ({len(rows)} rows)'
+            "</summary>"
             "<p>Errors in metres: the distance to the true target where the log knows it, else "
             "the 95 % radius. radius_95_m: the radius of the circle about the estimate that "
             "holds the emitter with probability 0.95 (predicted_by: posterior, the likelihood "
             "of every reading; or fit, ML-CH's own covariance). dist: the flight distance after "
             "which the error stays below theta; gamma: the paper's reliability; no_fix: "
             "measurements from the third on without a fresh fix.</p>"
-            f"{summary_table(rows)}"
-            f"{'' if comparison is None else _image(comparison)}"
-            f'<div class="logs">{"".join(_column(a) for a in analyses)}</div>'
+            f"{summary_table(rows)}</details>"
             "</body></html>")
 
 
