@@ -183,7 +183,10 @@ class HangsNearTheEnd:
 async def test_the_mission_end_ends_the_survey_and_reports_what_is_unmeasured(
         tmp_path: Path) -> None:
     silent = 8
-    mission = paper_mission(**{"radio.read_timeout_s": 1.0})
+    # four tracks of the paper's (44 waypoints): the end is what is tested, not the survey
+    mission = paper_mission(**{"radio.read_timeout_s": 1.0, "survey.height_m": 90.0,
+                               "radio.simulated_target_enu_m": (150.0, 45.0, 0.0)})
+    waypoints = len(experiments(mission, ("CUM",))["fixed"].waypoints_enu_m)
     log_path = tmp_path / "flight.jsonl"
     summary = await fly_stub(mission, log_path, radio=HangsNearTheEnd(mission, silent), stub={
         "speedup": SPEEDUP, "extra_args": ("--stream-rates", "px4")})
@@ -205,10 +208,10 @@ async def test_the_mission_end_ends_the_survey_and_reports_what_is_unmeasured(
     assert timed_out
     assert all(e.detail["reason"] == "mission_ended" for e in log.events
                if e.name == "waypoint_missed")
-    assert missed | timed_out == set(range(121 - silent, 121))
-    assert measured == set(range(121 - silent))
+    assert missed | timed_out == set(range(waypoints - silent, waypoints))
+    assert measured == set(range(waypoints - silent))
     assert summary.missed == len(missed)
-    assert summary.measurements == 121 - silent
+    assert summary.measurements == waypoints - silent
 
 
 class ProgressLost(MissionControl):
