@@ -15,17 +15,20 @@ from companion.view.server import exposed, serve
 @contextlib.asynccontextmanager
 async def live_views(log_path: Path, *, serve_at: tuple[str, int] | None,
                      cot: CotTarget | None, uid: str, tiles: str | None = None,
+                     flight: bool = True,
                      console: Callable[[str], None] = print) -> AsyncIterator[None]:
     """Run the page server (with the tile URL template ``tiles``, if any) and the CoT feed the
-    options ask for while the block runs. The server binds before the block starts (a port in
-    use is a ConfigError before the flight)."""
+    options ask for while the block runs (``flight``: beside a flight, whose end ends the page;
+    else ``companion view``'s, until Ctrl-C). The server binds before the block starts (a port
+    in use is a ConfigError before the flight)."""
     async with contextlib.AsyncExitStack() as stack:
         if serve_at is not None:
             host, port = serve_at
             await stack.enter_async_context(serve(log_path, host, port, tiles))
             shown = f"[{host}]" if ":" in host else host
-            console(f"view: http://{shown}:{port}/ (while the flight runs; afterwards: "
-                    f"companion view {log_path})")
+            console(f"view: http://{shown}:{port}/ " + (
+                f"(while the flight runs; afterwards: companion view {log_path})" if flight
+                else "(Ctrl-C to stop)"))
             if exposed(host):
                 console(f"warning: --serve {host}:{port} shows the flight to every machine "
                         "that can reach this one (read-only, no authentication)")

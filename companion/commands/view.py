@@ -55,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
     uid = _mission_name(log_path)
 
     async def main() -> int:
-        async with live_views(log_path, serve_at=serve_at, cot=cot, uid=uid, tiles=tiles):
+        async with live_views(log_path, serve_at=serve_at, cot=cot, uid=uid, tiles=tiles,
+                              flight=False):
             print("following the log; Ctrl-C stops")
             await asyncio.Event().wait()
         return 0

@@ -10,7 +10,8 @@ page would otherwise have to compute, computed here once with the code the analy
   (:func:`companion.geo.metres_per_degree`), with which the page places map tiles;
 - on an estimate with a covariance, ``ellipse_95``: the semi-axes (metres) and the major axis's
   bearing (degrees clockwise from north) of its 95 % ellipse
-  (:func:`companion.localization.circular_error.ellipse`).
+  (:func:`companion.localization.circular_error.ellipse`); with a position, ``mgrs``: its MGRS
+  grid reference at 1 m (:func:`companion.result.mgrs_reference`, as the result line gives it).
 
 Positions stay in the mission's ENU frame (metres about the header's ``origin``), as logged.
 """
@@ -25,6 +26,7 @@ from companion.errors import ConfigError
 from companion.geo import GeoOrigin, metres_per_degree
 from companion.localization.circular_error import ellipse
 from companion.mission import area_corners_enu_m, parallel_track_enu_m
+from companion.result import mgrs_reference
 from companion.view.follower import FollowState, Line
 
 
@@ -35,7 +37,15 @@ def line_messages(line: Line) -> list[dict[str, Any]]:
         return [message, plan_message(line.data)]
     if line.kind == "estimate":
         message["ellipse_95"] = _ellipse(line.data.get("covariance_m2"))
+        message["mgrs"] = _mgrs(line.data.get("lat_deg"), line.data.get("lon_deg"))
     return [message]
+
+
+def _mgrs(lat_deg: Any, lon_deg: Any) -> str | None:
+    try:
+        return mgrs_reference(float(lat_deg), float(lon_deg))
+    except (TypeError, ValueError):  # no position (None)
+        return None
 
 
 def plan_message(header: dict[str, Any]) -> dict[str, Any]:

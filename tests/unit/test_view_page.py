@@ -7,9 +7,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from browser_page import async_playwright, free_port, launch, needs_browser, open_page
-from view_logs import vehicle, write_log
+from view_logs import estimate, vehicle, write_log
 
-from companion.fieldlog import FieldLogWriter, Reading
+from companion.fieldlog import Event, FieldLogWriter, Reading
+from companion.result import mgrs_reference
 from companion.view.server import serve
 
 YELLOW, DARK = "rgb(253,231,37)", "rgb(68,1,84)"
@@ -68,4 +69,46 @@ async def test_readings_are_drawn_and_recoloured_as_the_log_grows(tmp_path: Path
         assert "6 readings (small)" in (await page.text_content("#legend") or "")
         await browser.close()
     writer.close()
+    assert errors == []
+
+
+@needs_browser
+async def test_the_legend_mgrs_and_a_finished_log_whose_server_stops(tmp_path: Path) -> None:
+    """A waypoint log (no readings row), its symbols named in the legend, the estimate's MGRS,
+    the chart's labels without exponents, "finished" once the survey is complete, and the final
+    picture held with "the server has stopped" when the server goes (fly --serve's end)."""
+    path = tmp_path / "f.jsonl"
+    writer = write_log(path, 4)
+    writer.write(Event(name="survey_complete", t_mono_s=20.0, t_utc="x",
+                       detail={"measurements": 4, "search": "lawnmower"}))
+    writer.close()
+    port = free_port()
+    errors: list[str] = []
+    async with async_playwright() as p:
+        browser = await launch(p)
+        async with serve(path, "127.0.0.1", port):
+            page = await open_page(browser, f"http://127.0.0.1:{port}/", lambda: True, errors)
+            await page.wait_for_function(
+                "document.getElementById('connection').textContent === 'finished'",
+                timeout=10_000)
+            shown = await page.eval_on_selector_all(
+                "#legend-symbols [data-legend]", "(els) => els.map((e) => e.dataset.legend)")
+            assert shown == ["survey", "plan", "track", "reading", "vehicle", "estimate",
+                             "truth"]  # no search pattern, other strategies not shown
+            assert "95 % ellipse" in (await page.text_content("#legend-symbols") or "")
+            last = estimate(3)
+            assert await page.text_content("#mgrs") == mgrs_reference(last.lat_deg,
+                                                                       last.lon_deg)
+            assert await page.is_hidden("#row-readings")  # one reading per waypoint
+            labels = await page.eval_on_selector_all("#chart text",
+                                                     "(els) => els.map((e) => e.textContent)")
+            assert "125 m" in labels  # 10 x the 12.5 m radius: was "1.3e+2 m"
+            assert not any("e+" in t or "e-" in t for t in labels)
+        # the server is gone: the page keeps the picture and says so
+        await page.wait_for_function(
+            "document.getElementById('connection').textContent.includes('server has stopped')",
+            timeout=10_000)
+        assert await page.locator("#estimate-marker").count() == 1
+        assert await page.text_content("#count-measurements") == "4"
+        await browser.close()
     assert errors == []

@@ -137,7 +137,7 @@ def test_a_page_that_falls_behind_is_dropped_and_publishing_never_waits(tmp_path
 
 def _view_process(log: Path, port: int) -> subprocess.Popen[bytes]:
     return subprocess.Popen([sys.executable, "-m", "companion.cli", "view", str(log), "--serve",
-                             f"127.0.0.1:{port}"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                             f"127.0.0.1:{port}"], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
 
 
@@ -186,7 +186,9 @@ async def test_companion_view_follows_a_log_another_process_appends(tmp_path: Pa
         await stream.aclose()
     finally:
         view.terminate()
-        view.communicate(timeout=10)
+        out, _ = view.communicate(timeout=10)
+    # it says how to stop it, not to run itself again (what fly --serve says of afterwards)
+    assert out.decode().splitlines()[0] == f"view: http://127.0.0.1:{port}/ (Ctrl-C to stop)"
 
 
 def test_companion_view_refuses_a_missing_log(tmp_path: Path) -> None:

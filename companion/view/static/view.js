@@ -12,13 +12,14 @@ function reset() {
        rhi: -Infinity, vehicle: null, track: [],
        primary: null, others: new Map(),
        series: [], threshold: null, pattern: null, phase: "survey", link: "-", battery: null, batteryPct: null,
-       result: null, status: null, extent: null, dirty: true};
+       result: null, status: null, extent: null, dirty: true, finished: null, lastLineMs: Date.now()};
   window.viewStats = {applied: [], messages: 0};
 }
 reset();
 
 function apply(m) {
   window.viewStats.messages += 1;
+  if (m.kind !== "status") S.lastLineMs = Date.now();
   switch (m.kind) {
     case "header": S.header = m; break;
     case "plan": S.plan = m; S.extent = null; break;
@@ -72,8 +73,10 @@ function event(m) {
     case "link_lost": S.link = "lost"; break;
     case "link_regained": case "connected": S.link = "ok"; break;
     case "battery_low": S.battery = d.remaining_pct; break;
-    case "survey_complete": S.phase = "complete (" + (d.search || "survey") + ")"; break;
+    case "survey_complete": S.phase = "complete (" + (d.search || "survey") + ")"; S.finished = "finished"; break;
     case "result": S.result = d; break;
+    case "stopped": S.finished = "stopped"; break;
+    case "error": S.finished = "ended with an error"; break;
   }
 }
 
@@ -198,7 +201,8 @@ function drawMap() {
   for (const m of S.measurements) {
     el("circle", {class: "reading", cx: m.east_m, cy: -m.north_m, r: u * 1.3, fill: rssiColour(m.rssi_dbm, lo, hi), stroke: "#333", "stroke-width": u * 0.15}, readings);
   }
-  $("legend").textContent = values.length || S.samples.length ? `RSSI ${lo.toFixed(1)} dBm (dark) to ${hi.toFixed(1)} dBm (yellow)` + (S.samples.length ? `: ${S.samples.length} readings (small), ${values.length} bins (large)` : "") : "no readings yet";
+  $("legend-rssi").textContent = values.length || S.samples.length ? `RSSI ${lo.toFixed(1)} dBm (dark) to ${hi.toFixed(1)} dBm (yellow)` + (S.samples.length ? `: ${S.samples.length} readings (small), ${values.length} bins (large)` : "") : "no readings yet";
+  drawLegend();
   // vehicle: its newest status, pointing along its heading; in a log without status records
   // the newest logged position, pointing along its course from the one before
   const vehicle = clear("layer-vehicle");
@@ -236,6 +240,29 @@ function drawMap() {
   drawFurniture(ex, u);
 }
 
+// What each symbol on the map is: the ones drawn now (the true emitter only in a rehearsal, the
+// search pattern once re-planned, the other strategies when shown).
+const LEGEND = [
+  ["survey", () => S.plan, '<rect x="1" y="1" width="16" height="10" fill="#f2f6ee" stroke="#8a9a7b"/>', "survey area"],
+  ["plan", () => S.plan, '<line x1="1" y1="6" x2="17" y2="6" stroke="#b5b5b5" stroke-dasharray="3,2"/><circle cx="9" cy="6" r="2" fill="#b5b5b5"/>', "planned waypoints"],
+  ["track", () => S.track.length || S.measurements.length, '<line x1="1" y1="6" x2="17" y2="6" stroke="#2b6cb0" stroke-width="2"/>', "flown track"],
+  ["reading", () => S.measurements.length, '<circle cx="9" cy="6" r="4" fill="rgb(33,145,140)" stroke="#333"/>', "measurement, coloured by RSSI"],
+  ["vehicle", () => S.track.length || S.measurements.length, '<path d="M9,1L13,11L9,9L5,11Z" fill="#1a365d"/>', "vehicle"],
+  ["estimate", () => S.primary && S.primary.east_m !== null, '<ellipse cx="9" cy="6" rx="8" ry="5" fill="rgba(229,62,62,.12)" stroke="#e53e3e"/><circle cx="9" cy="6" r="2.5" fill="#e53e3e"/>', "estimate and its 95 % ellipse"],
+  ["truth", () => S.plan && S.plan.true_target_enu_m, '<path d="M5,2L13,10M5,10L13,2" stroke="#222" stroke-width="1.5"/>', "true emitter (simulated radio)"],
+  ["pattern", () => S.pattern, '<line x1="1" y1="6" x2="17" y2="6" stroke="#d9822b" stroke-width="2"/>', "active search pattern"],
+  ["others", () => $("toggle-others").checked && S.others.size, '<circle cx="9" cy="6" r="3.5" fill="none" stroke="#805ad5" stroke-width="1.5"/>', "other strategies' estimates"],
+];
+function drawLegend() {
+  const shown = LEGEND.filter(([, when]) => when());
+  const key = shown.map(([name]) => name).join(",");
+  const g = $("legend-symbols");
+  if (g.dataset.key === key) return;
+  g.dataset.key = key;
+  g.innerHTML = shown.map(([name, , swatch, label]) =>
+    `<div data-legend="${name}"><svg viewBox="0 0 18 12">${swatch}</svg>${label}</div>`).join("");
+}
+
 // Continuous sampling's readings, every kept one a small dot: drawn incrementally (a flight
 // has ~18,000), recoloured only when the colour scale or the drawing unit changes.
 let samplesDrawn = null;  // what the layer holds: {samples, n, lo, hi, u}
@@ -270,6 +297,9 @@ function drawFurniture(ex, u) {
   el("text", {x: nx - 1.2 * u, y: ny + 10 * u, "font-size": 3.6 * u}, g).textContent = "N";
 }
 
+// A chart label in metres: two significant figures, never an exponent (120 m, not 1.2e+2 m).
+function metres(v) { return (v >= 100 ? v.toFixed(0) : String(Number(v.toPrecision(2)))) + " m"; }
+
 function drawChart() {
   const g = $("chart");
   while (g.firstChild) g.removeChild(g.firstChild);
@@ -296,8 +326,8 @@ function drawChart() {
     el("line", {id: "chart-threshold", x1: x, x2: x, y1: T, y2: B, stroke: "#38a169"}, g);
   }
   const text = (x, y, s, anchor) => { el("text", {x: x, y: y, "font-size": 10, "text-anchor": anchor || "start"}, g).textContent = s; };
-  text(L - 3, B, lo.toPrecision(2) + " m", "end");
-  text(L - 3, T + 8, hi.toPrecision(2) + " m", "end");
+  text(L - 3, B, metres(lo), "end");
+  text(L - 3, T + 8, metres(hi), "end");
   text(R, B + 12, dmax.toFixed(0) + " m flown", "end");
   text(L, B + 26, "red: 95 % radius; blue dashed: true error (simulated)" + (theta ? "; grey: theta" : ""));
 }
@@ -307,10 +337,12 @@ function drawFacts() {
   if (S.plan && S.plan.name) { $("title").textContent = "companion view: " + S.plan.name; }
   $("count-measurements").textContent = String(n);
   $("count-readings").textContent = String(S.readings.length);
+  $("row-readings").hidden = S.readings.length === 0;  // waypoint readings only: no row
   $("flown").textContent = n ? S.measurements[n - 1].flight_distance_m.toFixed(0) + " m" : "-";
   const p = S.primary;
   $("primary").textContent = !p ? "no fix yet" : (p.strategy + "/" + p.reference + " " +
     (p.east_m === null ? "no fix yet" : `(${p.east_m.toFixed(1)}, ${p.north_m.toFixed(1)}) m, ${p.lat_deg.toFixed(5)}, ${p.lon_deg.toFixed(5)}`));
+  $("mgrs").textContent = p && p.mgrs ? p.mgrs : "-";
   const bounded = p && p.radius95_m !== null && p.radius95_m !== undefined;
   const region = p && p.region && p.region !== "bounded" ? `${p.region}, towards ${p.towards}` : "";
   $("radius").textContent = bounded
@@ -353,8 +385,32 @@ function render() {
 let scheduled = false;
 function schedule() { if (!scheduled) { scheduled = true; setTimeout(render, 10); } }
 
+// The log's state in the header: live (lines arriving), stalled (none for STALL_MS, the flight
+// not finished), finished (its end event read); when the server goes away after the end (fly
+// --serve exits with the flight) the final picture stays, and the page stops reconnecting.
+const STALL_MS = 30000;
+let connected = false;
+function showState() {
+  const c = $("connection");
+  if (S.finished) {
+    c.textContent = S.finished + (connected ? "" : "; the server has stopped (the picture is final)");
+    c.className = "ok";
+  } else if (!connected) {
+    c.textContent = "reconnecting"; c.className = "bad";
+  } else if (Date.now() - S.lastLineMs > STALL_MS) {
+    c.textContent = `stalled: no new line for ${Math.round((Date.now() - S.lastLineMs) / 1000)} s`; c.className = "stalled";
+  } else {
+    c.textContent = "live"; c.className = "ok";
+  }
+}
+setInterval(showState, 1000);
+
 const source = new EventSource("/events");
-source.onopen = () => { reset(); $("connection").textContent = "live"; $("connection").className = "ok"; };
-source.onerror = () => { $("connection").textContent = "reconnecting"; $("connection").className = "bad"; };
-source.onmessage = (e) => { apply(JSON.parse(e.data)); schedule(); };
+source.onopen = () => { reset(); connected = true; showState(); };
+source.onerror = () => {
+  connected = false;
+  if (S.finished) source.close();  // the flight is over: hold its final picture
+  showState();
+};
+source.onmessage = (e) => { apply(JSON.parse(e.data)); schedule(); showState(); };
 $("toggle-others").addEventListener("change", () => { S.dirty = true; schedule(); });
