@@ -6,7 +6,7 @@
   ``WorkerError`` line.
 * :mod:`~companion.simulate.active`: the active search beside it, on the same noise.
 * :mod:`~companion.simulate.job`: the experiments a mission asks for, run and written out.
-* :mod:`~companion.simulate.output`, :mod:`~companion.simulate.active_output`: tables, CSV
+* :mod:`~companion.simulate.output`, :mod:`~companion.simulate.active.output`: tables, CSV
   files and figures.
 """
 

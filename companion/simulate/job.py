@@ -21,7 +21,7 @@ from companion.simulate.active import (
     check_strategy,
     simulate_active,
 )
-from companion.simulate.active_output import format_active_table, write_active_csv
+from companion.simulate.active.output import format_active_table, write_active_csv
 from companion.simulate.monte_carlo import (
     SimulationResult,
     SimulationSpec,

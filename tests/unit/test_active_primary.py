@@ -1,4 +1,4 @@
-"""The active search's Monte Carlo reads the primary as a flight does (simulate/active_primary.py):
+"""The active search's Monte Carlo reads the primary as a flight does (simulate/active/primary.py):
 ML-CH's stated 95 % radius in a batch is the live localizer's on the same readings, the region
 grown where the cost is not quadratic included."""
 
@@ -14,7 +14,7 @@ from companion.localization import History, Tracker, make_strategy
 from companion.localization.area import AreaBox
 from companion.localization.ml_channel import fit_channel
 from companion.mission import area_corners_enu_m
-from companion.simulate.active_primary import SurveyWatch
+from companion.simulate.active.primary import SurveyWatch
 
 REPO = Path(__file__).resolve().parents[2]
 TRUTHS = np.array([[150.0, 260.0, 0.0], [40.0, 200.0, 0.0], [250.0, 120.0, 0.0]])

@@ -1,4 +1,4 @@
-"""The active search's Monte Carlo with continuous sampling (simulate/active.py, its legs in
+"""The active search's Monte Carlo with continuous sampling (simulate/active/, its legs in
 simulate/sampling.py): bins of each trial's own legs as the flight's binner makes them, the
 search against the lawnmower on one world, and a re-plan outside the survey."""
 

@@ -2,7 +2,7 @@
 
 Every trial follows the rules of :mod:`companion.search.active`, as ``fly --search active`` does:
 fly the lawnmower with the primary estimator until its stated 95 % radius is below the
-trigger and the rules' other tests pass (:mod:`~companion.simulate.active_primary` reads them
+trigger and the rules' other tests pass (:mod:`~companion.simulate.active.primary` reads them
 from the primary as the flight's localizer does, with the same functions: ML-CH's own
 covariance and outside flag, or the posterior and misfit of ML and ML-PL0); plan the pattern
 around the estimate, with the matrix behind that radius, from the last waypoint reached, inside
@@ -27,6 +27,10 @@ primary (ML, ML-PL0 or ML-CH) is refitted on per-trial anchors (weights mark the
 flown). Flight distance is, with waypoint readings, the length of the planned sequence up to
 the last waypoint measured (as the flight's field log); with continuous sampling the travel
 at the last bin flown. ``ActiveSetup.budget_m`` ends every trial's flight there.
+
+The package: this module runs the trials; :mod:`.legs` reads the legs flown after the trigger,
+:mod:`.primary` reads the primary as the flight's localizer does, :mod:`.output` writes the
+table and CSV.
 """
 
 from __future__ import annotations
@@ -48,7 +52,7 @@ from companion.localization.metrics import rmse_m
 from companion.localization.strategies import line_spread_m
 from companion.mission import flight_distance_m
 from companion.search import ActiveSearch, Pattern, left_pattern, plan_pattern, should_replan
-from companion.simulate.active_legs import (
+from companion.simulate.active.legs import (
     Flight,
     below_since,
     fly,
@@ -57,7 +61,7 @@ from companion.simulate.active_legs import (
     read_ranges,
     waypoint_legs,
 )
-from companion.simulate.active_primary import SurveyWatch, TrialRefit
+from companion.simulate.active.primary import SurveyWatch, TrialRefit
 from companion.simulate.monte_carlo import (
     SimulationSpec,
     draw_ranges_m,

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from companion.simulate.active_primary import TrialRefit
+from companion.simulate.active.primary import TrialRefit
 from companion.simulate.monte_carlo import SimulationSpec, world_draw
 from companion.simulate.sampling import LegBins
 
