@@ -10,7 +10,7 @@ The rules (the same in ``companion fly`` and ``companion simulate``):
    estimate's stated 95 % radius (``localization.uncertainty``: the posterior of every reading
    about the fresh or held estimate, or ML-CH's own covariance; ``companion fly`` reads it as
    ``LiveEstimate.radius95_m``, ``companion simulate`` from the same functions in
-   ``companion/simulate/active_primary.py``) and the estimate lies inside the survey area (or
+   ``companion/simulate/active/primary.py``) and the estimate lies inside the survey area (or
    the estimator found it outside: then the pattern goes there, bounded by the geofence
    alone), plan with :func:`plan_pattern` from that measurement's waypoint (its planned
    position), around the primary estimate, with the matrix behind that radius (the
