@@ -219,8 +219,9 @@ async def test_packet_loss_and_an_outage_lose_no_measurement_taken(tmp_path: Pat
                                "radio.simulated_target_enu_m": (150.0, 45.0, 0.0)})
     waypoints = len(experiments(mission, ("CUM",))["fixed"].waypoints_enu_m)
     log_path = tmp_path / "flight.jsonl"
-    # 10 % loss each way and a 5 s (vehicle time) outage in the middle of the survey
-    faults = ("--loss-pct", "10", "--outage", "60,5", "--seed", "3")
+    # 10 % loss each way, and a 5 s outage (vehicle time) in the survey: the upload under loss
+    # takes about 17 s of wall time (340 s of the stub's at 20x), the survey 180 s after it
+    faults = ("--loss-pct", "10", "--outage", "450,5", "--seed", "3")
     await fly_stub(mission, log_path, stub={"speedup": 20, "extra_args": faults},
                    mission_timeout_s=240.0)
     log = read_field_log(log_path)
