@@ -150,16 +150,17 @@ class InstrumentedProblem(ChannelProblem):
         starts = AREA.clip(np.stack([np.full((rows, 2), 150.0), self._strongest()]))
         out = self._fit(kernel_array(starts), np.full(rows, np.nan), np.ones(rows, bool),
                         _box(AREA))
-        uv = AREA.to_local(out[:, :2])
+        position, scale_col, cost_col = kernel.FIT_POSITION, kernel.FIT_SCALE, kernel.FIT_COST
+        uv = AREA.to_local(out[:, position])
         low, high = uv <= EDGE_TOLERANCE_M, uv >= np.array(
             [AREA.width_m, AREA.height_m]) - EDGE_TOLERANCE_M
         edge = (low | high).any(axis=1) & (_identified(out) == NoFix.FIX)
-        free = self._fit(kernel_array(np.concatenate([out[None, :, :2], starts])),
-                         kernel_array(out[:, 4]), edge, np.empty(0))
-        tried = edge & ~AREA.contains(free[:, :2], 0.0) & np.isfinite(free[:, 5])
+        free = self._fit(kernel_array(np.concatenate([out[None, :, position], starts])),
+                         kernel_array(out[:, scale_col]), edge, np.empty(0))
+        tried = edge & ~AREA.contains(free[:, position], 0.0) & np.isfinite(free[:, cost_col])
         cost = np.full(rows, np.nan)
         kernel.profile_costs(self._anchors, self._log_range, self._weight, self.z_t, self.count,
-                             kernel_array(out[:, :2]), kernel_array(free[:, 4]),
+                             kernel_array(out[:, position]), kernel_array(free[:, scale_col]),
                              np.require(tried, requirements=["C", "W"]), cost)
         identified = tried & (_identified(free) == NoFix.FIX)
         cov, info, used = self.sandwich(free, identified, decorrelation_m)
@@ -173,7 +174,8 @@ class InstrumentedProblem(ChannelProblem):
                       np.require(edge, requirements=["C", "W"]), cov_c, info_c,
                       np.full(rows, np.nan), np.empty(0), np.array([np.nan, 0.0]))
         return {"edge": edge, "tried": tried, "identified": identified,
-                "ratio": 2.0 * (cost - free[:, 5]), "free_north": free[:, 1],
+                "ratio": 2.0 * (cost - free[:, cost_col]),
+                "free_north": free[:, kernel.FIT_NORTH],
                 "at_free": at_free, "at_constrained": _divisor(info_c, cov_c)}
 
 

@@ -219,7 +219,7 @@ class ChannelProblem(AnchorArrays):
         statistic = np.full(rows, np.nan)
         bearing = np.full(rows, np.nan)
         if area is not None:
-            uv = area.to_local(out[:, :2])
+            uv = area.to_local(out[:, kernel.FIT_POSITION])
             on_edge = ok & ((uv[:, 0] <= EDGE_TOLERANCE_M) | (uv[:, 1] <= EDGE_TOLERANCE_M)
                             | (uv[:, 0] >= area.width_m - EDGE_TOLERANCE_M)
                             | (uv[:, 1] >= area.height_m - EDGE_TOLERANCE_M))
@@ -227,8 +227,8 @@ class ChannelProblem(AnchorArrays):
                 out, cov, dc, outside, free, statistic = self._outside(
                     area, starts, out, on_edge, decorrelation_m)
                 centre = area.from_local(np.array([area.width_m / 2, area.height_m / 2]))
-                offset = free[:, :2] - centre
-                bearing = np.where(np.isfinite(free[:, 0]),
+                offset = free[:, kernel.FIT_POSITION] - centre
+                bearing = np.where(np.isfinite(free[:, kernel.FIT_EAST]),
                                    np.degrees(np.arctan2(offset[:, 0], offset[:, 1])) % 360.0,
                                    np.nan)
         if covariance:
@@ -238,17 +238,22 @@ class ChannelProblem(AnchorArrays):
                 cov = np.where(todo[:, None, None], full[:, :2, :2], cov)
                 dc = np.where(todo, used, dc)
         grown = self.grown(out, cov, ~outside, area) if region else cov
-        position = np.column_stack([np.where(ok[:, None], out[:, :2], np.nan),
+        position = np.column_stack([np.where(ok[:, None], out[:, kernel.FIT_POSITION], np.nan),
                                     np.where(ok, self.z_t, np.nan)])
         b = self.batch
 
         def shaped(values: FloatArray) -> FloatArray:
             return values.reshape((*b, *values.shape[1:]))
 
-        return ChannelFit(shaped(position), no_fix.reshape(b), shaped(out[:, 2]),
-                          shaped(out[:, 3]), shaped(out[:, 4]), shaped(out[:, 5]),
-                          shaped(grown), shaped(cov), shaped(dc), outside.reshape(b),
-                          shaped(free), shaped(statistic), shaped(bearing))
+        return ChannelFit(
+            position_enu_m=shaped(position), no_fix=no_fix.reshape(b),
+            log_offset=shaped(out[:, kernel.FIT_LOG_OFFSET]),
+            exponent_ratio=shaped(out[:, kernel.FIT_EXPONENT_RATIO]),
+            scale_ln=shaped(out[:, kernel.FIT_SCALE]), cost=shaped(out[:, kernel.FIT_COST]),
+            covariance_m2=shaped(grown), sandwich_covariance_m2=shaped(cov),
+            decorrelation_m=shaped(dc), outside=outside.reshape(b),
+            unconstrained_enu_m=shaped(free), outside_statistic=shaped(statistic),
+            bearing_deg=shaped(bearing))
 
     def _strongest(self) -> FloatArray:
         """(east, north) (B, 2) of each row's anchor with the smallest measured range (NaN
@@ -292,8 +297,8 @@ class ChannelProblem(AnchorArrays):
 
     def _fit(self, starts: FloatArray, scale0: FloatArray, active: npt.NDArray[np.bool_],
              box: FloatArray) -> FloatArray:
-        """The kernel's fit (B, 8) of the ``active`` rows (NaN elsewhere)."""
-        out = np.full((len(self.z_t), 8), np.nan)
+        """The kernel's fit (B, ``kernel.FIT_COLUMNS``) of the ``active`` rows (NaN elsewhere)."""
+        out = np.full((len(self.z_t), kernel.FIT_COLUMNS), np.nan)
         kernel.solve_rows(self._anchors, self._log_range, self._weight, self.z_t, self.count,
                           kernel_array(starts), scale0, _flags(active), box, out)
         return out
@@ -307,20 +312,22 @@ class ChannelProblem(AnchorArrays):
         the unconstrained estimate (B, 3) and the adjusted likelihood ratio."""
         rows = len(self.z_t)
         edge_starts = np.concatenate([out[None, :, :2], starts])
-        free = self._fit(kernel_array(edge_starts), kernel_array(out[:, 4]), on_edge,
-                         np.empty(0))
-        valid = on_edge & (_identified(free) == NoFix.FIX) & ~area.contains(free[:, :2], 0.0)
+        free = self._fit(kernel_array(edge_starts), kernel_array(out[:, kernel.FIT_SCALE]),
+                         on_edge, np.empty(0))
+        valid = (on_edge & (_identified(free) == NoFix.FIX)
+                 & ~area.contains(free[:, kernel.FIT_POSITION], 0.0))
         constrained_cost = np.full(rows, np.nan)
         kernel.profile_costs(self._anchors, self._log_range, self._weight, self.z_t, self.count,
-                             kernel_array(out[:, :2]), kernel_array(free[:, 4]),
+                             kernel_array(out[:, kernel.FIT_POSITION]),
+                             kernel_array(free[:, kernel.FIT_SCALE]),
                              _flags(valid), constrained_cost)
-        ratio = 2.0 * (constrained_cost - free[:, 5])
+        ratio = 2.0 * (constrained_cost - free[:, kernel.FIT_COST])
         cov4, info, used = self.sandwich(free, valid, decorrelation_m)
         cov = cov4[:, :2, :2]
         inflation = np.maximum(np.trace(info @ np.nan_to_num(cov), axis1=1, axis2=2) / 2.0, 1.0)
         statistic = np.where(valid, ratio / inflation, np.nan)
         outside = valid & (statistic > OUTSIDE_THRESHOLD)
-        unconstrained = np.column_stack([free[:, :2], self.z_t])
+        unconstrained = np.column_stack([free[:, kernel.FIT_POSITION], self.z_t])
         unconstrained[~valid] = np.nan
         fit = np.where(outside[:, None], free, out)
         return (fit, np.where(outside[:, None, None], cov, np.nan), np.where(outside, used,
@@ -350,11 +357,13 @@ def warm_up() -> None:
 
 
 def _identified(out: FloatArray) -> npt.NDArray[np.int64]:
-    """NoFix of each kernel fit row (B, 8): singular reduced information, or a channel not
-    told apart from the range (flat ln d, b too small); NaN rows (not fitted) FIX."""
-    flat = ((out[:, 6] < MIN_LOG_SPREAD) | (out[:, 3] <= MIN_EXPONENT_RATIO)
-            | (out[:, 3] >= MAX_EXPONENT_RATIO))
-    reason = np.where(out[:, 7] > 0, NoFix.COLLINEAR,
+    """NoFix of each kernel fit row (B, ``kernel.FIT_COLUMNS``): singular reduced information,
+    or a channel not told apart from the range (flat ln d, b too small); NaN rows (not fitted)
+    FIX."""
+    ratio = out[:, kernel.FIT_EXPONENT_RATIO]
+    flat = ((out[:, kernel.FIT_LOG_SPREAD] < MIN_LOG_SPREAD) | (ratio <= MIN_EXPONENT_RATIO)
+            | (ratio >= MAX_EXPONENT_RATIO))
+    reason = np.where(out[:, kernel.FIT_SINGULAR] > 0, NoFix.COLLINEAR,
                       np.where(flat, NoFix.CHANNEL_UNIDENTIFIED, NoFix.FIX))
     return reason.astype(np.int64)
 

@@ -287,13 +287,25 @@ def _ls_cost(anchors: FloatArray, b: int, log_range: FloatArray, usable: FloatAr
     return local[0]
 
 
+
+FIT_EAST, FIT_NORTH, FIT_LOG_OFFSET, FIT_EXPONENT_RATIO, FIT_SCALE, FIT_COST, FIT_LOG_SPREAD, \
+    FIT_SINGULAR = range(8)
+"""The columns of a fit row (B, ``FIT_COLUMNS``) :func:`solve_rows` writes: the position (east,
+north, metres), a and b of ln rho = a + b ln d, the robust scale (ln units), the Huber cost at
+that scale, the spread of ln d over the anchors, and 1 where the reduced information is
+singular (else 0)."""
+FIT_COLUMNS = 8
+FIT_POSITION = slice(FIT_EAST, FIT_NORTH + 1)
+"""The position's columns (east, north) of a fit row, for numpy (not the kernels)."""
+
+
 @_jit
 def solve_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
                z_t: FloatArray, count: int, starts: FloatArray, scale0: FloatArray,
                active: npt.NDArray[np.bool_], area: FloatArray, out: FloatArray) -> None:
     """The robust fit of every ``active`` row from the likeliest (least-squares cost) of its
-    ``starts`` (C, B, 2), NaN = none, into ``out`` (B, 8): x, y, a, b, scale (ln units),
-    Huber cost at that scale, spread of L, 1 where the reduced information is singular."""
+    ``starts`` (C, B, 2), NaN = none, into ``out`` (B, ``FIT_COLUMNS``), its columns the
+    ``FIT_*`` above."""
     size = log_range.shape[1]
     v = np.empty(size)
     usable = np.empty(size)
@@ -316,12 +328,13 @@ def solve_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
         scale = robust_row(anchors, b, log_range, usable, z_t[b], count, x0, y0, scale0[b],
                            area, v, packed, local, trial)
         x, y = local[12], local[13]
-        out[b, 0], out[b, 1], out[b, 2], out[b, 3] = x, y, local[9], local[10]
-        out[b, 4] = scale
-        out[b, 5] = huber_profile(anchors, b, log_range, usable, z_t[b], x, y, scale, count, v,
-                                  trial)
-        out[b, 6] = local[11]
-        out[b, 7] = 1.0 if _singular(local) else 0.0
+        out[b, FIT_EAST], out[b, FIT_NORTH] = x, y
+        out[b, FIT_LOG_OFFSET], out[b, FIT_EXPONENT_RATIO] = local[9], local[10]
+        out[b, FIT_SCALE] = scale
+        out[b, FIT_COST] = huber_profile(anchors, b, log_range, usable, z_t[b], x, y, scale,
+                                         count, v, trial)
+        out[b, FIT_LOG_SPREAD] = local[11]
+        out[b, FIT_SINGULAR] = 1.0 if _singular(local) else 0.0
 
 
 @_jit

@@ -30,7 +30,15 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-from companion.localization.ml_channel.kernel import _huber_weights, _ln_distance
+from companion.localization.ml_channel.kernel import (
+    FIT_EAST,
+    FIT_EXPONENT_RATIO,
+    FIT_LOG_OFFSET,
+    FIT_NORTH,
+    FIT_SCALE,
+    _huber_weights,
+    _ln_distance,
+)
 from companion.localization.ml_kernel import _row_anchors
 
 FloatArray = npt.NDArray[np.float64]
@@ -56,8 +64,9 @@ def grow_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
               z_t: FloatArray, count: int, fit: FloatArray, active: npt.NDArray[np.bool_],
               bounded: npt.NDArray[np.bool_], area: FloatArray, cov: FloatArray) -> None:
     """Grow every ``active`` row's 2 x 2 covariance ``cov`` (B, 2, 2), metres^2, in place, at
-    its fit ``fit`` (B, >= 5: x, y, a, b, scale) (see the module docstring); rays of the rows
-    ``bounded`` stop at the ``area`` (corner e, n, along e, n, width, height; empty: none)."""
+    its fit ``fit`` (B, ``FIT_COLUMNS``: :mod:`.kernel`'s ``FIT_*``) (see the module
+    docstring); rays of the rows ``bounded`` stop at the ``area`` (corner e, n, along e, n,
+    width, height; empty: none)."""
     size = log_range.shape[1]
     v = np.empty(size)
     reach = np.empty(RAYS)
@@ -67,9 +76,9 @@ def grow_rows(anchors: FloatArray, log_range: FloatArray, weight: FloatArray,
         c00, c01, c11 = cov[b, 0, 0], cov[b, 0, 1], cov[b, 1, 1]
         if not (c00 > 0.0 and c00 * c11 - c01 * c01 > 0.0):
             continue
-        x, y, scale = fit[b, 0], fit[b, 1], fit[b, 4]
-        _huber_weights(anchors, b, log_range, weight[b], z_t[b], x, y, fit[b, 2], fit[b, 3],
-                       scale, count, v)
+        x, y, scale = fit[b, FIT_EAST], fit[b, FIT_NORTH], fit[b, FIT_SCALE]
+        _huber_weights(anchors, b, log_range, weight[b], z_t[b], x, y, fit[b, FIT_LOG_OFFSET],
+                       fit[b, FIT_EXPONENT_RATIO], scale, count, v)
         s0 = t0 = tyy = 0.0
         for i in range(count):
             s0 += v[i]

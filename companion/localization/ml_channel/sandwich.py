@@ -14,7 +14,16 @@ from companion.localization.ml_channel.correlogram import (
     DC_SAFETY_FACTOR,
     correlogram_decorrelation_m,
 )
-from companion.localization.ml_channel.kernel import HUBER_K, row_spans, schur
+from companion.localization.ml_channel.kernel import (
+    FIT_EAST,
+    FIT_EXPONENT_RATIO,
+    FIT_LOG_OFFSET,
+    FIT_NORTH,
+    FIT_SCALE,
+    HUBER_K,
+    row_spans,
+    schur,
+)
 from companion.localization.ml_kernel import MIN_DISTANCE_SQ_M2, _row_anchors
 from companion.localization.shadowing_correlation import (
     anchor_correlation,
@@ -34,8 +43,8 @@ def sandwich_rows(anchors: FloatArray, spans: FloatArray, log_range: FloatArray,
                   active: npt.NDArray[np.bool_], cov: FloatArray, info: FloatArray,
                   used_dc: FloatArray, rho_cache: FloatArray, rho_state: FloatArray) -> None:
     """The sandwich covariance A^-1 B A^-1 (B, 4, 4) of (x, y, a, b) of every ``active`` row's
-    ``fit`` (B, >= 5: x, y, a, b, scale), and the reduced Huber information ``info`` (B, 2, 2)
-    of the position (1/m^2, the curvature of sum rho(r / s)).
+    ``fit`` (B, ``FIT_COLUMNS``: :mod:`.kernel`'s ``FIT_*``), and the reduced Huber
+    information ``info`` (B, 2, 2) of the position (1/m^2, the curvature of sum rho(r / s)).
 
     A = sum_i psi'(u_i) J_i J_i^T, B = s^2 kappa sum_ij R_ij J_i J_j^T with J_i = dr_i /
     d(x, y, a, b), u_i = r_i / s, kappa = sum psi(u_i)^2 / (n - tr(A^-1 B / (s^2 kappa)))
@@ -68,8 +77,9 @@ def sandwich_rows(anchors: FloatArray, spans: FloatArray, log_range: FloatArray,
             continue
         an = _row_anchors(anchors, row)
         sp = row_spans(spans, row)
-        x, y, icept, slope, scale = fit[row, 0], fit[row, 1], fit[row, 2], fit[row, 3], \
-            fit[row, 4]
+        x, y = fit[row, FIT_EAST], fit[row, FIT_NORTH]
+        icept, slope = fit[row, FIT_LOG_OFFSET], fit[row, FIT_EXPONENT_RATIO]
+        scale = fit[row, FIT_SCALE]
         n = 0
         for i in range(count):
             if weight[row, i] == 0.0:
