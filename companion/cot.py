@@ -9,6 +9,13 @@ whose circular error ``ce`` is the estimate's 95 % radius (``radius95_m``: the r
 the posterior of every reading or ML-CH's own covariance; never the CRLB, a floor). Every event
 carries a stale time, after which TAK greys it out.
 
+What the follower delivers at once (the whole of a finished log, or a flight's lines since the
+last poll) is sent as its newest vehicle and newest emitter only: TAK keeps one marker per uid,
+so the history in between would be a burst of thousands of events that only move the markers
+to where they end. The vehicle is stamped with its record's own UTC time (a finished flight's
+vehicle shows as stale at once: it is no longer there); the emitter with the time it is sent
+(the answer stands now).
+
 The XML is written with the standard library: two event types with a handful of attributes
 need no framework (pytak brings its own queue workers and configuration), and the sender must
 never make the flight wait: UDP datagrams are sent without blocking (a full socket buffer drops
@@ -131,9 +138,18 @@ class CotFeed:
         self._last: dict[str, Any] | None = None
         self._vehicle_records = False
 
-    def events(self, line: Line) -> list[bytes]:
-        """The events of one line: the vehicle for a vehicle record (for a measurement in a log
-        without them), the emitter for a primary estimate with a position; none for the rest."""
+    def latest(self, lines: list[Line]) -> list[bytes]:
+        """The events of a batch of lines: the newest vehicle and the newest emitter among
+        them (module docstring), the vehicle first."""
+        newest: dict[str, bytes] = {}
+        for line in lines:
+            newest.update(self._events(line))
+        return [newest[marker] for marker in ("vehicle", "emitter") if marker in newest]
+
+    def _events(self, line: Line) -> list[tuple[str, bytes]]:
+        """The events of one line with their marker: the vehicle for a vehicle record (for a
+        measurement in a log without them), the emitter for a primary estimate with a
+        position; none for the rest."""
         d = line.data
         if line.kind == "header":
             self._home_alt_m = float((d.get("home") or {}).get("alt_m") or 0.0)
@@ -141,13 +157,14 @@ class CotFeed:
             return []
         if line.kind == "vehicle":
             self._vehicle_records = True
-            return [self._vehicle(d, d.get("heading_deg"), d.get("ground_speed_m_s"),
-                                  _status_remarks(d))]
+            return [("vehicle", self._vehicle(d, d.get("heading_deg"), d.get("ground_speed_m_s"),
+                                              _status_remarks(d)))]
         if line.kind == "measurement" and not self._vehicle_records:
             course, speed = self._course_from_last(d)
-            return [self._vehicle(d, course, speed, f"RSSI {d['rssi_dbm']:.1f} dBm")]
+            return [("vehicle", self._vehicle(d, course, speed,
+                                              f"RSSI {d['rssi_dbm']:.1f} dBm"))]
         if line.kind == "estimate" and d.get("primary") and d.get("lat_deg") is not None:
-            return [self._emitter(d)]
+            return [("emitter", self._emitter(d))]
         return []
 
     def _course_from_last(self, m: dict[str, Any]) -> tuple[float | None, float | None]:
@@ -166,7 +183,8 @@ class CotFeed:
                          lat_deg=m["lat_deg"], lon_deg=m["lon_deg"],
                          hae_m=self._home_alt_m + m["alt_rel_m"], ce_m=None,
                          stale_s=VEHICLE_STALE_S, callsign=f"{self.uid} UAV",
-                         remarks=remarks, course_deg=course, speed_m_s=speed)
+                         remarks=remarks, course_deg=course, speed_m_s=speed,
+                         now=_record_time(m))
 
     def _emitter(self, e: dict[str, Any]) -> bytes:
         radius = e.get("radius95_m")
@@ -177,6 +195,15 @@ class CotFeed:
                          remarks=(f"{e['strategy']}/{e['reference']} estimate after "
                                   f"{e['measurement_index'] + 1} measurements; ce = 95 % "
                                   "radius" + ("" if radius is not None else " (not known)")))
+
+
+def _record_time(record: dict[str, Any]) -> datetime | None:
+    """A record's own UTC time (``t_utc``), or None (then: now) where it has none readable."""
+    try:
+        t = datetime.fromisoformat(str(record["t_utc"]).replace("Z", "+00:00"))
+    except (KeyError, ValueError):
+        return None
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
 
 
 def _status_remarks(v: dict[str, Any]) -> str:
@@ -247,9 +274,8 @@ async def run_cot(log_path: str | Path, target: CotTarget, uid: str) -> None:
     feed, sender = CotFeed(uid), CotSender(target)
     try:
         async for batch in LogFollower(log_path).follow():
-            for line in batch:
-                for event in feed.events(line):
-                    await sender.send(event)
+            for event in feed.latest(batch):
+                await sender.send(event)
     finally:
         await sender.close()
         log.info("cot: %d events sent, %d dropped", sender.sent, sender.dropped)
