@@ -376,6 +376,7 @@ function render() {
   drawMap();
   drawChart();
   drawFacts();
+  showState();  // after the picture: "finished" is never shown over a picture not yet drawn
   // when each measurement reached the screen (epoch ms), for benchmarks/view_latency.py
   const now = Date.now();
   for (const m of S.pendingApplied || []) window.viewStats.applied.push({line: m.line, t_utc: m.t_utc, applied_ms: now});
@@ -412,5 +413,5 @@ source.onerror = () => {
   if (S.finished) source.close();  // the flight is over: hold its final picture
   showState();
 };
-source.onmessage = (e) => { apply(JSON.parse(e.data)); schedule(); showState(); };
+source.onmessage = (e) => { apply(JSON.parse(e.data)); schedule(); };
 $("toggle-others").addEventListener("change", () => { S.dirty = true; schedule(); });
