@@ -38,9 +38,11 @@ class Segment:
     queued so far; ``consumed``: arrivals taken by the measurement loop (in observe control
     they come in the pilot's order, so the last waypoint is not the end). ``synced``: the
     vehicle's mission progress describes this segment (false between a mid-flight upload and
-    the first progress report of the new mission). ``ended_s`` (monotonic seconds): when the
-    autopilot said it finished flying this segment (None: not yet); every waypoint is then
-    announced, and after a radio timeout the readings left are not waited for."""
+    the first progress report of the new mission). ``started``: the vehicle was told to fly
+    this segment's mission (a HOLD before that is the upload's, not this mission's end).
+    ``ended_s`` (monotonic seconds): when the autopilot said it finished flying this segment
+    (None: not yet); every waypoint is then announced, and after a radio timeout the readings
+    left are not waited for."""
 
     indices: list[int]
     enu_m: FloatArray
@@ -49,6 +51,7 @@ class Segment:
     announced: int = 0
     consumed: int = 0
     synced: bool = True
+    started: bool = False
     ended_s: float | None = None
 
     def __len__(self) -> int:

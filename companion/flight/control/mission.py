@@ -29,6 +29,7 @@ class MissionControl(ControlMode):
                                   self.flight.acceptance_radius_m)
         self.event("uploaded", waypoints=len(waypoints))
         await self.vehicle.arm_and_start()
+        self.plan.segment.started = True
         self.event("mission_started")
 
     def tasks(self) -> list[Coroutine[Any, Any, None]]:
@@ -43,6 +44,7 @@ class MissionControl(ControlMode):
         await self.vehicle.replace_mission(
             to_waypoints(segment.enu_m, self.origin, flight.altitude_m), self.home,
             flight.speed_m_s, flight.acceptance_radius_m)
+        segment.started = True
         self.event("uploaded", waypoints=len(segment),
                    first_waypoint_index=segment.indices[0])
         self.event("mission_started")
@@ -67,11 +69,14 @@ class MissionControl(ControlMode):
     async def end_on_hold(self) -> None:
         """End the segment when the vehicle reports HOLD (every heartbeat) with its mission
         finished or at its last item: progress reports lost on the way (MAVSDK sends one per
-        change, and drops callbacks when starved) must not leave the flight waiting."""
+        change, and drops callbacks when starved) must not leave the flight waiting. Only once
+        the segment's mission was started: a mid-flight upload holds the vehicle while MAVSDK
+        may still call the replaced mission finished (under load, real PX4 ended a new
+        82-waypoint pattern so before it was started, and every one of them was missed)."""
         async for mode in self.vehicle.flight_modes():
             if mode == "HOLD" and await self.vehicle.mission_over():
                 seg = self.plan.segment
-                if seg.synced:
+                if seg.synced and seg.started:
                     await self._end(seg, "hold")
 
     async def _end(self, seg: Segment, source: str) -> None:
