@@ -78,12 +78,11 @@ them): positions 1 m apart at 10 m/s for the track, the rest for the watchers an
 
 
 def _refused(what: str, error: MavsdkError) -> VehicleError:
-    """A MAVSDK plugin's error as a VehicleError carrying its result's name (a plugin error
-    holds its result enum; its text is "RESULT; origin: call(); params: (...)")."""
+    """A MAVSDK error as a VehicleError: a plugin's error holds its result enum, whose name it
+    carries (its text is "RESULT; origin: call(); params: (...)"); any other has none."""
     result = getattr(getattr(error, "result", None), "name", None)
-    if not isinstance(result, str):
-        result = str(error).split(";", 1)[0].strip() or None
-    return VehicleError(f"{what} failed: {str(error).split('; origin:')[0]}", result=result)
+    return VehicleError(f"{what} failed: {str(error).split('; origin:')[0]}",
+                        result=result if isinstance(result, str) else None)
 
 
 class MavsdkVehicle:
